@@ -1,0 +1,224 @@
+//! The validated, immutable configuration of one run.
+//!
+//! A [`Config`] is produced only by [`crate::scenario::Scenario::validate`] (or
+//! [`crate::scenario::load`]), so every value in it has been checked: masses, lengths,
+//! moduli positive; counts non-zero; the sub-tether geometry closes. All quantities are SI
+//! (kg, m, s, N, Pa, rad). Downstream layers (system assembly, modal analysis, integrators)
+//! read only this type, never the TOML mirror.
+
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+
+/// One validated scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Config {
+    /// Name of the scenario (the file stem unless the file sets `name`).
+    pub name: String,
+    /// The chaser (service) satellite, index 0 in the system.
+    pub chaser: BodyConfig,
+    /// The captured target, index 1 in the system.
+    pub target: BodyConfig,
+    /// The main tether: material and natural length.
+    pub tether: TetherConfig,
+    /// Single tether, or main tether branching into four sub-tethers.
+    pub configuration: Configuration,
+    /// Which tether model a simulation uses, and the discretisation of every model.
+    pub model: ModelConfig,
+    /// Integrator and its settings.
+    pub solver: SolverConfig,
+    /// Output sampling.
+    pub output: OutputConfig,
+}
+
+/// A rigid body: a cube or a body with a given inertia tensor.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BodyConfig {
+    /// Mass, kg (> 0).
+    pub mass: f64,
+    /// Inertia tensor about the centre of mass in the body frame, kg·m² (symmetric positive definite).
+    pub inertia: Matrix3<f64>,
+    /// Half the edge lengths of the box used to draw the body, m (for a cube: edge/2 on each axis).
+    pub half_extents: Vector3<f64>,
+    /// Initial centre-of-mass position in the inertial frame, m.
+    pub position: Vector3<f64>,
+    /// Initial orientation, body frame to inertial frame.
+    pub orientation: UnitQuaternion<f64>,
+    /// Initial centre-of-mass velocity in the inertial frame, m/s.
+    pub velocity: Vector3<f64>,
+    /// Initial angular velocity in the **body** frame, rad/s.
+    pub angular_velocity: Vector3<f64>,
+    /// Attachment point of the main tether in the body frame, m. For the target in the
+    /// sub-tether configuration this is the centre of the face the sub-tethers run to, and is
+    /// used only to place the junction.
+    pub attachment: Vector3<f64>,
+}
+
+/// Material of the tether (main tether and sub-tethers share it).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TetherMaterial {
+    /// Young's modulus E, Pa.
+    pub youngs_modulus: f64,
+    /// Cross-section area A, m² (π d²/4 when given by diameter).
+    pub area: f64,
+    /// Diameter d, m (√(4A/π) when given by area).
+    pub diameter: f64,
+    /// Density ρ, kg/m³.
+    pub density: f64,
+    /// Kelvin–Voigt damping: η·A in N·s, the axial force per unit engineering-strain rate.
+    /// Derived from the scenario's `damping` c (N·s/m, the c of the paper's Eq. 1 for the whole
+    /// main tether of natural length L₀) as η·A = c·L₀, so that a segment of natural length l
+    /// has damping coefficient η·A/l (c·N for N equal segments, like the stiffness).
+    pub damping_ea: f64,
+    /// Bending stiffness E·I, N·m² (default E·π d⁴/64).
+    pub bending_stiffness: f64,
+}
+
+impl TetherMaterial {
+    /// Axial stiffness E·A, N.
+    pub fn ea(&self) -> f64 {
+        self.youngs_modulus * self.area
+    }
+    /// Mass per unit length ρ·A, kg/m.
+    pub fn mass_per_length(&self) -> f64 {
+        self.density * self.area
+    }
+}
+
+/// The main tether.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TetherConfig {
+    /// Material shared by the main tether and the sub-tethers.
+    pub material: TetherMaterial,
+    /// Natural (unstretched) length of the main tether L₀, m.
+    pub length: f64,
+}
+
+/// Topology of the connection between the bodies.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Configuration {
+    /// One tether from the chaser's attachment point to the target's.
+    Single,
+    /// Main tether from the chaser's attachment point to a junction P, four sub-tethers from P
+    /// to anchors on the target.
+    SubTether(SubTetherGeometry),
+}
+
+/// Sub-tether geometry (paper Section 2.2.2, FACTS: P is 0.3 m in front of the target face,
+/// sub-tethers to the face's four corners).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SubTetherGeometry {
+    /// Natural length of each sub-tether, m.
+    pub length: f64,
+    /// The four anchors on the target, target body frame, m.
+    pub anchors: [Vector3<f64>; 4],
+    /// Junction point P in the target body frame at the initial state, m: the point on the
+    /// outward normal through the anchors' centroid at distance `length` from every anchor.
+    pub junction: Vector3<f64>,
+}
+
+/// Tether model names.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ModelKind {
+    /// Modified dumbbell: one tension-only spring–damper (Eq. 1); point mass P at the junction.
+    Dumbbell,
+    /// Lumped-mass chain (Eq. 5).
+    LumpedMass,
+    /// ANCF cable elements (Eqs. 6–14) joined to the bodies by sphere joints (Eq. 16).
+    Ancf,
+}
+
+impl ModelKind {
+    /// All models, in the paper's order.
+    pub const ALL: [ModelKind; 3] = [ModelKind::Dumbbell, ModelKind::LumpedMass, ModelKind::Ancf];
+    /// The scenario / command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelKind::Dumbbell => "dumbbell",
+            ModelKind::LumpedMass => "lumped-mass",
+            ModelKind::Ancf => "ancf",
+        }
+    }
+}
+
+/// How the mass of a lumped-mass chain is distributed over its nodes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Lumping {
+    /// The convention that reproduces the paper's Tables 4–5 (FACTS.md): N interior points plus
+    /// two end points, N + 2 equal masses m_t/(N + 2), N + 1 springs of stiffness (N + 1)·EA/L.
+    Paper,
+    /// The conventional lumping: N + 1 equal segments, each segment's mass split half to each of
+    /// its two nodes (end nodes m_t/(2(N + 1)), interior nodes m_t/(N + 1)).
+    Uniform,
+}
+
+/// Model choice and the discretisation of every model (modal analysis uses all of them).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelConfig {
+    /// The model a simulation uses.
+    pub kind: ModelKind,
+    /// Number N of interior lumped points of the main tether (N + 1 segments), ≥ 1.
+    pub lumped_points: usize,
+    /// Mass lumping convention.
+    pub lumping: Lumping,
+    /// Number of interior lumped points of each sub-tether, ≥ 1.
+    pub sub_lumped_points: usize,
+    /// Number of ANCF elements of the main tether, ≥ 1.
+    pub ancf_elements: usize,
+    /// Number of ANCF elements of each sub-tether, ≥ 1.
+    pub sub_ancf_elements: usize,
+}
+
+/// Integrator names.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum IntegratorKind {
+    /// Classical explicit fourth-order Runge–Kutta, fixed step (the reference).
+    Rk4,
+    /// diffsol's variable-order BDF.
+    Bdf,
+    /// diffsol's ESDIRK34 (SDIRK family).
+    Esdirk34,
+    /// diffsol's TR-BDF2 (SDIRK family).
+    TrBdf2,
+}
+
+impl IntegratorKind {
+    /// All integrators.
+    pub const ALL: [IntegratorKind; 4] =
+        [IntegratorKind::Rk4, IntegratorKind::Bdf, IntegratorKind::Esdirk34, IntegratorKind::TrBdf2];
+    /// The scenario / command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            IntegratorKind::Rk4 => "rk4",
+            IntegratorKind::Bdf => "bdf",
+            IntegratorKind::Esdirk34 => "esdirk34",
+            IntegratorKind::TrBdf2 => "tr-bdf2",
+        }
+    }
+}
+
+/// Integrator settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SolverConfig {
+    /// Integrator used by `simulate`.
+    pub integrator: IntegratorKind,
+    /// End time, s (> 0).
+    pub t_end: f64,
+    /// RK4: fixed step, s. `None`: proposed from the stiffest element.
+    pub step: Option<f64>,
+    /// Implicit methods: relative tolerance.
+    pub rtol: f64,
+    /// Implicit methods: absolute tolerance on positions, m (slopes use it per metre of length).
+    pub atol_position: f64,
+    /// Implicit methods: absolute tolerance on velocities, m/s (and rad/s).
+    pub atol_velocity: f64,
+    /// Implicit methods: maximum number of steps.
+    pub max_steps: usize,
+    /// Baumgarte stabilisation natural frequency ω_b, 1/s: Φ̈ + 2ω_b Φ̇ + ω_b² Φ = 0.
+    pub baumgarte: f64,
+}
+
+/// Output sampling.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OutputConfig {
+    /// Interval between output samples, s (> 0).
+    pub interval: f64,
+}

@@ -1,0 +1,33 @@
+//! Errors of every layer, joined into [`Error`].
+
+pub use crate::scenario::ScenarioError;
+
+/// Any error of this crate.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A scenario file that cannot be read, parsed or validated.
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    /// A modal analysis that cannot be carried out (e.g. a mass matrix that is not positive definite).
+    #[error("modal analysis: {reason}")]
+    Modal {
+        /// What went wrong.
+        reason: String,
+    },
+    /// A file that cannot be written.
+    #[error("cannot write {path}: {source}")]
+    Output {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A plot that cannot be drawn.
+    #[error("cannot draw {path}: {reason}")]
+    Plot {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The cause.
+        reason: String,
+    },
+}
