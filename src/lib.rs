@@ -19,12 +19,14 @@
 //! mass and stiffness matrices from the same kernels.
 
 pub mod config;
+pub mod dae;
 pub mod error;
 pub mod math;
 pub mod modal;
 pub mod model;
 pub mod output;
 pub mod scenario;
+pub mod system;
 
 pub use config::Config;
 pub use error::Error;

@@ -1,0 +1,209 @@
+//! The tethered system as a semi-explicit index-1 DAE, M_y ẏ = F(y).
+//!
+//! With joints (the ANCF model), the index-3 equations of motion (Eq. 15) are reduced to index 1
+//! by taking the accelerations a and the joint forces λ as algebraic unknowns under the
+//! stabilised acceleration-level constraint (Eq. 20 with Baumgarte terms):
+//!
+//! ```text
+//!   q̇ = N(q) v                                   (differential, mass 1)
+//!   v̇ = a                                        (differential, mass 1)
+//!   0 = f(q, v) − M a − G(q)ᵀ λ                  (algebraic, mass 0)
+//!   0 = G(q) a + c(q, v) + 2ω_b Φ̇ + ω_b² Φ        (algebraic, mass 0)
+//! ```
+//!
+//! so y = [q, v, a, λ] and the DAE mass matrix is constant, diagonal and singular. Without joints
+//! (dumbbell and lumped-mass models) the same interface gives the ODE
+//! diag(I, M)·[q̇; v̇] = [N(q)v; f(q, v)] with y = [q, v] and a constant, non-singular mass.
+//!
+//! The Jacobian ∂F/∂y is analytic and sparse. Its structural pattern is recorded once by running
+//! the assembly in recording mode (see [`crate::system::sparse`]), including entries that are
+//! zero at the moment (a slack segment); each evaluation refills the values in place.
+
+use std::cell::RefCell;
+
+use crate::system::sparse::{Pattern, Sink};
+use crate::system::{JacobianColumns, System, Workspace};
+
+/// Layout of y.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Layout {
+    /// Number of positions.
+    pub nq: usize,
+    /// Number of velocities.
+    pub nv: usize,
+    /// Number of constraint equations (joint-force unknowns).
+    pub nc: usize,
+    /// Whether a and λ are unknowns (the system has joints).
+    pub constrained: bool,
+}
+
+impl Layout {
+    /// Total number of unknowns.
+    pub fn n(&self) -> usize {
+        if self.constrained {
+            self.nq + 2 * self.nv + self.nc
+        } else {
+            self.nq + self.nv
+        }
+    }
+    /// Offset of v in y.
+    pub fn v(&self) -> usize {
+        self.nq
+    }
+    /// Offset of a in y (constrained only).
+    pub fn a(&self) -> usize {
+        self.nq + self.nv
+    }
+    /// Offset of λ in y (constrained only).
+    pub fn lambda(&self) -> usize {
+        self.nq + 2 * self.nv
+    }
+    /// Number of differential unknowns (q and v).
+    pub fn n_differential(&self) -> usize {
+        self.nq + self.nv
+    }
+}
+
+/// The DAE of an assembled [`System`].
+#[derive(Debug)]
+pub struct TetherDae {
+    /// The system.
+    pub system: System,
+    /// Layout of y.
+    pub layout: Layout,
+    pattern: Pattern,
+    mass: Vec<(usize, usize, f64)>,
+    work: RefCell<Workspace>,
+}
+
+impl TetherDae {
+    /// Builds the DAE and its Jacobian pattern.
+    pub fn new(system: System) -> TetherDae {
+        let nc = system.nc();
+        let layout = Layout { nq: system.nq, nv: system.nv, nc, constrained: nc > 0 };
+        let mass = if layout.constrained {
+            (0..layout.n_differential()).map(|i| (i, i, 1.0)).collect()
+        } else {
+            let mut m: Vec<(usize, usize, f64)> = (0..layout.nq).map(|i| (i, i, 1.0)).collect();
+            m.extend(system.mass_entries.iter().map(|&(i, j, v)| (layout.nq + i, layout.nq + j, v)));
+            m
+        };
+        let work = RefCell::new(system.workspace());
+        let mut dae = TetherDae {
+            system,
+            layout,
+            pattern: Pattern::build(0, 0, &[]),
+            mass,
+            work,
+        };
+        let y0 = dae.initial_state().unwrap_or_else(|_| vec![0.0; layout.n()]);
+        let mut writes = Vec::new();
+        dae.assemble_jacobian(&y0, &mut Sink::Record(&mut writes));
+        dae.pattern = Pattern::build(layout.n(), layout.n(), &writes);
+        dae
+    }
+
+    /// Number of unknowns.
+    pub fn n(&self) -> usize {
+        self.layout.n()
+    }
+
+    /// The Jacobian's structural pattern.
+    pub fn pattern(&self) -> &Pattern {
+        &self.pattern
+    }
+
+    /// The DAE mass matrix as (row, col, value) entries (constant).
+    pub fn mass(&self) -> &[(usize, usize, f64)] {
+        &self.mass
+    }
+
+    /// Whether unknown i is algebraic (zero row of the mass matrix).
+    pub fn is_algebraic(&self, i: usize) -> bool {
+        self.layout.constrained && i >= self.layout.n_differential()
+    }
+
+    /// y at t = 0: the system's initial state, with consistent accelerations and joint forces
+    /// from the acceleration-level system when there are joints.
+    pub fn initial_state(&self) -> Result<Vec<f64>, String> {
+        let (q, v) = self.system.initial_state();
+        self.state_from(&q, &v)
+    }
+
+    /// y from positions and velocities, with consistent a and λ.
+    pub fn state_from(&self, q: &[f64], v: &[f64]) -> Result<Vec<f64>, String> {
+        let l = self.layout;
+        let mut y = vec![0.0; l.n()];
+        y[..l.nq].copy_from_slice(q);
+        y[l.v()..l.v() + l.nv].copy_from_slice(v);
+        if l.constrained {
+            let (head, tail) = y.split_at_mut(l.lambda());
+            let acc = &mut head[l.a()..];
+            self.system.accelerations(q, v, &mut self.work.borrow_mut(), acc, tail)?;
+        }
+        Ok(y)
+    }
+
+    /// Splits y into (q, v).
+    pub fn positions_velocities<'a>(&self, y: &'a [f64]) -> (&'a [f64], &'a [f64]) {
+        let l = self.layout;
+        (&y[..l.nq], &y[l.v()..l.v() + l.nv])
+    }
+
+    /// F(y) into `out` (length n).
+    pub fn residual(&self, y: &[f64], out: &mut [f64]) {
+        let l = self.layout;
+        let (q, v) = self.positions_velocities(y);
+        let (rq, rest) = out.split_at_mut(l.nq);
+        self.system.position_rates(q, v, rq);
+        if !l.constrained {
+            self.system.forces(q, v, rest, None);
+            return;
+        }
+        let a = &y[l.a()..l.a() + l.nv];
+        let lambda = &y[l.lambda()..];
+        let (rv, rest) = rest.split_at_mut(l.nv);
+        rv.copy_from_slice(a);
+        let (ra, rl) = rest.split_at_mut(l.nv);
+        self.system.forces(q, v, ra, None);
+        for &(i, j, m) in &self.system.mass_entries {
+            ra[i] -= m * a[j];
+        }
+        self.system.add_joint_forces(q, v, lambda, ra, None);
+        self.system.constraints(q, v, a, rl, None);
+    }
+
+    /// ∂F/∂y at y, values in the order of [`TetherDae::pattern`].
+    pub fn jacobian_values(&self, y: &[f64], values: &mut [f64]) {
+        let mut sink = Sink::fill(values, &self.pattern);
+        self.assemble_jacobian(y, &mut sink);
+        debug_assert_eq!(sink.writes(), self.pattern.slots.len());
+    }
+
+    fn assemble_jacobian(&self, y: &[f64], sink: &mut Sink) {
+        let l = self.layout;
+        let (q, v) = self.positions_velocities(y);
+        self.system.add_position_rate_jacobian(q, v, sink, 0, 0, l.v());
+        let mut scratch = self.work.borrow_mut();
+        if !l.constrained {
+            let cols = JacobianColumns { row: l.nq, q: 0, v: l.v() };
+            self.system.forces(q, v, scratch.force_buffer(), Some((sink, cols)));
+            return;
+        }
+        for i in 0..l.nv {
+            sink.add(l.v() + i, l.a() + i, 1.0);
+        }
+        let a = &y[l.a()..l.a() + l.nv];
+        let lambda = &y[l.lambda()..];
+        let f = scratch.force_buffer();
+        let cols = JacobianColumns { row: l.a(), q: 0, v: l.v() };
+        self.system.forces(q, v, f, Some((sink, cols)));
+        for &(i, j, m) in &self.system.mass_entries {
+            sink.add(l.a() + i, l.a() + j, -m);
+        }
+        self.system.add_joint_forces(q, v, lambda, f, Some((sink, cols, l.lambda())));
+        let r = scratch.constraint_buffer();
+        let ccols = JacobianColumns { row: l.lambda(), q: 0, v: l.v() };
+        self.system.constraints(q, v, a, r, Some((sink, ccols, l.a())));
+    }
+}

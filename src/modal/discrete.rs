@@ -1,0 +1,232 @@
+//! Axial mass and stiffness matrices of the three discrete tether models (paper Sections
+//! 3.2–3.4), assembled from the same element kernels the dynamics uses ([`crate::model`]).
+//!
+//! All models place the tether along x from the chaser (x = 0) to the target (x = L) and keep
+//! only axial displacements. [`TipMasses`] optionally adds the two bodies as point masses at the
+//! ends (the "tethered system" of Tables 5 and Figs. 16b–17b).
+//!
+//! # Modified dumbbell (Eqs. 28–30)
+//!
+//! ```text
+//! M = diag(m₁, m₂),   K = k [[1, −1], [−1, 1]],   k = EA/L,
+//! ```
+//!
+//! with m₁ = m_S, m₂ = m_T for the system and m₁ = m₂ = m_t/2 for the tether alone. Its only
+//! elastic mode is ω² = k(1/m₁ + 1/m₂).
+//!
+//! # Lumped mass (Eq. 31)
+//!
+//! N interior points, N + 1 equal segments of stiffness k = EA/(L/(N + 1))
+//! ([`SpringDamper::from_material`]), N + 2 nodes with the masses of
+//! [`node_masses`] under the configured [`Lumping`] (FACTS.md: [`Lumping::Paper`], N + 2 equal
+//! masses m_t/(N + 2), reproduces Tables 4–5; the paper's own text, m_i = m_t/N with k = NEA/L,
+//! does not). K is the tridiagonal chain matrix of Eq. (31); with the bodies, m_S and m_T are
+//! **added** to the two end nodes (FACTS.md).
+//!
+//! # ANCF cable (Eqs. 32–37)
+//!
+//! n elements of length L/n, straight and unstretched along x ([`AncfCable::straight`]). Each
+//! element's constant mass matrix (Eq. 10) and tangent stiffness K = ∂f/∂e at ė = 0
+//! ([`AncfCable::evaluate`]; at zero strain this is Eq. (36), the second term of Eq. (33)
+//! vanishing) are assembled over the 6(n + 1) nodal coordinates [r, rₓ] of the nodes. At the
+//! straight unstressed state the axial coordinates (the x-components of position and slope,
+//! indices 0 and 3 of each node) decouple from the transverse ones: the axial strain's gradient
+//! rₓᵀ S′ has only x-components, and the bending energy is quadratic in rₓ × rₓₓ, which axial
+//! perturbations keep at zero. [`AncfAssembly::axial_coupling`] measures the coupling blocks so
+//! that tests can verify it; only the 2(n + 1) axial rows and columns are kept, so bending modes
+//! cannot enter the axial spectrum. With the bodies, m_S and m_T are added to the axial position
+//! mass of the first and last node (Eq. 37, M_n = M + M_r).
+
+use nalgebra::{DMatrix, Vector3};
+
+use crate::config::{Lumping, TetherConfig};
+use crate::model::ancf::{AncfCable, AncfEval, ElementVector};
+use crate::model::lumping::node_masses;
+use crate::model::spring::SpringDamper;
+
+/// The two bodies as axial point masses at the tether ends, kg.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TipMasses {
+    /// Chaser (service satellite) mass m_S at x = 0, kg.
+    pub chaser: f64,
+    /// Target mass m_T at x = L, kg.
+    pub target: f64,
+}
+
+/// An axial eigenproblem K φ = ω² M φ (N/m and kg, or N and kg·m² in slope coordinates).
+#[derive(Debug, Clone, PartialEq)]
+pub struct AxialModel {
+    /// Stiffness matrix K.
+    pub stiffness: DMatrix<f64>,
+    /// Mass matrix M.
+    pub mass: DMatrix<f64>,
+}
+
+/// The modified dumbbell (Eqs. 28–30): two masses joined by k = EA/L.
+pub fn dumbbell(tether: &TetherConfig, tips: Option<TipMasses>) -> AxialModel {
+    let k = SpringDamper::from_material(&tether.material, tether.length).stiffness;
+    let (m1, m2) = match tips {
+        Some(t) => (t.chaser, t.target),
+        None => {
+            let half = 0.5 * tether.material.mass_per_length() * tether.length;
+            (half, half)
+        }
+    };
+    AxialModel {
+        stiffness: chain_stiffness(k, 2),
+        mass: DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![m1, m2])),
+    }
+}
+
+/// The lumped-mass chain (Eq. 31) with `interior_points` = N ≥ 1 interior points: N + 2 nodes,
+/// N + 1 springs of stiffness EA(N + 1)/L.
+///
+/// # Panics
+/// If `interior_points` is 0 (programmer error: the count is validated in the configuration).
+#[track_caller]
+pub fn lumped_mass(
+    tether: &TetherConfig,
+    interior_points: usize,
+    lumping: Lumping,
+    tips: Option<TipMasses>,
+) -> AxialModel {
+    assert!(interior_points >= 1, "lumped_mass: at least one interior point");
+    let segments = interior_points + 1;
+    let k = SpringDamper::from_material(&tether.material, tether.length / segments as f64).stiffness;
+    let mut masses = node_masses(
+        tether.material.mass_per_length() * tether.length,
+        segments,
+        lumping,
+    );
+    if let Some(t) = tips {
+        masses[0] += t.chaser;
+        masses[segments] += t.target;
+    }
+    AxialModel {
+        stiffness: chain_stiffness(k, segments + 1),
+        mass: DMatrix::from_diagonal(&nalgebra::DVector::from_vec(masses)),
+    }
+}
+
+/// The tridiagonal stiffness of a chain of `nodes` nodes joined by equal springs k (Eq. 31).
+fn chain_stiffness(k: f64, nodes: usize) -> DMatrix<f64> {
+    let mut m = DMatrix::zeros(nodes, nodes);
+    for i in 0..nodes - 1 {
+        m[(i, i)] += k;
+        m[(i + 1, i + 1)] += k;
+        m[(i, i + 1)] -= k;
+        m[(i + 1, i)] -= k;
+    }
+    m
+}
+
+/// Nodal coordinates per ANCF node: position r (3) and slope rₓ (3).
+pub const ANCF_NODE_COORDINATES: usize = 6;
+/// Offsets of the axial coordinates (x of r, x of rₓ) within a node.
+pub const ANCF_AXIAL_OFFSETS: [usize; 2] = [0, 3];
+
+/// The full 3-D assembly of an ANCF tether at its straight unstressed reference state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AncfAssembly {
+    /// Number of elements n.
+    pub elements: usize,
+    /// Assembled tangent stiffness over all 6(n + 1) coordinates.
+    pub stiffness: DMatrix<f64>,
+    /// Assembled consistent mass over all 6(n + 1) coordinates.
+    pub mass: DMatrix<f64>,
+}
+
+impl AncfAssembly {
+    /// Assembles n = `elements` ≥ 1 elements of length L/n along x, from x = 0 to x = L.
+    ///
+    /// # Panics
+    /// If `elements` is 0 (programmer error: the count is validated in the configuration).
+    #[track_caller]
+    pub fn new(tether: &TetherConfig, elements: usize) -> Self {
+        assert!(elements >= 1, "AncfAssembly::new: at least one element");
+        let l = tether.length / elements as f64;
+        let cable = AncfCable::from_material(&tether.material, l);
+        let element_mass = cable.mass_matrix();
+        let size = ANCF_NODE_COORDINATES * (elements + 1);
+        let mut stiffness = DMatrix::zeros(size, size);
+        let mut mass = DMatrix::zeros(size, size);
+        let mut eval = AncfEval::default();
+        let zero = ElementVector::zeros();
+        for i in 0..elements {
+            let p0 = Vector3::new(i as f64 * l, 0.0, 0.0);
+            let p1 = Vector3::new((i + 1) as f64 * l, 0.0, 0.0);
+            let e = AncfCable::straight(&p0, &p1, l);
+            cable.evaluate(&e, &zero, true, &mut eval);
+            let offset = ANCF_NODE_COORDINATES * i;
+            for r in 0..12 {
+                for c in 0..12 {
+                    stiffness[(offset + r, offset + c)] += eval.stiffness[(r, c)];
+                    mass[(offset + r, offset + c)] += element_mass[(r, c)];
+                }
+            }
+        }
+        Self {
+            elements,
+            stiffness,
+            mass,
+        }
+    }
+
+    /// Global indices of the axial coordinates, node by node: [x₀, xₓ₀, x₁, xₓ₁, …].
+    pub fn axial_indices(&self) -> Vec<usize> {
+        (0..=self.elements)
+            .flat_map(|n| ANCF_AXIAL_OFFSETS.map(|o| ANCF_NODE_COORDINATES * n + o))
+            .collect()
+    }
+
+    /// The largest |entry| of the axial–transverse coupling blocks of (K, M), relative to the
+    /// largest |entry| of each matrix. Zero (to round-off) at the straight reference state.
+    pub fn axial_coupling(&self) -> (f64, f64) {
+        let axial = self.axial_indices();
+        let size = self.mass.nrows();
+        let is_axial: Vec<bool> = (0..size).map(|i| axial.contains(&i)).collect();
+        let relative = |a: &DMatrix<f64>| {
+            let scale = a.amax();
+            let mut worst = 0.0_f64;
+            for r in 0..size {
+                for c in 0..size {
+                    if is_axial[r] != is_axial[c] {
+                        worst = worst.max(a[(r, c)].abs());
+                    }
+                }
+            }
+            if scale > 0.0 {
+                worst / scale
+            } else {
+                worst
+            }
+        };
+        (relative(&self.stiffness), relative(&self.mass))
+    }
+
+    /// The axial sub-problem (2(n + 1) coordinates), with the bodies' masses added to the first
+    /// and last node's axial position (Eq. 37).
+    pub fn axial_model(&self, tips: Option<TipMasses>) -> AxialModel {
+        let axial = self.axial_indices();
+        let pick = |a: &DMatrix<f64>| {
+            DMatrix::from_fn(axial.len(), axial.len(), |r, c| a[(axial[r], axial[c])])
+        };
+        let stiffness = pick(&self.stiffness);
+        let mut mass = pick(&self.mass);
+        if let Some(t) = tips {
+            let last = axial.len() - 2;
+            mass[(0, 0)] += t.chaser;
+            mass[(last, last)] += t.target;
+        }
+        AxialModel { stiffness, mass }
+    }
+}
+
+/// The ANCF tether of `elements` elements as an axial eigenproblem (Eqs. 32–37).
+///
+/// # Panics
+/// If `elements` is 0 (programmer error: the count is validated in the configuration).
+#[track_caller]
+pub fn ancf(tether: &TetherConfig, elements: usize, tips: Option<TipMasses>) -> AxialModel {
+    AncfAssembly::new(tether, elements).axial_model(tips)
+}

@@ -1,0 +1,148 @@
+//! Modal analysis of the main tether (paper Section 3; Tables 4–5, Figs. 16–17).
+//!
+//! Axial vibration only, as in the paper: the dumbbell and lumped-mass models have no bending
+//! stiffness, and the ANCF model's axial coordinates decouple from the transverse ones about the
+//! straight unstressed reference state ([`discrete`]). Two cases:
+//!
+//! - **tether alone** (free–free, Table 4, Figs. 16a/17a);
+//! - **tethered system** (Table 5, Figs. 16b/17b): the chaser and the target as point masses
+//!   m_S (x = 0) and m_T (x = L) at the ends of the main tether.
+//!
+//! Whatever the [`crate::config::Configuration`], only the **main** tether enters: the paper's
+//! modal analysis has no sub-tethers, so in the sub-tether configuration the target mass is
+//! lumped at the end of the main tether (the junction P) and the four sub-tethers are ignored.
+//!
+//! Each case is solved five ways ([`ModalResults`]):
+//!
+//! | field | model | equations |
+//! |---|---|---|
+//! | `analytical_exact` | elastic rod | Eq. (24) alone; roots of Eq. (26) with tips |
+//! | `analytical_simplified` | elastic rod | Eq. (24) alone; roots of Eq. (27) with tips |
+//! | `dumbbell` | one spring, two masses | Eqs. (28)–(30), one elastic mode |
+//! | `lumped_mass` | N + 2 nodes, N + 1 springs | Eq. (31), N + 1 elastic modes |
+//! | `ancf` | n ANCF cable elements | Eqs. (32)–(37), 2n + 1 elastic modes |
+//!
+//! The discrete models are generalised symmetric eigenproblems K φ = ω² M φ (Eq. 30) solved by
+//! [`eigen::axial_frequencies`], which removes the single rigid-body mode. Frequencies are in
+//! Hz, lowest first.
+
+pub mod analytical;
+pub mod convergence;
+pub mod discrete;
+pub mod eigen;
+
+pub use analytical::{CharacteristicEquation, ElasticRod};
+pub use convergence::{convergence, write_convergence, ConvergenceRow, ConvergenceStudy};
+pub use discrete::{AncfAssembly, AxialModel, TipMasses};
+
+use crate::config::{Config, Lumping};
+use crate::Error;
+
+/// The first natural frequencies of one case (tether alone or tethered system) by every
+/// method, Hz, lowest first. A discrete model with fewer elastic modes than requested gives
+/// fewer values (the dumbbell always one).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ModalResults {
+    /// Eq. (24) for the tether alone; roots of the full Eq. (26) for the system.
+    pub analytical_exact: Vec<f64>,
+    /// Eq. (24) for the tether alone; roots of the simplified Eq. (27) for the system.
+    pub analytical_simplified: Vec<f64>,
+    /// Modified dumbbell, Eqs. (28)–(30).
+    pub dumbbell: Vec<f64>,
+    /// Lumped-mass chain, Eq. (31).
+    pub lumped_mass: Vec<f64>,
+    /// ANCF cable, Eqs. (32)–(37).
+    pub ancf: Vec<f64>,
+}
+
+/// Natural frequencies of the tether alone and of the tethered system (Tables 4 and 5).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ModesReport {
+    /// Main tether alone, free–free (Table 4).
+    pub tether: ModalResults,
+    /// Main tether with the chaser and target as tip masses (Table 5).
+    pub system: ModalResults,
+    /// Number N of interior lumped points used.
+    pub lumped_points: usize,
+    /// Number of ANCF elements used.
+    pub ancf_elements: usize,
+}
+
+/// The tip masses of the tethered system: chaser at x = 0, target at x = L.
+pub fn tip_masses(config: &Config) -> TipMasses {
+    TipMasses {
+        chaser: config.chaser.mass,
+        target: config.target.mass,
+    }
+}
+
+/// Natural frequencies of one case for one discretisation.
+///
+/// `tips = None` is the tether alone, `Some` the tethered system. `count` is the number of
+/// frequencies per method.
+///
+/// # Errors
+/// [`Error::Modal`] if a count is zero or an eigenproblem or root search fails.
+pub fn case_frequencies(
+    config: &Config,
+    tips: Option<TipMasses>,
+    lumped_points: usize,
+    lumping: Lumping,
+    ancf_elements: usize,
+    count: usize,
+) -> Result<ModalResults, Error> {
+    if lumped_points == 0 || ancf_elements == 0 {
+        return Err(Error::Modal {
+            reason: format!(
+                "lumped points ({lumped_points}) and ANCF elements ({ancf_elements}) must be at least 1"
+            ),
+        });
+    }
+    let tether = &config.tether;
+    let rod = ElasticRod::new(&tether.material, tether.length);
+    let (exact, simplified) = match tips {
+        None => (rod.free_free(count), rod.free_free(count)),
+        Some(t) => (
+            rod.tethered(t.chaser, t.target, CharacteristicEquation::Exact, count)?,
+            rod.tethered(t.chaser, t.target, CharacteristicEquation::Simplified, count)?,
+        ),
+    };
+    let solve = |m: AxialModel| eigen::axial_frequencies(&m.stiffness, &m.mass, count);
+    Ok(ModalResults {
+        analytical_exact: exact,
+        analytical_simplified: simplified,
+        dumbbell: solve(discrete::dumbbell(tether, tips))?,
+        lumped_mass: solve(discrete::lumped_mass(tether, lumped_points, lumping, tips))?,
+        ancf: solve(discrete::ancf(tether, ancf_elements, tips))?,
+    })
+}
+
+/// Tables 4 and 5 for a configuration: the first `count` axial natural frequencies of the
+/// main tether alone and of the tethered system by every method, with the configuration's
+/// `model.lumped_points`, `model.lumping` and `model.ancf_elements`.
+///
+/// # Errors
+/// [`Error::Modal`] if an eigenproblem or root search fails.
+pub fn modes(config: &Config, count: usize) -> Result<ModesReport, Error> {
+    let m = &config.model;
+    Ok(ModesReport {
+        tether: case_frequencies(
+            config,
+            None,
+            m.lumped_points,
+            m.lumping,
+            m.ancf_elements,
+            count,
+        )?,
+        system: case_frequencies(
+            config,
+            Some(tip_masses(config)),
+            m.lumped_points,
+            m.lumping,
+            m.ancf_elements,
+            count,
+        )?,
+        lumped_points: m.lumped_points,
+        ancf_elements: m.ancf_elements,
+    })
+}

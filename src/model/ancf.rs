@@ -1,0 +1,484 @@
+//! The ANCF cable element (paper Section 2.4, Eqs. 6–14).
+//!
+//! # Kinematics (Eqs. 6–8)
+//!
+//! An element of natural length l₀ has the 12 absolute nodal coordinates
+//! e = [r₁, r₁ₓ, r₂, r₂ₓ] (Eq. 7): the positions of its two nodes and the slopes ∂r/∂x there,
+//! x ∈ [0, l₀] the arc-length coordinate of the unstretched element. The centre line is
+//! r(x) = S(ξ) e = Σₖ Sₖ(ξ) eₖ (Eq. 6), ξ = x/l₀, with the Hermite cubics (Eq. 8)
+//!
+//! ```text
+//! S₁ = 1 − 3ξ² + 2ξ³,   S₂ = l₀(ξ − 2ξ² + ξ³),   S₃ = 3ξ² − 2ξ³,   S₄ = l₀(−ξ² + ξ³).
+//! ```
+//!
+//! Below r′ = ∂r/∂x = Σ Sₖ′ eₖ and r″ = ∂²r/∂x² = Σ Sₖ″ eₖ, written a and b.
+//!
+//! # Mass (Eqs. 9–10)
+//!
+//! M = ρA ∫₀^{l₀} SᵀS dx, constant; in closed form (ρA l₀/420) [[156, 22l₀, 54, −13l₀],
+//! [22l₀, 4l₀², 13l₀, −3l₀²], [54, 13l₀, 156, −22l₀], [−13l₀, −3l₀², −22l₀, 4l₀²]] ⊗ I₃.
+//!
+//! # Elastic energy (Eqs. 11–13)
+//!
+//! U = U_la + U_lb, U_la = ½ ∫ EA ε² dx with the Green strain ε = ½(aᵀa − 1) (Eq. 12) and
+//! U_lb = ½ ∫ EI κ² dx with κ = |a × b|/|a|³ (Eq. 13; Eq. 11 prints dκ, the integral is over x).
+//! Written without the cross product, κ² = g(a, b) = p/q³ with p = |a|²|b|² − (a·b)² and
+//! q = |a|². Its derivatives, used for the force and the tangent:
+//!
+//! ```text
+//! p_a = 2|b|² a − 2(a·b) b,             p_b = 2|a|² b − 2(a·b) a,
+//! g_a = q⁻³ (p_a − 6 p a/q),            g_b = q⁻³ p_b,
+//! g_aa = q⁻³ [2|b|² I − 2bbᵀ − (6/q)(p_a aᵀ + a p_aᵀ) + (48 p/q²) aaᵀ − (6p/q) I],
+//! g_ab = q⁻³ [4abᵀ − 2baᵀ − 2(a·b) I − (6/q) a p_bᵀ],     (g_ab)ᵢⱼ = ∂²g/∂aᵢ∂bⱼ,
+//! g_bb = q⁻³ [2|a|² I − 2aaᵀ].
+//! ```
+//!
+//! Where |r′| < 10⁻⁶ (an element squeezed to a point, κ undefined) the bending integrand is
+//! taken as zero.
+//!
+//! # Internal force and tangents (Eq. 14)
+//!
+//! The equations of motion are M ë + f(e, ė) = Q_ext with the internal generalised force
+//!
+//! ```text
+//! f = (∂U/∂e)ᵀ + ∫ ηA ε̇ (∂ε/∂e)ᵀ dx,          ε̇ = aᵀȧ,
+//! fₖ = ∫ N Sₖ′ a dx + ½ EI ∫ (Sₖ′ g_a + Sₖ″ g_b) dx,   N = EA ε + ηA ε̇,
+//! ```
+//!
+//! N being the axial force (tension positive; the ANCF cable, unlike the spring–damper, also
+//! takes compression). Eq. (14) is the elastic part (the paper's Q_e, with the sign convention
+//! of the equation of motion here). The Kelvin–Voigt damping ηA acts on the axial strain rate
+//! only; bending is undamped. The 3 × 3 blocks of the tangents K = ∂f/∂e and C = ∂f/∂ė are
+//!
+//! ```text
+//! K_km = ∫ Sₖ′Sₘ′ (EA aaᵀ + N I + ηA aȧᵀ) dx
+//!      + ½ EI ∫ (Sₖ′Sₘ′ g_aa + Sₖ′Sₘ″ g_ab + Sₖ″Sₘ′ g_abᵀ + Sₖ″Sₘ″ g_bb) dx,
+//! C_km = ∫ Sₖ′Sₘ′ ηA aaᵀ dx.
+//! ```
+//!
+//! The first line is Eq. (33) with the damping terms added; the term ηA aȧᵀ makes K
+//! unsymmetric when ė ≠ 0. C and the elastic K (ė = 0) are symmetric.
+//!
+//! # Quadrature
+//!
+//! Integrals over the element are Gauss–Legendre sums, ∫₀^{l₀} F dx ≈ l₀ Σᵢ wᵢ F(ξᵢ).
+//!
+//! - **Axial: 5 points, exact.** a is quadratic in ξ, so ε, ε̇ and N are quartic and the axial
+//!   energy density ε², the force integrand N Sₖ′ a and the tangent integrands are polynomials
+//!   of degree 8: the 5-point rule (exact to degree 9) integrates them exactly. The test
+//!   `axial_quadrature_is_exact_with_five_points` shows 5 and 8 points agree to round-off
+//!   (relative differences ≈ 1e−16 in energy, force and K) while 4 points do not.
+//! - **Bending: [`BENDING_GAUSS_POINTS`] = 4 points.** The integrand p/q³ is rational. On a
+//!   representative element (l₀ = 0.32 m, stretched 2 %, end slopes turned ±0.5 rad in two
+//!   planes, i.e. κ l₀ ≈ 1) the relative errors against 8 points are, for 2 / 3 / 4 / 5 points:
+//!   bending energy 5.3e−2 / 9.0e−4 / 1.3e−5 / 1.9e−7, bending force 4.6e−2 / 1.7e−3 / 2.9e−5 /
+//!   4.1e−7, bending tangent 3.8e−1 / 1.2e−2 / 2.0e−4 / 3.0e−6 (test
+//!   `bending_quadrature_convergence`). 4 points keep the bending error below 1e−4 of the
+//!   bending terms, which themselves are ~1e−6 of the axial terms for the paper's tether
+//!   (EI/(EA l₀²) ≈ 1.5e−5 for d = 5 mm, l₀ = 0.32 m): negligible in the total. Because the
+//!   orders differ, the axial and bending integrals run in two separate loops.
+//!
+//! The shape-function derivatives at a Gauss point are computed from ξ (about 20 flops, no
+//! tables, no allocation); everything is fixed-size.
+
+use nalgebra::{Matrix3, Matrix4, SMatrix, SVector, Vector3};
+
+use crate::config::TetherMaterial;
+use crate::math::gauss::{gauss_legendre, GaussRule};
+
+/// The 12 nodal coordinates e = [r₁, r₁ₓ, r₂, r₂ₓ] of one element (m, –, m, –), or a force /
+/// velocity vector over them.
+pub type ElementVector = SVector<f64, 12>;
+/// A 12 × 12 element matrix (mass, stiffness, damping).
+pub type ElementMatrix = SMatrix<f64, 12, 12>;
+
+/// Gauss points for the axial integrals: exact for the degree-8 polynomial integrands.
+pub const AXIAL_GAUSS_POINTS: usize = 5;
+/// Gauss points for the bending integrals (rational integrand): chosen on the measured
+/// convergence given in the module documentation.
+pub const BENDING_GAUSS_POINTS: usize = 4;
+
+/// Below this value of |r′|² the bending integrand is taken as zero (curvature undefined).
+const MIN_SLOPE_SQUARED: f64 = 1e-12;
+
+/// One ANCF cable element (paper Eqs. 6–14). Units SI.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AncfCable {
+    /// Natural length l₀, m (> 0).
+    pub length: f64,
+    /// Axial stiffness EA, N.
+    pub ea: f64,
+    /// Bending stiffness EI, N·m². Zero skips the bending integrals (axial-only cable).
+    pub ei: f64,
+    /// Mass per unit length ρA, kg/m.
+    pub mass_per_length: f64,
+    /// Kelvin–Voigt axial damping ηA, N·s (axial force per unit strain rate).
+    pub damping_ea: f64,
+}
+
+/// The result of [`AncfCable::evaluate`]: internal force and, on request, its tangents.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct AncfEval {
+    /// Internal generalised force f (N for position rows, N·m for slope rows).
+    pub force: ElementVector,
+    /// K = ∂f/∂e.
+    pub stiffness: ElementMatrix,
+    /// C = ∂f/∂ė.
+    pub damping: ElementMatrix,
+}
+
+/// The 3-vector block k (0..4) of an element vector.
+#[inline(always)]
+fn block(e: &ElementVector, k: usize) -> Vector3<f64> {
+    e.fixed_rows::<3>(3 * k).into_owned()
+}
+
+/// Σₖ sₖ eₖ.
+#[inline(always)]
+fn combine(e: &ElementVector, s: &[f64; 4]) -> Vector3<f64> {
+    block(e, 0) * s[0] + block(e, 1) * s[1] + block(e, 2) * s[2] + block(e, 3) * s[3]
+}
+
+impl AncfCable {
+    /// An element of natural length `length` (m) of the given material: EA, EI = bending
+    /// stiffness, ρA, ηA.
+    ///
+    /// # Panics
+    /// If `length` is not positive and finite (programmer error: validated in the
+    /// configuration).
+    #[track_caller]
+    pub fn from_material(material: &TetherMaterial, length: f64) -> Self {
+        assert!(
+            length > 0.0 && length.is_finite(),
+            "AncfCable::from_material: element length {length} m must be positive"
+        );
+        Self {
+            length,
+            ea: material.ea(),
+            ei: material.bending_stiffness,
+            mass_per_length: material.mass_per_length(),
+            damping_ea: material.damping_ea,
+        }
+    }
+
+    /// The shape functions S₁..S₄ of Eq. (8) at ξ = x/l₀ (S₂, S₄ carry the factor l₀, m).
+    #[inline]
+    pub fn shape_functions(&self, xi: f64) -> [f64; 4] {
+        let l = self.length;
+        let xi2 = xi * xi;
+        let xi3 = xi2 * xi;
+        [
+            1.0 - 3.0 * xi2 + 2.0 * xi3,
+            l * (xi - 2.0 * xi2 + xi3),
+            3.0 * xi2 - 2.0 * xi3,
+            l * (xi3 - xi2),
+        ]
+    }
+
+    /// ∂Sₖ/∂x at ξ (1/m for k = 1, 3; dimensionless for k = 2, 4).
+    #[inline]
+    pub fn shape_derivatives(&self, xi: f64) -> [f64; 4] {
+        let inv_l = 1.0 / self.length;
+        let t = 6.0 * (xi * xi - xi) * inv_l;
+        [t, 1.0 - 4.0 * xi + 3.0 * xi * xi, -t, (3.0 * xi - 2.0) * xi]
+    }
+
+    /// ∂²Sₖ/∂x² at ξ (1/m² for k = 1, 3; 1/m for k = 2, 4).
+    #[inline]
+    pub fn shape_second_derivatives(&self, xi: f64) -> [f64; 4] {
+        let inv_l = 1.0 / self.length;
+        let t = (12.0 * xi - 6.0) * inv_l * inv_l;
+        [t, (6.0 * xi - 4.0) * inv_l, -t, (6.0 * xi - 2.0) * inv_l]
+    }
+
+    /// r(ξ) = S(ξ) e (Eq. 6), m.
+    #[inline]
+    pub fn position(&self, e: &ElementVector, xi: f64) -> Vector3<f64> {
+        combine(e, &self.shape_functions(xi))
+    }
+
+    /// r′(ξ) = ∂r/∂x (dimensionless; |r′| = 1 + engineering strain).
+    #[inline]
+    pub fn slope(&self, e: &ElementVector, xi: f64) -> Vector3<f64> {
+        combine(e, &self.shape_derivatives(xi))
+    }
+
+    /// r″(ξ) = ∂²r/∂x², 1/m.
+    #[inline]
+    pub fn second_derivative(&self, e: &ElementVector, xi: f64) -> Vector3<f64> {
+        combine(e, &self.shape_second_derivatives(xi))
+    }
+
+    /// The straight element from `p0` to `p1` with natural length `length`:
+    /// r(x) = p0 + (p1 − p0) x/l₀, both slopes (p1 − p0)/l₀. Stress-free iff |p1 − p0| = l₀.
+    pub fn straight(p0: &Vector3<f64>, p1: &Vector3<f64>, length: f64) -> ElementVector {
+        let slope = (p1 - p0) / length;
+        let mut e = ElementVector::zeros();
+        e.fixed_rows_mut::<3>(0).copy_from(p0);
+        e.fixed_rows_mut::<3>(3).copy_from(&slope);
+        e.fixed_rows_mut::<3>(6).copy_from(p1);
+        e.fixed_rows_mut::<3>(9).copy_from(&slope);
+        e
+    }
+
+    /// The 4 × 4 scalar consistent mass ρA ∫ SₖSₘ dx, kg (and kg·m, kg·m² in the slope
+    /// rows/columns); the element mass matrix is this ⊗ I₃.
+    pub fn mass_matrix_scalar(&self) -> Matrix4<f64> {
+        let l = self.length;
+        let l2 = l * l;
+        Matrix4::new(
+            156.0,
+            22.0 * l,
+            54.0,
+            -13.0 * l,
+            22.0 * l,
+            4.0 * l2,
+            13.0 * l,
+            -3.0 * l2,
+            54.0,
+            13.0 * l,
+            156.0,
+            -22.0 * l,
+            -13.0 * l,
+            -3.0 * l2,
+            -22.0 * l,
+            4.0 * l2,
+        ) * (self.mass_per_length * l / 420.0)
+    }
+
+    /// The exact consistent mass matrix ρA ∫₀^{l₀} SᵀS dx (Eq. 10), closed form (see the
+    /// module documentation). Constant, symmetric positive definite.
+    pub fn mass_matrix(&self) -> ElementMatrix {
+        let m4 = self.mass_matrix_scalar();
+        let mut m = ElementMatrix::zeros();
+        for k in 0..4 {
+            for j in 0..4 {
+                for d in 0..3 {
+                    m[(3 * k + d, 3 * j + d)] = m4[(k, j)];
+                }
+            }
+        }
+        m
+    }
+
+    /// Green axial strain ε = ½(r′ᵀr′ − 1) at ξ (Eq. 12).
+    #[inline]
+    pub fn axial_strain(&self, e: &ElementVector, xi: f64) -> f64 {
+        let a = self.slope(e, xi);
+        0.5 * (a.norm_squared() - 1.0)
+    }
+
+    /// Axial force N = EA ε + ηA ε̇ at ξ, N, with ε̇ = r′ᵀṙ′. Tension positive; negative values
+    /// (compression) are allowed.
+    #[inline]
+    pub fn axial_force(&self, e: &ElementVector, edot: &ElementVector, xi: f64) -> f64 {
+        let s1 = self.shape_derivatives(xi);
+        let a = combine(e, &s1);
+        let adot = combine(edot, &s1);
+        self.ea * 0.5 * (a.norm_squared() - 1.0) + self.damping_ea * a.dot(&adot)
+    }
+
+    /// Curvature κ = |r′ × r″|/|r′|³ at ξ (Eq. 13), 1/m; 0 where |r′| < 10⁻⁶.
+    #[inline]
+    pub fn curvature(&self, e: &ElementVector, xi: f64) -> f64 {
+        let a = self.slope(e, xi);
+        let b = self.second_derivative(e, xi);
+        let q = a.norm_squared();
+        if q < MIN_SLOPE_SQUARED {
+            return 0.0;
+        }
+        a.cross(&b).norm() / (q * q.sqrt())
+    }
+
+    /// Axial strain energy U_la = ½ ∫ EA ε² dx (Eq. 11) with the 5-point rule (exact), J.
+    pub fn axial_energy(&self, e: &ElementVector) -> f64 {
+        self.axial_energy_with_rule(e, &gauss_legendre(AXIAL_GAUSS_POINTS))
+    }
+
+    /// Bending strain energy U_lb = ½ ∫ EI κ² dx (Eq. 11) with [`BENDING_GAUSS_POINTS`], J.
+    pub fn bending_energy(&self, e: &ElementVector) -> f64 {
+        self.bending_energy_with_rule(e, &gauss_legendre(BENDING_GAUSS_POINTS))
+    }
+
+    /// U = U_la + U_lb (Eq. 11), J, by the same quadrature as [`Self::evaluate`], so that the
+    /// force is exactly the gradient of this energy.
+    pub fn strain_energy(&self, e: &ElementVector) -> f64 {
+        self.axial_energy(e) + self.bending_energy(e)
+    }
+
+    /// U_la with a given rule (quadrature studies).
+    pub fn axial_energy_with_rule(&self, e: &ElementVector, rule: &GaussRule) -> f64 {
+        let sum = rule.integrate(|xi| {
+            let eps = self.axial_strain(e, xi);
+            eps * eps
+        });
+        0.5 * self.ea * self.length * sum
+    }
+
+    /// U_lb with a given rule (quadrature studies).
+    pub fn bending_energy_with_rule(&self, e: &ElementVector, rule: &GaussRule) -> f64 {
+        if self.ei == 0.0 {
+            return 0.0;
+        }
+        let sum = rule.integrate(|xi| {
+            let k = self.curvature(e, xi);
+            k * k
+        });
+        0.5 * self.ei * self.length * sum
+    }
+
+    /// Internal force f (and with `tangent`, K = ∂f/∂e and C = ∂f/∂ė), see the module
+    /// documentation for the equations (Eq. 14 plus axial Kelvin–Voigt damping).
+    ///
+    /// `out.force` is always overwritten; `out.stiffness` and `out.damping` are overwritten
+    /// only when `tangent` is true and left untouched otherwise.
+    #[inline]
+    pub fn evaluate(
+        &self,
+        e: &ElementVector,
+        edot: &ElementVector,
+        tangent: bool,
+        out: &mut AncfEval,
+    ) {
+        self.evaluate_with_rules(
+            e,
+            edot,
+            tangent,
+            &gauss_legendre(AXIAL_GAUSS_POINTS),
+            &gauss_legendre(BENDING_GAUSS_POINTS),
+            out,
+        );
+    }
+
+    /// As [`Self::evaluate`] with given axial and bending rules (quadrature studies).
+    pub fn evaluate_with_rules(
+        &self,
+        e: &ElementVector,
+        edot: &ElementVector,
+        tangent: bool,
+        axial: &GaussRule,
+        bending: &GaussRule,
+        out: &mut AncfEval,
+    ) {
+        out.force.fill(0.0);
+        if tangent {
+            out.stiffness.fill(0.0);
+            out.damping.fill(0.0);
+        }
+        self.add_axial(e, edot, tangent, axial, out);
+        if self.ei != 0.0 {
+            self.add_bending(e, tangent, bending, out);
+        }
+    }
+
+    /// Convenience: the internal force f(e, ė) alone.
+    pub fn internal_force(&self, e: &ElementVector, edot: &ElementVector) -> ElementVector {
+        let mut out = AncfEval::default();
+        self.evaluate(e, edot, false, &mut out);
+        out.force
+    }
+
+    /// Axial part: fₖ += ∫ N Sₖ′ a dx; K_km += ∫ Sₖ′Sₘ′ (EA aaᵀ + N I + ηA aȧᵀ) dx;
+    /// C_km += ∫ Sₖ′Sₘ′ ηA aaᵀ dx.
+    #[inline]
+    fn add_axial(
+        &self,
+        e: &ElementVector,
+        edot: &ElementVector,
+        tangent: bool,
+        rule: &GaussRule,
+        out: &mut AncfEval,
+    ) {
+        for (&xi, &w) in rule.points.iter().zip(rule.weights) {
+            let wt = w * self.length;
+            let s1 = self.shape_derivatives(xi);
+            let a = combine(e, &s1);
+            let adot = combine(edot, &s1);
+            let eps = 0.5 * (a.norm_squared() - 1.0);
+            let eps_rate = a.dot(&adot);
+            let n = self.ea * eps + self.damping_ea * eps_rate;
+            let fa = a * (wt * n);
+            for k in 0..4 {
+                let mut fk = out.force.fixed_rows_mut::<3>(3 * k);
+                fk += fa * s1[k];
+            }
+            if tangent {
+                let aat = a * a.transpose();
+                let mut g = aat * (wt * self.ea) + a * adot.transpose() * (wt * self.damping_ea);
+                g[(0, 0)] += wt * n;
+                g[(1, 1)] += wt * n;
+                g[(2, 2)] += wt * n;
+                let h = aat * (wt * self.damping_ea);
+                for k in 0..4 {
+                    for m in 0..4 {
+                        let s = s1[k] * s1[m];
+                        let mut kb = out.stiffness.fixed_view_mut::<3, 3>(3 * k, 3 * m);
+                        kb += g * s;
+                        let mut cb = out.damping.fixed_view_mut::<3, 3>(3 * k, 3 * m);
+                        cb += h * s;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Bending part: fₖ += ½EI ∫ (Sₖ′ g_a + Sₖ″ g_b) dx and the Hessian terms of K.
+    #[inline]
+    fn add_bending(&self, e: &ElementVector, tangent: bool, rule: &GaussRule, out: &mut AncfEval) {
+        let half_ei = 0.5 * self.ei;
+        for (&xi, &w) in rule.points.iter().zip(rule.weights) {
+            let s1 = self.shape_derivatives(xi);
+            let s2 = self.shape_second_derivatives(xi);
+            let a = combine(e, &s1);
+            let b = combine(e, &s2);
+            let q = a.norm_squared();
+            if q < MIN_SLOPE_SQUARED {
+                continue;
+            }
+            let bb = b.norm_squared();
+            let ab = a.dot(&b);
+            let p = q * bb - ab * ab;
+            let inv_q = 1.0 / q;
+            // Scale c = ½EI·w·l₀·q⁻³ shared by the gradient and the Hessian.
+            let c = half_ei * w * self.length * inv_q * inv_q * inv_q;
+            let p_a = a * (2.0 * bb) - b * (2.0 * ab);
+            let p_b = b * (2.0 * q) - a * (2.0 * ab);
+            let g_a = (p_a - a * (6.0 * p * inv_q)) * c;
+            let g_b = p_b * c;
+            for k in 0..4 {
+                let mut fk = out.force.fixed_rows_mut::<3>(3 * k);
+                fk += g_a * s1[k] + g_b * s2[k];
+            }
+            if tangent {
+                let aat = a * a.transpose();
+                let mut h_aa = (b * b.transpose()) * (-2.0)
+                    - (p_a * a.transpose() + a * p_a.transpose()) * (6.0 * inv_q)
+                    + aat * (48.0 * p * inv_q * inv_q);
+                let diag_aa = 2.0 * bb - 6.0 * p * inv_q;
+                let mut h_ab = a * b.transpose() * 4.0
+                    - b * a.transpose() * 2.0
+                    - a * p_b.transpose() * (6.0 * inv_q);
+                let mut h_bb = aat * (-2.0);
+                for d in 0..3 {
+                    h_aa[(d, d)] += diag_aa;
+                    h_ab[(d, d)] -= 2.0 * ab;
+                    h_bb[(d, d)] += 2.0 * q;
+                }
+                h_aa *= c;
+                h_ab *= c;
+                h_bb *= c;
+                let h_ba = h_ab.transpose();
+                for k in 0..4 {
+                    for m in 0..4 {
+                        let block: Matrix3<f64> = h_aa * (s1[k] * s1[m])
+                            + h_ab * (s1[k] * s2[m])
+                            + h_ba * (s2[k] * s1[m])
+                            + h_bb * (s2[k] * s2[m]);
+                        let mut kb = out.stiffness.fixed_view_mut::<3, 3>(3 * k, 3 * m);
+                        kb += block;
+                    }
+                }
+            }
+        }
+    }
+}

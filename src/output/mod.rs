@@ -1,0 +1,3 @@
+//! Output: plots, CSV and JSON writers.
+
+pub mod plot;

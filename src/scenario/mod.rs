@@ -1,0 +1,287 @@
+//! Scenario files: TOML → serde mirror ([`Scenario`]) → validated [`Config`].
+//!
+//! Configuration is read in two stages. [`Scenario`] mirrors the file exactly (every table
+//! denies unknown keys, so a misspelt key is an error with its line and column);
+//! [`Scenario::validate`] checks every value, fills every default and returns the immutable
+//! [`Config`] that the rest of the crate reads. A wrong value is reported as one line naming
+//! the file, the field (dotted TOML path), the value and the allowed range:
+//!
+//! ```text
+//! models/x.toml: field `target.mass` = -1: must be > 0 (kg)
+//! models/x.toml:12:1: unknown field `mas`, expected one of `mass`, `cube_edge`, ...
+//! models/x.toml: field `model.lumped_points (--lumped-points)` = 0: must be >= 1 (and <= 100000)
+//! ```
+//!
+//! Command-line [`Overrides`] are written into the mirror before validation, so they are
+//! checked exactly like file values; messages then name the field and the flag that set it.
+//! NaN and ±inf are rejected everywhere (TOML can spell them `nan`, `inf`). Integers are
+//! accepted where a real number is expected (`mass = 10`).
+//!
+//! # The file format
+//!
+//! All quantities SI. `[chaser]`, `[target]` and `[tether]` are required; `[configuration]`,
+//! `[model]`, `[solver]` and `[output]` are optional, and so is every key below marked with a
+//! default.
+//!
+//! ```toml
+//! name = "paper-single-tether"       # optional; default: the file stem. Names output files:
+//!                                    #   non-empty, no '/', '\' or control characters
+//! description = "..."                # optional free text, not used by the code
+//!
+//! [chaser]                           # the service satellite; [target] has the same keys
+//! mass = 10.0                        # kg, > 0
+//! cube_edge = 0.6                    # m, > 0: a cube of edge a, inertia m a²/6 on the diagonal
+//! # size = [0.6, 0.6, 0.6]           # m, > 0: box edges a, b, c along the body axes instead of
+//!                                    #   cube_edge (exactly one of the two), inertia
+//!                                    #   m/12 · diag(b² + c², a² + c², a² + b²)
+//! # inertia = [[0.6, 0, 0], [0, 0.6, 0], [0, 0, 0.6]]
+//!                                    # kg m², about the centre of mass, body frame; optional,
+//!                                    #   replaces the box inertia. Must be symmetric (within 1e-9
+//!                                    #   of its largest entry), positive definite, and its
+//!                                    #   principal moments must satisfy I3 <= I1 + I2 (physical).
+//!                                    #   cube_edge / size are still required (drawing).
+//! position = [0.0, 0.0, 0.0]         # m, centre of mass, inertial frame; required
+//! orientation = [1.0, 0.0, 0.0, 0.0] # unit quaternion [w, x, y, z], body → inertial; default
+//!                                    #   identity; |q| within 1e-6 of 1, then normalised
+//! velocity = [0.0, 0.0, 0.0]         # m/s, inertial frame; default 0
+//! angular_velocity = [0.0, 0.0, 0.0] # rad/s, BODY frame; default 0
+//! attachment = [0.3, 0.0, 0.0]       # m, body frame; required: where the main tether attaches.
+//!                                    #   Target in the sub-tether configuration: a point on the
+//!                                    #   face the sub-tethers run to (it selects the default
+//!                                    #   anchors, see below)
+//!
+//! [tether]                           # the main tether; the sub-tethers share its material
+//! length = 2.25                      # m, > 0: natural length L0 of the main tether
+//! youngs_modulus = 4.456e7           # Pa, > 0
+//! diameter = 0.005                   # m, > 0; exactly one of diameter and area
+//! # area = 1.9635e-5                 # m², > 0 (A = π d²/4)
+//! density = 429.3                    # kg/m³, > 0
+//! damping = 0.1                      # N·s/m, >= 0: the c of the paper's Eq. 1 for the whole
+//!                                    #   main tether. Stored as the Kelvin–Voigt coefficient
+//!                                    #   η·A = c·L0 (N·s), so a segment of natural length l has
+//!                                    #   damping η·A/l (c·N for N equal segments, like EA/l)
+//! # bending_stiffness = 1.367e-3     # N·m², >= 0; default E·π d⁴/64
+//!
+//! [configuration]
+//! kind = "single"                    # "single" | "sub-tether"; default "single"
+//! # sub_tether_length = 0.4123       # m, > 0: natural length of each sub-tether; required for
+//!                                    #   "sub-tether", not allowed for "single"
+//! # anchors = [[-0.2, 0.2, 0.2], [-0.2, -0.2, 0.2], [-0.2, -0.2, -0.2], [-0.2, 0.2, -0.2]]
+//!                                    # m, target body frame: the four sub-tether anchors
+//!                                    #   ("sub-tether" only). Default: the four corners of the
+//!                                    #   target box face containing target.attachment (one
+//!                                    #   coordinate of the attachment = ± the half extent within
+//!                                    #   1e-9 relative), ordered (+,+), (−,+), (−,−), (+,−) over
+//!                                    #   the face's two axes in x, y, z order. Given anchors must
+//!                                    #   be distinct, coplanar and equidistant from their
+//!                                    #   centroid (within 1e-9 of their scale), and their plane
+//!                                    #   must not pass through the target's centre of mass.
+//!
+//! [model]
+//! kind = "ancf"                      # "dumbbell" | "lumped-mass" | "ancf"; default "ancf"
+//! lumped_points = 10                 # interior lumped points N of the main tether, >= 1;
+//!                                    #   default 10
+//! lumping = "uniform"                # "paper" | "uniform"; default "uniform" (see config::Lumping)
+//! # sub_lumped_points = 2            # each sub-tether, >= 1; default max(1, round(N·l/L0))
+//! ancf_elements = 7                  # ANCF elements n of the main tether, >= 1; default 7
+//! # sub_ancf_elements = 1            # each sub-tether, >= 1; default max(1, round(n·l/L0))
+//!                                    # (counts are at most 100000; for a single tether the
+//!                                    #  sub-tether counts are unused and default to 1)
+//!
+//! [solver]
+//! integrator = "bdf"                 # "rk4" | "bdf" | "esdirk34" | "tr-bdf2"; default "bdf"
+//! t_end = 5.0                        # s, > 0; default 5
+//! # step = 1e-5                      # s, RK4 fixed step, 0 < step <= t_end; default: none
+//!                                    #   (the integrator proposes one from the stiffest element)
+//! rtol = 1e-6                        # relative tolerance, in (0, 1); default 1e-6
+//! atol_position = 1e-8               # m, > 0; default 1e-8
+//! atol_velocity = 1e-6               # m/s, > 0; default 1e-6
+//! max_steps = 1000000                # >= 1; default 1 000 000
+//! baumgarte = 10.0                   # 1/s, >= 0: Baumgarte natural frequency; default 10
+//!
+//! [output]
+//! interval = 0.01                    # s, 0 < interval <= t_end; default min(0.01, t_end)
+//! ```
+//!
+//! ## Sub-tether geometry
+//!
+//! With anchors pᵢ (target frame), centroid c and common distance ρ = |pᵢ − c|, the junction P
+//! lies on the normal n of the anchors' plane through c, on the side away from the target's
+//! centre of mass (n·c > 0, the body origin being the centre of mass), at the height
+//! h = √(l² − ρ²) that makes every sub-tether exactly its natural length l:
+//! P = c + h·n. This needs l > ρ. For the paper's target (0.4 m cube, anchors at the corners of
+//! the face x = −0.2 m, l = 0.4123 m): ρ = √0.08 m, h = 0.29998… m, P ≈ (−0.49999, 0, 0) m.
+
+mod names;
+mod table;
+mod validate;
+
+use std::path::{Path, PathBuf};
+
+use crate::config::Config;
+
+pub use names::{lumping_name, UnknownName, LUMPING_NAMES};
+pub use table::{
+    BodyTable, ConfigurationTable, ModelTable, OutputTable, Scenario, SolverTable, TetherTable,
+};
+pub use validate::{
+    DEFAULT_ANCF_ELEMENTS, DEFAULT_ATOL_POSITION, DEFAULT_ATOL_VELOCITY, DEFAULT_BAUMGARTE,
+    DEFAULT_INTERVAL, DEFAULT_LUMPED_POINTS, DEFAULT_MAX_STEPS, DEFAULT_RTOL, DEFAULT_T_END,
+    MAX_COUNT,
+};
+
+/// A scenario that cannot be read, parsed or validated. Every message is one line and names
+/// the file.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file cannot be read (missing, unreadable, not UTF-8).
+    #[error("cannot read {}: {source}", .path.display())]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// Not valid TOML, an unknown key, a missing required key or a value of the wrong type.
+    #[error("{}:{line}:{column}: {message}", .path.display())]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// Line of the error, 1-based.
+        line: usize,
+        /// Column of the error, 1-based, in characters.
+        column: usize,
+        /// What the TOML parser reported (one line).
+        message: String,
+    },
+    /// A value outside its allowed range.
+    #[error("{}: field `{field}` = {value}: {allowed}", .path.display())]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// Dotted TOML path of the field, e.g. `target.mass`; followed by the command-line flag
+        /// in parentheses when an override set it, e.g. `model.lumped_points (--lumped-points)`.
+        field: String,
+        /// The offending value as given (`(missing)` for a required value that is absent).
+        value: String,
+        /// The allowed range or the reason, with units.
+        allowed: String,
+    },
+}
+
+/// Values that replace the file's (command-line options). Each is validated exactly like the
+/// file value it replaces; error messages name the flag: `model.kind (--model)`,
+/// `solver.integrator (--integrator)`, `solver.t_end (--t-end)`, `solver.step (--step)`,
+/// `model.lumped_points (--lumped-points)`, `model.ancf_elements (--ancf-elements)`.
+#[derive(Debug, Clone, Default)]
+pub struct Overrides {
+    /// Tether model name (`model.kind`).
+    pub model: Option<String>,
+    /// Integrator name (`solver.integrator`).
+    pub integrator: Option<String>,
+    /// End time, s (`solver.t_end`).
+    pub t_end: Option<f64>,
+    /// RK4 fixed step, s (`solver.step`).
+    pub step: Option<f64>,
+    /// Interior lumped points of the main tether (`model.lumped_points`).
+    pub lumped_points: Option<usize>,
+    /// ANCF elements of the main tether (`model.ancf_elements`).
+    pub ancf_elements: Option<usize>,
+}
+
+impl Scenario {
+    /// Parses TOML text into the mirror, without validating values. `origin` is used in
+    /// messages only.
+    pub fn from_toml(text: &str, origin: &Path) -> Result<Scenario, ScenarioError> {
+        toml::from_str(text).map_err(|e| {
+            let span = e.span().unwrap_or(0..0);
+            let (line, column) = line_column(text, span.start);
+            let mut message = one_line(e.message());
+            // A missing key is reported at the span of its table: name the table.
+            let header = text
+                .get(span)
+                .and_then(|s| s.lines().next())
+                .map(str::trim)
+                .filter(|h| h.starts_with('[') && !h.starts_with("[["));
+            if let (true, Some(header)) = (message.starts_with("missing field"), header) {
+                let header = header.split('#').next().unwrap_or(header).trim();
+                message = format!("{message} in {header}");
+            }
+            ScenarioError::Parse {
+                path: origin.to_path_buf(),
+                line,
+                column,
+                message,
+            }
+        })
+    }
+
+    /// Checks every value, fills every default, and returns the typed configuration. `origin`
+    /// is the file the scenario came from: it names the scenario when `name` is absent and
+    /// appears in every message.
+    pub fn validate(self, origin: &Path) -> Result<Config, ScenarioError> {
+        validate::validate(self, origin, &[])
+    }
+
+    /// [`Scenario::validate`] after replacing file values by `overrides`.
+    pub fn validate_with(
+        mut self,
+        origin: &Path,
+        overrides: &Overrides,
+    ) -> Result<Config, ScenarioError> {
+        let overridden = validate::apply_overrides(&mut self, overrides);
+        validate::validate(self, origin, &overridden)
+    }
+}
+
+/// Reads, parses and validates a scenario file.
+pub fn load(path: &Path) -> Result<Config, ScenarioError> {
+    load_with(path, &Overrides::default())
+}
+
+/// Reads, parses and validates a scenario file, with command-line overrides.
+pub fn load_with(path: &Path, overrides: &Overrides) -> Result<Config, ScenarioError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse_with(&text, path, overrides)
+}
+
+/// Parses and validates scenario text; `origin` names the scenario (file stem) when the text
+/// sets no `name`, and appears in messages.
+pub fn parse(text: &str, origin: &Path) -> Result<Config, ScenarioError> {
+    parse_with(text, origin, &Overrides::default())
+}
+
+/// [`parse`] with command-line overrides.
+pub fn parse_with(
+    text: &str,
+    origin: &Path,
+    overrides: &Overrides,
+) -> Result<Config, ScenarioError> {
+    Scenario::from_toml(text, origin)?.validate_with(origin, overrides)
+}
+
+/// 1-based line and column (in characters) of a byte offset.
+fn line_column(text: &str, offset: usize) -> (usize, usize) {
+    let mut offset = offset.min(text.len());
+    while !text.is_char_boundary(offset) {
+        offset -= 1;
+    }
+    let before = &text[..offset];
+    let line = before.matches('\n').count() + 1;
+    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+    let column = before[line_start..].chars().count() + 1;
+    (line, column)
+}
+
+/// Joins a multi-line parser message into one line.
+fn one_line(message: &str) -> String {
+    message
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join("; ")
+}

@@ -1,0 +1,81 @@
+//! Names of models, integrators and lumping conventions, as written in scenario files and on
+//! the command line.
+
+use std::str::FromStr;
+
+use crate::config::{IntegratorKind, Lumping, ModelKind};
+
+/// A name that is not one of the allowed names. `Display`:
+/// ``unknown model `foo`: must be one of "dumbbell", "lumped-mass", "ancf"``.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown {what} `{given}`: {}", allowed_sentence(.allowed))]
+pub struct UnknownName {
+    /// What was being named ("model", "integrator", "lumping").
+    pub what: &'static str,
+    /// The name given.
+    pub given: String,
+    /// The allowed names.
+    pub allowed: Vec<&'static str>,
+}
+
+/// `must be one of "a", "b", "c"`.
+pub(crate) fn allowed_sentence(names: &[&str]) -> String {
+    let quoted: Vec<String> = names.iter().map(|n| format!("\"{n}\"")).collect();
+    format!("must be one of {}", quoted.join(", "))
+}
+
+/// Names of the lumping conventions, in the order of [`Lumping`]'s variants.
+pub const LUMPING_NAMES: [&str; 2] = ["paper", "uniform"];
+
+/// The scenario / command-line name of a lumping convention.
+pub fn lumping_name(lumping: Lumping) -> &'static str {
+    match lumping {
+        Lumping::Paper => "paper",
+        Lumping::Uniform => "uniform",
+    }
+}
+
+impl FromStr for ModelKind {
+    type Err = UnknownName;
+    /// `"dumbbell"`, `"lumped-mass"` or `"ancf"` (exact, case-sensitive).
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        ModelKind::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| UnknownName {
+                what: "model",
+                given: s.to_string(),
+                allowed: ModelKind::ALL.iter().map(|k| k.name()).collect(),
+            })
+    }
+}
+
+impl FromStr for IntegratorKind {
+    type Err = UnknownName;
+    /// `"rk4"`, `"bdf"`, `"esdirk34"` or `"tr-bdf2"` (exact, case-sensitive).
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        IntegratorKind::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| UnknownName {
+                what: "integrator",
+                given: s.to_string(),
+                allowed: IntegratorKind::ALL.iter().map(|k| k.name()).collect(),
+            })
+    }
+}
+
+impl FromStr for Lumping {
+    type Err = UnknownName;
+    /// `"paper"` or `"uniform"` (exact, case-sensitive).
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        [Lumping::Paper, Lumping::Uniform]
+            .into_iter()
+            .find(|l| lumping_name(*l) == s)
+            .ok_or_else(|| UnknownName {
+                what: "lumping",
+                given: s.to_string(),
+                allowed: LUMPING_NAMES.to_vec(),
+            })
+    }
+}

@@ -1,0 +1,170 @@
+//! The serde mirror of a scenario file: one struct per TOML table, every field as written.
+//!
+//! Nothing here is checked beyond TOML syntax and types; [`Scenario::validate`] turns the
+//! mirror into a [`crate::Config`]. Every struct denies unknown keys, so a misspelt key is an
+//! error with its line and column instead of a silently ignored value. Counts are `i64` here
+//! (not `usize`) so that a negative count reaches validation and is reported with its field
+//! name and allowed range instead of as a type error.
+
+use serde::{Deserialize, Serialize};
+
+/// A whole scenario file, as written. See the [module documentation](super) for the format.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Scenario name; default: the file stem.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// Free text, not used by the code.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub description: Option<String>,
+    /// `[chaser]`: the service satellite (required).
+    pub chaser: BodyTable,
+    /// `[target]`: the captured target (required).
+    pub target: BodyTable,
+    /// `[tether]`: main tether material and length (required).
+    pub tether: TetherTable,
+    /// `[configuration]`: single tether or sub-tethers (optional; default single).
+    #[serde(default)]
+    pub configuration: ConfigurationTable,
+    /// `[model]`: tether model and discretisation (optional).
+    #[serde(default)]
+    pub model: ModelTable,
+    /// `[solver]`: integrator settings (optional).
+    #[serde(default)]
+    pub solver: SolverTable,
+    /// `[output]`: output sampling (optional).
+    #[serde(default)]
+    pub output: OutputTable,
+}
+
+/// `[chaser]` / `[target]`: a rigid body and its initial state.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BodyTable {
+    /// Mass, kg.
+    pub mass: f64,
+    /// Edge of a cube, m (exactly one of `cube_edge` and `size`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cube_edge: Option<f64>,
+    /// Box edges along the body axes, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub size: Option<[f64; 3]>,
+    /// Inertia tensor about the centre of mass, body frame, kg·m²; overrides the box inertia.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inertia: Option<[[f64; 3]; 3]>,
+    /// Initial centre-of-mass position, inertial frame, m (required).
+    pub position: [f64; 3],
+    /// Initial orientation, unit quaternion `[w, x, y, z]`, body → inertial.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub orientation: Option<[f64; 4]>,
+    /// Initial velocity, inertial frame, m/s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub velocity: Option<[f64; 3]>,
+    /// Initial angular velocity, body frame, rad/s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub angular_velocity: Option<[f64; 3]>,
+    /// Main tether attachment point, body frame, m (required).
+    pub attachment: [f64; 3],
+}
+
+/// `[tether]`: the main tether (its material is shared by the sub-tethers).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TetherTable {
+    /// Natural length L₀ of the main tether, m.
+    pub length: f64,
+    /// Young's modulus E, Pa.
+    pub youngs_modulus: f64,
+    /// Diameter d, m (exactly one of `diameter` and `area`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diameter: Option<f64>,
+    /// Cross-section area A, m².
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub area: Option<f64>,
+    /// Density ρ, kg/m³.
+    pub density: f64,
+    /// Damping c of the whole main tether (paper Eq. 1), N·s/m.
+    pub damping: f64,
+    /// Bending stiffness E·I, N·m²; default E·π d⁴/64.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bending_stiffness: Option<f64>,
+}
+
+/// `[configuration]`: topology of the connection.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConfigurationTable {
+    /// `"single"` or `"sub-tether"`; default `"single"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kind: Option<String>,
+    /// Natural length of each sub-tether, m (sub-tether only, required there).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sub_tether_length: Option<f64>,
+    /// The four sub-tether anchors, target body frame, m (sub-tether only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub anchors: Option<[[f64; 3]; 4]>,
+}
+
+/// `[model]`: which tether model, and the discretisation of every model.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelTable {
+    /// `"dumbbell"`, `"lumped-mass"` or `"ancf"`; default `"ancf"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kind: Option<String>,
+    /// Interior lumped points N of the main tether; default 10.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lumped_points: Option<i64>,
+    /// `"paper"` or `"uniform"`; default `"uniform"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lumping: Option<String>,
+    /// Interior lumped points of each sub-tether; default max(1, round(N·l/L₀)).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sub_lumped_points: Option<i64>,
+    /// ANCF elements n of the main tether; default 7.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ancf_elements: Option<i64>,
+    /// ANCF elements of each sub-tether; default max(1, round(n·l/L₀)).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sub_ancf_elements: Option<i64>,
+}
+
+/// `[solver]`: integrator settings.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SolverTable {
+    /// `"rk4"`, `"bdf"`, `"esdirk34"` or `"tr-bdf2"`; default `"bdf"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub integrator: Option<String>,
+    /// End time, s; default 5.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub t_end: Option<f64>,
+    /// RK4 fixed step, s; default: proposed by the integrator.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub step: Option<f64>,
+    /// Relative tolerance; default 1e-6.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rtol: Option<f64>,
+    /// Absolute tolerance on positions, m; default 1e-8.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub atol_position: Option<f64>,
+    /// Absolute tolerance on velocities, m/s; default 1e-6.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub atol_velocity: Option<f64>,
+    /// Maximum number of steps; default 1 000 000.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_steps: Option<i64>,
+    /// Baumgarte natural frequency, 1/s; default 10.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub baumgarte: Option<f64>,
+}
+
+/// `[output]`: output sampling.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputTable {
+    /// Interval between samples, s; default min(0.01, t_end).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub interval: Option<f64>,
+}

@@ -1,0 +1,996 @@
+//! The assembled tethered system: rigid bodies, tether elements and joints over one
+//! degree-of-freedom map (paper Section 2).
+//!
+//! # Coordinates
+//! Positions `q` (length `nq`) and velocities `v` (length `nv`):
+//!
+//! | block | q | v |
+//! |---|---|---|
+//! | body b (0 chaser, 1 target) | centre **r** (3), unit quaternion (4, scalar first) | **v** (3, inertial), **ω** (3, body frame) |
+//! | point mass (lumped node, junction P) | **x** (3) | **ẋ** (3) |
+//! | ANCF node | **r**, **r**ₓ (6) | **ṙ**, **ṙ**ₓ (6) |
+//!
+//! With body-frame angular velocities the mass matrix M (nv×nv) is constant: m I and J for the
+//! bodies (Eqs. 2–3), point masses, and the consistent ANCF mass (Eq. 10). The equations of
+//! motion are M v̇ = f(q, v) − Gᵀλ, with f the generalised applied force (tether forces,
+//! gyroscopic torque −ω×Jω), G the joint Jacobian and λ the joint forces (Eq. 15);
+//! q̇ = N(q) v (identity except the quaternion rate, see [`crate::math::rotation::quaternion_rate`]).
+//!
+//! # Joints
+//! Sphere joints (Eq. 16) tie two points: Φ = **p**_a − **p**_b = 0. The ANCF tether's end
+//! nodes are joined to the bodies' attachment points and, in the sub-tether configuration, the
+//! four sub-tethers' first nodes to the main tether's last node (positions only: the junction is
+//! a pin, not the six-coordinate tie Eq. 21 reads as, see FACTS.md). They are enforced at
+//! acceleration level with Baumgarte stabilisation, Φ̈ + 2ω_b Φ̇ + ω_b² Φ = 0 (Eq. 20).
+
+pub mod point;
+pub mod sparse;
+
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3, Vector4};
+
+use crate::config::{Config, Configuration, ModelKind};
+use crate::model::ancf::{AncfCable, AncfEval, ElementVector};
+use crate::model::lumping::node_masses;
+use crate::model::spring::SpringDamper;
+use point::{BodyFrame, Point};
+use sparse::Sink;
+
+/// Rate κ (1/s) of the quaternion-norm stabilisation in the kinematics
+/// q̇ = ½ q⊗(0, ω) − κ(|q|² − 1) q: drift of |q| decays like e^{−2κt}. Slow against every
+/// physical rate that matters here, far below what would limit an explicit step.
+pub const QUATERNION_NORM_RATE: f64 = 1.0;
+
+/// A rigid body (Eqs. 2–3).
+#[derive(Debug, Clone)]
+pub struct RigidBody {
+    /// Mass, kg.
+    pub mass: f64,
+    /// Inertia about the centre of mass, body frame, kg·m².
+    pub inertia: Matrix3<f64>,
+    /// Inverse inertia.
+    pub inertia_inv: Matrix3<f64>,
+    /// Half extents of the box drawn for it, m.
+    pub half_extents: Vector3<f64>,
+    /// Offset of [r, quaternion] in q.
+    pub qoff: usize,
+    /// Offset of [v, ω] in v.
+    pub voff: usize,
+}
+
+/// A point mass (a lumped node, or the junction P of the dumbbell sub-tether model, Eq. 4).
+#[derive(Debug, Clone, Copy)]
+pub struct PointMass {
+    /// Mass, kg.
+    pub mass: f64,
+    /// Offset in q.
+    pub q: usize,
+    /// Offset in v.
+    pub v: usize,
+}
+
+/// A tension-only spring–damper between two points; the force on `a` is +T·d̂ with
+/// d = p_b − p_a, the force on `b` is its opposite.
+#[derive(Debug, Clone, Copy)]
+pub struct SpringLink {
+    /// The element kernel.
+    pub element: SpringDamper,
+    /// First end.
+    pub a: Point,
+    /// Second end.
+    pub b: Point,
+}
+
+/// A chain of ANCF cable elements of equal natural length; node k's six coordinates are at
+/// q[q + 6k ..], v[v + 6k ..].
+#[derive(Debug, Clone, Copy)]
+pub struct AncfTether {
+    /// The element kernel (all elements alike).
+    pub element: AncfCable,
+    /// Number of elements.
+    pub elements: usize,
+    /// Offset of node 0 in q.
+    pub q: usize,
+    /// Offset of node 0 in v.
+    pub v: usize,
+}
+
+impl AncfTether {
+    /// The Point of node k's position.
+    pub fn node(&self, k: usize) -> Point {
+        Point::Node { q: self.q + 6 * k, v: self.v + 6 * k }
+    }
+}
+
+/// A sphere joint Φ = p_a − p_b = 0 (Eq. 16).
+#[derive(Debug, Clone, Copy)]
+pub struct SphereJoint {
+    /// First point.
+    pub a: Point,
+    /// Second point.
+    pub b: Point,
+}
+
+/// Where a tension is read.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TensionProbe {
+    /// The tension of spring link i.
+    Spring(usize),
+    /// The axial force of element `element` of ANCF tether `tether` at ξ.
+    Ancf {
+        /// Tether index.
+        tether: usize,
+        /// Element index.
+        element: usize,
+        /// Local coordinate in [0, 1].
+        xi: f64,
+    },
+}
+
+/// An error assembling a system from a configuration.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("scenario `{scenario}`: {reason}")]
+pub struct AssemblyError {
+    /// Scenario name.
+    pub scenario: String,
+    /// What cannot be assembled, by name.
+    pub reason: String,
+}
+
+/// Largest initial engineering strain of a tether accepted by [`System::new`] (10 %): beyond
+/// it the linear-elastic tether models do not apply, and such a start is almost always a
+/// mistake in the scenario's positions.
+pub const MAX_INITIAL_STRAIN: f64 = 0.1;
+
+/// The assembled system.
+#[derive(Debug, Clone)]
+pub struct System {
+    /// Scenario name.
+    pub name: String,
+    /// The tether model.
+    pub model: ModelKind,
+    /// Chaser (0) and target (1).
+    pub bodies: Vec<RigidBody>,
+    /// Point masses.
+    pub point_masses: Vec<PointMass>,
+    /// ANCF tethers (main first, then sub-tethers).
+    pub ancf: Vec<AncfTether>,
+    /// Spring–damper links.
+    pub springs: Vec<SpringLink>,
+    /// Sphere joints; joint j owns constraint rows 3j..3j+3.
+    pub joints: Vec<SphereJoint>,
+    /// Number of position coordinates.
+    pub nq: usize,
+    /// Number of velocity coordinates.
+    pub nv: usize,
+    /// Tension in the tether at the chaser end.
+    pub chaser_tension: TensionProbe,
+    /// Tension of each sub-tether at its target anchor (sub-tether configuration).
+    pub sub_tensions: Vec<TensionProbe>,
+    /// Baumgarte ω_b, 1/s.
+    pub baumgarte: f64,
+    /// The mass matrix as (row, col, value) entries in v-space (duplicates summed).
+    pub mass_entries: Vec<(usize, usize, f64)>,
+    mass_solver: MassSolver,
+    initial_q: Vec<f64>,
+    initial_v: Vec<f64>,
+}
+
+/// Offsets of the Jacobian blocks in the caller's matrix.
+#[derive(Debug, Clone, Copy)]
+pub struct JacobianColumns {
+    /// First row of the block written.
+    pub row: usize,
+    /// Column of q[0].
+    pub q: usize,
+    /// Column of v[0].
+    pub v: usize,
+}
+
+struct Builder {
+    nq: usize,
+    nv: usize,
+}
+
+impl Builder {
+    fn alloc(&mut self, nq: usize, nv: usize) -> (usize, usize) {
+        let out = (self.nq, self.nv);
+        self.nq += nq;
+        self.nv += nv;
+        out
+    }
+}
+
+/// Initial position and velocity of a point.
+fn point_state(p: &Point, frames: &[BodyFrame], q: &[f64], v: &[f64]) -> (Vector3<f64>, Vector3<f64>) {
+    (p.position(frames, q), p.velocity(frames, v))
+}
+
+impl System {
+    /// Assembles the system of `config` with its tether model `config.model.kind`.
+    pub fn new(config: &Config) -> Result<System, AssemblyError> {
+        let fail = |reason: String| AssemblyError { scenario: config.name.clone(), reason };
+        let mat = &config.tether.material;
+        let mut b = Builder { nq: 0, nv: 0 };
+        let mut bodies = Vec::new();
+        for body in [&config.chaser, &config.target] {
+            let (qoff, voff) = b.alloc(7, 6);
+            let inertia_inv = body
+                .inertia
+                .try_inverse()
+                .ok_or_else(|| fail("a body inertia tensor is singular".into()))?;
+            bodies.push(RigidBody {
+                mass: body.mass,
+                inertia: body.inertia,
+                inertia_inv,
+                half_extents: body.half_extents,
+                qoff,
+                voff,
+            });
+        }
+        // Body part of the initial state, so that node placement can use body points.
+        let mut q = vec![0.0; 14];
+        let mut v = vec![0.0; 12];
+        for (k, body) in [&config.chaser, &config.target].into_iter().enumerate() {
+            let uq = body.orientation.quaternion();
+            let qs = [body.position.x, body.position.y, body.position.z, uq.w, uq.i, uq.j, uq.k];
+            q[7 * k..7 * k + 7].copy_from_slice(&qs);
+            for i in 0..3 {
+                v[6 * k + i] = body.velocity[i];
+                v[6 * k + 3 + i] = body.angular_velocity[i];
+            }
+        }
+        let frames0 = [BodyFrame::new(0, 0, &q, &v), BodyFrame::new(7, 6, &q, &v)];
+        let chaser_point = Point::Body { body: 0, local: config.chaser.attachment };
+        // Tether runs: (start, end, natural length). Junction P (if any) is placed from the target.
+        let sub = match &config.configuration {
+            Configuration::Single => None,
+            Configuration::SubTether(g) => Some(g.clone()),
+        };
+        let target_end = match &sub {
+            None => Point::Body { body: 1, local: config.target.attachment },
+            Some(g) => Point::Body { body: 1, local: g.junction },
+        };
+        let (p_start, v_start) = point_state(&chaser_point, &frames0, &q, &v);
+        let (p_end, v_end) = point_state(&target_end, &frames0, &q, &v);
+        let check_strain = |what: &str, a: &Vector3<f64>, bpt: &Vector3<f64>, l0: f64| {
+            let gap = (bpt - a).norm();
+            let strain = (gap - l0) / l0;
+            if strain > MAX_INITIAL_STRAIN {
+                Err(fail(format!(
+                    "{what} of natural length {l0} m must span {gap:.6} m between its ends at t = 0, a strain of {:.1} % (at most {:.0} % is accepted: move the bodies closer or lengthen the tether)",
+                    100.0 * strain,
+                    100.0 * MAX_INITIAL_STRAIN
+                )))
+            } else {
+                Ok(())
+            }
+        };
+        check_strain("the main tether", &p_start, &p_end, config.tether.length)?;
+        let anchors: Vec<(Point, Vector3<f64>, Vector3<f64>)> = match &sub {
+            None => Vec::new(),
+            Some(g) => g
+                .anchors
+                .iter()
+                .map(|a| {
+                    let p = Point::Body { body: 1, local: *a };
+                    let (x, xd) = point_state(&p, &frames0, &q, &v);
+                    (p, x, xd)
+                })
+                .collect(),
+        };
+        if let Some(g) = &sub {
+            for (i, (_, x, _)) in anchors.iter().enumerate() {
+                check_strain(&format!("sub-tether {}", i + 1), &p_end, x, g.length)?;
+            }
+        }
+
+        let mut point_masses = Vec::new();
+        let mut ancf = Vec::new();
+        let mut springs = Vec::new();
+        let mut joints = Vec::new();
+        let mut sub_tensions = Vec::new();
+        // Node states are appended to q, v as nodes are allocated.
+        let push_node = |q: &mut Vec<f64>, v: &mut Vec<f64>, x: &Vector3<f64>, xd: &Vector3<f64>| {
+            q.extend_from_slice(x.as_slice());
+            v.extend_from_slice(xd.as_slice());
+        };
+        let chaser_tension;
+        match config.model.kind {
+            ModelKind::Dumbbell => {
+                let end = match &sub {
+                    None => target_end,
+                    Some(g) => {
+                        // Eq. 4: the junction is a point mass carrying the tethers' mass.
+                        let mass = mat.mass_per_length() * (config.tether.length + 4.0 * g.length);
+                        let (pq, pv) = b.alloc(3, 3);
+                        push_node(&mut q, &mut v, &p_end, &v_end);
+                        point_masses.push(PointMass { mass, q: pq, v: pv });
+                        Point::Node { q: pq, v: pv }
+                    }
+                };
+                springs.push(SpringLink {
+                    element: SpringDamper::from_material(mat, config.tether.length),
+                    a: chaser_point,
+                    b: end,
+                });
+                chaser_tension = TensionProbe::Spring(0);
+                if let Some(g) = &sub {
+                    for (anchor, _, _) in &anchors {
+                        sub_tensions.push(TensionProbe::Spring(springs.len()));
+                        springs.push(SpringLink { element: SpringDamper::from_material(mat, g.length), a: end, b: *anchor });
+                    }
+                }
+            }
+            ModelKind::LumpedMass => {
+                let lumping = config.model.lumping;
+                // A chain of `n` interior nodes from `a` to `b`; returns the first spring index.
+                // End-node masses of chains ending on a body are not represented (the body's mass
+                // is the scenario's); at the junction they are summed into P.
+                let chain = |q: &mut Vec<f64>,
+                                 v: &mut Vec<f64>,
+                                 b: &mut Builder,
+                                 point_masses: &mut Vec<PointMass>,
+                                 springs: &mut Vec<SpringLink>,
+                                 (a, xa, va): (Point, Vector3<f64>, Vector3<f64>),
+                                 (bp, xb, vb): (Point, Vector3<f64>, Vector3<f64>),
+                                 n: usize,
+                                 length: f64|
+                 -> (usize, [f64; 2]) {
+                    let segs = n + 1;
+                    let masses = node_masses(mat.mass_per_length() * length, segs, lumping);
+                    let element = SpringDamper::from_material(mat, length / segs as f64);
+                    let first = springs.len();
+                    let mut prev = a;
+                    for k in 1..=n {
+                        let s = k as f64 / segs as f64;
+                        let (nq, nv) = b.alloc(3, 3);
+                        push_node(q, v, &(xa + (xb - xa) * s), &(va + (vb - va) * s));
+                        point_masses.push(PointMass { mass: masses[k], q: nq, v: nv });
+                        let node = Point::Node { q: nq, v: nv };
+                        springs.push(SpringLink { element, a: prev, b: node });
+                        prev = node;
+                    }
+                    springs.push(SpringLink { element, a: prev, b: bp });
+                    (first, [masses[0], masses[segs]])
+                };
+                match &sub {
+                    None => {
+                        let (first, _) = chain(
+                            &mut q, &mut v, &mut b, &mut point_masses, &mut springs,
+                            (chaser_point, p_start, v_start),
+                            (target_end, p_end, v_end),
+                            config.model.lumped_points,
+                            config.tether.length,
+                        );
+                        chaser_tension = TensionProbe::Spring(first);
+                    }
+                    Some(g) => {
+                        let (pq, pv) = b.alloc(3, 3);
+                        push_node(&mut q, &mut v, &p_end, &v_end);
+                        let pidx = point_masses.len();
+                        point_masses.push(PointMass { mass: 0.0, q: pq, v: pv });
+                        let junction = Point::Node { q: pq, v: pv };
+                        let (first, ends) = chain(
+                            &mut q, &mut v, &mut b, &mut point_masses, &mut springs,
+                            (chaser_point, p_start, v_start),
+                            (junction, p_end, v_end),
+                            config.model.lumped_points,
+                            config.tether.length,
+                        );
+                        chaser_tension = TensionProbe::Spring(first);
+                        let mut junction_mass = ends[1];
+                        for (anchor, x, xd) in &anchors {
+                            let (_, ends) = chain(
+                                &mut q, &mut v, &mut b, &mut point_masses, &mut springs,
+                                (junction, p_end, v_end),
+                                (*anchor, *x, *xd),
+                                config.model.sub_lumped_points,
+                                g.length,
+                            );
+                            sub_tensions.push(TensionProbe::Spring(springs.len() - 1));
+                            junction_mass += ends[0];
+                        }
+                        point_masses[pidx].mass = junction_mass;
+                    }
+                }
+            }
+            ModelKind::Ancf => {
+                let tether = |q: &mut Vec<f64>, v: &mut Vec<f64>, b: &mut Builder, (xa, va): (Vector3<f64>, Vector3<f64>), (xb, vb): (Vector3<f64>, Vector3<f64>), n: usize, length: f64| {
+                    let (tq, tv) = b.alloc(6 * (n + 1), 6 * (n + 1));
+                    let slope = (xb - xa) / length;
+                    let slope_rate = (vb - va) / length;
+                    for k in 0..=n {
+                        let s = k as f64 / n as f64;
+                        push_node(q, v, &(xa + (xb - xa) * s), &(va + (vb - va) * s));
+                        push_node(q, v, &slope, &slope_rate);
+                    }
+                    AncfTether { element: AncfCable::from_material(mat, length / n as f64), elements: n, q: tq, v: tv }
+                };
+                let main = tether(&mut q, &mut v, &mut b, (p_start, v_start), (p_end, v_end), config.model.ancf_elements, config.tether.length);
+                joints.push(SphereJoint { a: chaser_point, b: main.node(0) });
+                chaser_tension = TensionProbe::Ancf { tether: 0, element: 0, xi: 0.0 };
+                ancf.push(main);
+                match &sub {
+                    None => joints.push(SphereJoint { a: target_end, b: main.node(main.elements) }),
+                    Some(g) => {
+                        for (anchor, x, xd) in &anchors {
+                            let t = tether(&mut q, &mut v, &mut b, (p_end, v_end), (*x, *xd), config.model.sub_ancf_elements, g.length);
+                            joints.push(SphereJoint { a: main.node(main.elements), b: t.node(0) });
+                            joints.push(SphereJoint { a: t.node(t.elements), b: *anchor });
+                            sub_tensions.push(TensionProbe::Ancf { tether: ancf.len(), element: t.elements - 1, xi: 1.0 });
+                            ancf.push(t);
+                        }
+                    }
+                }
+            }
+        }
+        debug_assert_eq!(q.len(), b.nq);
+        debug_assert_eq!(v.len(), b.nv);
+        let mut system = System {
+            name: config.name.clone(),
+            model: config.model.kind,
+            bodies,
+            point_masses,
+            ancf,
+            springs,
+            joints,
+            nq: b.nq,
+            nv: b.nv,
+            chaser_tension,
+            sub_tensions,
+            baumgarte: config.solver.baumgarte,
+            mass_entries: Vec::new(),
+            mass_solver: MassSolver::default(),
+            initial_q: q,
+            initial_v: v,
+        };
+        system.mass_entries = system.assemble_mass();
+        system.mass_solver = MassSolver::new(&system).map_err(fail)?;
+        Ok(system)
+    }
+
+    /// Number of constraint equations (3 per joint).
+    pub fn nc(&self) -> usize {
+        3 * self.joints.len()
+    }
+
+    /// The initial positions and velocities (bodies as the scenario says, tethers straight
+    /// between their ends, node velocities interpolated linearly between the ends' velocities).
+    pub fn initial_state(&self) -> (Vec<f64>, Vec<f64>) {
+        (self.initial_q.clone(), self.initial_v.clone())
+    }
+
+    /// The two bodies' frames at (q, v).
+    pub fn frames(&self, q: &[f64], v: &[f64]) -> [BodyFrame; 2] {
+        [
+            BodyFrame::new(self.bodies[0].qoff, self.bodies[0].voff, q, v),
+            BodyFrame::new(self.bodies[1].qoff, self.bodies[1].voff, q, v),
+        ]
+    }
+
+    /// Pairs (q offset, v offset, length) of the coordinates whose rate is their velocity
+    /// (everything but the quaternions).
+    pub fn translational_blocks(&self) -> Vec<(usize, usize, usize)> {
+        let mut out: Vec<(usize, usize, usize)> = self.bodies.iter().map(|b| (b.qoff, b.voff, 3)).collect();
+        out.extend(self.point_masses.iter().map(|p| (p.q, p.v, 3)));
+        out.extend(self.ancf.iter().map(|t| (t.q, t.v, 6 * (t.elements + 1))));
+        out
+    }
+
+    fn assemble_mass(&self) -> Vec<(usize, usize, f64)> {
+        let mut m = Vec::new();
+        for b in &self.bodies {
+            for i in 0..3 {
+                m.push((b.voff + i, b.voff + i, b.mass));
+                for j in 0..3 {
+                    m.push((b.voff + 3 + i, b.voff + 3 + j, b.inertia[(i, j)]));
+                }
+            }
+        }
+        for p in &self.point_masses {
+            for i in 0..3 {
+                m.push((p.v + i, p.v + i, p.mass));
+            }
+        }
+        for t in &self.ancf {
+            let me = t.element.mass_matrix();
+            for k in 0..t.elements {
+                let o = t.v + 6 * k;
+                for i in 0..12 {
+                    for j in 0..12 {
+                        if me[(i, j)] != 0.0 {
+                            m.push((o + i, o + j, me[(i, j)]));
+                        }
+                    }
+                }
+            }
+        }
+        // Sum duplicates.
+        m.sort_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)));
+        let mut out: Vec<(usize, usize, f64)> = Vec::with_capacity(m.len());
+        for e in m {
+            match out.last_mut() {
+                Some(last) if last.0 == e.0 && last.1 == e.1 => last.2 += e.2,
+                _ => out.push(e),
+            }
+        }
+        out
+    }
+
+    /// out = M·x.
+    pub fn mass_mul(&self, x: &[f64], out: &mut [f64]) {
+        out.iter_mut().for_each(|o| *o = 0.0);
+        for &(i, j, m) in &self.mass_entries {
+            out[i] += m * x[j];
+        }
+    }
+
+    /// x ← M⁻¹ x.
+    pub fn mass_solve(&self, x: &mut [f64]) {
+        self.mass_solver.solve(self, x);
+    }
+
+    /// Generalised applied force f(q, v) (length nv): tether forces and gyroscopic torques.
+    /// With `jac`, also adds ∂f/∂q and ∂f/∂v at the given offsets.
+    pub fn forces(&self, q: &[f64], v: &[f64], f: &mut [f64], mut jac: Option<(&mut Sink, JacobianColumns)>) {
+        let frames = self.frames(q, v);
+        f.iter_mut().for_each(|x| *x = 0.0);
+        // Gyroscopic torque −ω × Jω (Eq. 3).
+        for (b, fr) in self.bodies.iter().zip(&frames) {
+            let jw = b.inertia * fr.omega;
+            let g = -fr.omega.cross(&jw);
+            for i in 0..3 {
+                f[b.voff + 3 + i] += g[i];
+            }
+            if let Some((sink, c)) = jac.as_mut() {
+                let d = point_skew(&jw) - point_skew(&fr.omega) * b.inertia;
+                sink.add3(c.row + b.voff + 3, c.v + b.voff + 3, &d);
+            }
+        }
+        // Spring–dampers (Eqs. 1, 5).
+        for s in &self.springs {
+            let d = s.b.position(&frames, q) - s.a.position(&frames, q);
+            let w = s.b.velocity(&frames, v) - s.a.velocity(&frames, v);
+            let st = s.element.evaluate(&d, &w);
+            s.a.apply_force(&frames, &st.force, f);
+            s.b.apply_force(&frames, &(-st.force), f);
+            if let Some((sink, c)) = jac.as_mut() {
+                let ends = [(&s.a, 1.0), (&s.b, -1.0)];
+                for (rp, rs) in ends {
+                    let brow = rp.velocity_jacobian_v(&frames);
+                    for (cp, cs) in ends {
+                        // d and w depend on b with +, on a with −: sign −cs.
+                        let sign = -rs * cs;
+                        brow.add_transposed_product(sink, c.row, &(st.dforce_dd * sign), &cp.position_jacobian(&frames), c.q);
+                        brow.add_transposed_product(sink, c.row, &(st.dforce_dw * sign), &cp.velocity_jacobian_q(&frames), c.q);
+                        brow.add_transposed_product(sink, c.row, &(st.dforce_dw * sign), &cp.velocity_jacobian_v(&frames), c.v);
+                    }
+                    rp.add_force_map_derivative(&frames, &(st.force * rs), sink, c.row, c.q);
+                }
+            }
+        }
+        // ANCF cable elements (Eq. 14): M ë = −f_int.
+        let mut eval = AncfEval::default();
+        for t in &self.ancf {
+            for k in 0..t.elements {
+                let (oq, ov) = (t.q + 6 * k, t.v + 6 * k);
+                let e = ElementVector::from_column_slice(&q[oq..oq + 12]);
+                let ed = ElementVector::from_column_slice(&v[ov..ov + 12]);
+                t.element.evaluate(&e, &ed, jac.is_some(), &mut eval);
+                for i in 0..12 {
+                    f[ov + i] -= eval.force[i];
+                }
+                if let Some((sink, c)) = jac.as_mut() {
+                    for j in 0..12 {
+                        for i in 0..12 {
+                            sink.add(c.row + ov + i, c.q + oq + j, -eval.stiffness[(i, j)]);
+                        }
+                    }
+                    for j in 0..12 {
+                        for i in 0..12 {
+                            sink.add(c.row + ov + i, c.v + ov + j, -eval.damping[(i, j)]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Adds −Gᵀλ to `f` (the joint forces: −λ_j at joint j's point a, +λ_j at its point b).
+    /// With `jac`, adds ∂(−Gᵀλ)/∂q at the offsets and −Gᵀ at the columns starting at `lcol`.
+    pub fn add_joint_forces(&self, q: &[f64], v: &[f64], lambda: &[f64], f: &mut [f64], mut jac: Option<(&mut Sink, JacobianColumns, usize)>) {
+        let frames = self.frames(q, v);
+        for (j, joint) in self.joints.iter().enumerate() {
+            let l = Vector3::new(lambda[3 * j], lambda[3 * j + 1], lambda[3 * j + 2]);
+            joint.a.apply_force(&frames, &(-l), f);
+            joint.b.apply_force(&frames, &l, f);
+            if let Some((sink, c, lcol)) = jac.as_mut() {
+                for (p, s) in [(&joint.a, -1.0), (&joint.b, 1.0)] {
+                    p.add_force_map_derivative(&frames, &(l * s), sink, c.row, c.q);
+                    p.velocity_jacobian_v(&frames).add_transposed(sink, c.row, &(Matrix3::identity() * s), *lcol + 3 * j);
+                }
+            }
+        }
+    }
+
+    /// Stabilised acceleration-level constraints (Eq. 20 with Baumgarte terms), length nc:
+    /// r_j = p̈_a − p̈_b + 2ω_b(ṗ_a − ṗ_b) + ω_b²(p_a − p_b), with p̈ = B·acc + c.
+    /// With `jac`, adds its derivatives with respect to q, v and acc (columns from `acol`).
+    pub fn constraints(&self, q: &[f64], v: &[f64], acc: &[f64], out: &mut [f64], mut jac: Option<(&mut Sink, JacobianColumns, usize)>) {
+        let frames = self.frames(q, v);
+        let wb = self.baumgarte;
+        for (j, joint) in self.joints.iter().enumerate() {
+            let mut r = Vector3::zeros();
+            for (p, s) in [(&joint.a, 1.0), (&joint.b, -1.0)] {
+                let term = p.acceleration_linear(&frames, acc)
+                    + p.convective_acceleration(&frames)
+                    + p.velocity(&frames, v) * (2.0 * wb)
+                    + p.position(&frames, q) * (wb * wb);
+                r += term * s;
+                if let Some((sink, c, acol)) = jac.as_mut() {
+                    p.add_constraint_jacobian(&frames, acc, wb, s, sink, c.row + 3 * j, (c.q, c.v, *acol));
+                }
+            }
+            out[3 * j..3 * j + 3].copy_from_slice(r.as_slice());
+        }
+    }
+
+    /// Position-level joint residuals Φ and velocity-level Φ̇, as max-norms (m, m/s).
+    pub fn constraint_violation(&self, q: &[f64], v: &[f64]) -> (f64, f64) {
+        let frames = self.frames(q, v);
+        let mut pos: f64 = 0.0;
+        let mut vel: f64 = 0.0;
+        for joint in &self.joints {
+            let dp = joint.a.position(&frames, q) - joint.b.position(&frames, q);
+            let dv = joint.a.velocity(&frames, v) - joint.b.velocity(&frames, v);
+            pos = pos.max(dp.amax());
+            vel = vel.max(dv.amax());
+        }
+        (pos, vel)
+    }
+
+    /// Position rates q̇ = N(q) v (length nq); `kappa` is the quaternion-norm stabilisation rate.
+    pub fn position_rates(&self, q: &[f64], v: &[f64], out: &mut [f64]) {
+        for (oq, ov, n) in self.translational_blocks() {
+            out[oq..oq + n].copy_from_slice(&v[ov..ov + n]);
+        }
+        for b in &self.bodies {
+            let quat = Vector4::new(q[b.qoff + 3], q[b.qoff + 4], q[b.qoff + 5], q[b.qoff + 6]);
+            let w = Vector3::new(v[b.voff + 3], v[b.voff + 4], v[b.voff + 5]);
+            let r = crate::math::rotation::quaternion_rate(&quat, &w, QUATERNION_NORM_RATE);
+            out[b.qoff + 3..b.qoff + 7].copy_from_slice(r.as_slice());
+        }
+    }
+
+    /// Adds ∂q̇/∂q (columns from `qcol`) and ∂q̇/∂v (columns from `vcol`) at rows from `row`.
+    pub fn add_position_rate_jacobian(&self, q: &[f64], v: &[f64], sink: &mut Sink, row: usize, qcol: usize, vcol: usize) {
+        for (oq, ov, n) in self.translational_blocks() {
+            for i in 0..n {
+                sink.add(row + oq + i, vcol + ov + i, 1.0);
+            }
+        }
+        for b in &self.bodies {
+            let quat = Vector4::new(q[b.qoff + 3], q[b.qoff + 4], q[b.qoff + 5], q[b.qoff + 6]);
+            let w = Vector3::new(v[b.voff + 3], v[b.voff + 4], v[b.voff + 5]);
+            let (dq, dw) = crate::math::rotation::quaternion_rate_jacobians(&quat, &w, QUATERNION_NORM_RATE);
+            for i in 0..4 {
+                for j in 0..4 {
+                    sink.add(row + b.qoff + 3 + i, qcol + b.qoff + 3 + j, dq[(i, j)]);
+                }
+                for j in 0..3 {
+                    sink.add(row + b.qoff + 3 + i, vcol + b.voff + 3 + j, dw[(i, j)]);
+                }
+            }
+        }
+    }
+
+    /// Generalised accelerations and joint forces at (q, v), from the acceleration-level system
+    /// [M Gᵀ; G 0][a; λ] = [f; γ] (Eq. 15 with Eq. 20 stabilised), by the Schur complement
+    /// on the (few) joint forces: λ = (G M⁻¹ Gᵀ)⁻¹ (G M⁻¹ f + c + 2ω_bΦ̇ + ω_b²Φ), a = M⁻¹(f − Gᵀλ).
+    pub fn accelerations(&self, q: &[f64], v: &[f64], work: &mut Workspace, acc: &mut [f64], lambda: &mut [f64]) -> Result<(), String> {
+        let nc = self.nc();
+        self.forces(q, v, &mut work.f, None);
+        acc.copy_from_slice(&work.f);
+        self.mass_solve(acc);
+        if nc == 0 {
+            return Ok(());
+        }
+        // Columns of M⁻¹Gᵀ, and the constraint terms at a = 0 and at a = M⁻¹f.
+        lambda.iter_mut().for_each(|l| *l = 0.0);
+        let zeros = &work.zeros;
+        self.constraints(q, v, zeros, &mut work.r0, None);
+        self.constraints(q, v, acc, &mut work.r1, None);
+        for k in 0..nc {
+            work.unit.iter_mut().for_each(|l| *l = 0.0);
+            work.unit[k] = 1.0;
+            work.col.iter_mut().for_each(|x| *x = 0.0);
+            // −Gᵀ e_k
+            self.add_joint_forces(q, v, &work.unit, &mut work.col, None);
+            self.mass_solve(&mut work.col);
+            // G·(−M⁻¹Gᵀe_k) = constraints(acc = col) − r0
+            self.constraints(q, v, &work.col, &mut work.r2, None);
+            for i in 0..nc {
+                work.schur[(i, k)] = work.r0[i] - work.r2[i];
+            }
+            work.minv_gt.set_column(k, &DVector::from_column_slice(&work.col));
+        }
+        // S λ = r1 (the stabilised constraint at a = M⁻¹f); then a = M⁻¹f + (−M⁻¹Gᵀ)λ.
+        let rhs = DVector::from_column_slice(&work.r1);
+        let lu = work.schur.clone().lu();
+        let sol = lu.solve(&rhs).ok_or_else(|| "the joint constraints are singular (G M⁻¹ Gᵀ cannot be factored)".to_string())?;
+        lambda.copy_from_slice(sol.as_slice());
+        for k in 0..nc {
+            for i in 0..self.nv {
+                acc[i] += work.minv_gt[(i, k)] * sol[k];
+            }
+        }
+        Ok(())
+    }
+
+    /// A workspace for [`System::accelerations`].
+    pub fn workspace(&self) -> Workspace {
+        let nc = self.nc();
+        Workspace {
+            f: vec![0.0; self.nv],
+            zeros: vec![0.0; self.nv],
+            col: vec![0.0; self.nv],
+            unit: vec![0.0; nc],
+            r0: vec![0.0; nc],
+            r1: vec![0.0; nc],
+            r2: vec![0.0; nc],
+            schur: DMatrix::zeros(nc, nc),
+            minv_gt: DMatrix::zeros(self.nv, nc),
+        }
+    }
+
+    /// Kinetic energy ½vᵀMv and elastic energy (springs ½k(l − l₀)² when taut, ANCF strain
+    /// energy), J.
+    pub fn energy(&self, q: &[f64], v: &[f64]) -> (f64, f64) {
+        let mut mv = vec![0.0; self.nv];
+        self.mass_mul(v, &mut mv);
+        let kinetic = 0.5 * v.iter().zip(&mv).map(|(a, b)| a * b).sum::<f64>();
+        let frames = self.frames(q, v);
+        let mut elastic = 0.0;
+        for s in &self.springs {
+            let l = (s.b.position(&frames, q) - s.a.position(&frames, q)).norm();
+            let stretch = (l - s.element.rest_length).max(0.0);
+            elastic += 0.5 * s.element.stiffness * stretch * stretch;
+        }
+        for t in &self.ancf {
+            for k in 0..t.elements {
+                let e = ElementVector::from_column_slice(&q[t.q + 6 * k..t.q + 6 * k + 12]);
+                elastic += t.element.strain_energy(&e);
+            }
+        }
+        (kinetic, elastic)
+    }
+
+    /// Linear momentum (N·s) and angular momentum about the origin (N·m·s), inertial frame.
+    pub fn momentum(&self, q: &[f64], v: &[f64]) -> (Vector3<f64>, Vector3<f64>) {
+        let frames = self.frames(q, v);
+        let mut p = Vector3::zeros();
+        let mut h = Vector3::zeros();
+        for (b, fr) in self.bodies.iter().zip(&frames) {
+            p += fr.vel * b.mass;
+            h += fr.r.cross(&(fr.vel * b.mass)) + fr.rot * (b.inertia * fr.omega);
+        }
+        for m in &self.point_masses {
+            let x = Vector3::new(q[m.q], q[m.q + 1], q[m.q + 2]);
+            let xd = Vector3::new(v[m.v], v[m.v + 1], v[m.v + 2]);
+            p += xd * m.mass;
+            h += x.cross(&xd) * m.mass;
+        }
+        // ANCF: ∫ρA ṙ dx = Σ_ab m_ab ė_b over position DOFs a (S1 + S3 = 1), and
+        // ∫ρA r × ṙ dx = Σ_ab m_ab e_a × ė_b, with m the scalar element mass matrix.
+        for t in &self.ancf {
+            let m = t.element.mass_matrix_scalar();
+            for k in 0..t.elements {
+                let vec3 = |x: &[f64], o: usize, i: usize| Vector3::new(x[o + 3 * i], x[o + 3 * i + 1], x[o + 3 * i + 2]);
+                for a in 0..4 {
+                    let ea = vec3(q, t.q + 6 * k, a);
+                    for bb in 0..4 {
+                        let eb = vec3(v, t.v + 6 * k, bb);
+                        if a == 0 || a == 2 {
+                            p += eb * m[(a, bb)];
+                        }
+                        h += ea.cross(&eb) * m[(a, bb)];
+                    }
+                }
+            }
+        }
+        (p, h)
+    }
+
+    /// Tension read by a probe, N (an ANCF cable's axial force may be negative: compression).
+    pub fn tension(&self, probe: &TensionProbe, q: &[f64], v: &[f64]) -> f64 {
+        match *probe {
+            TensionProbe::Spring(i) => {
+                let frames = self.frames(q, v);
+                let s = &self.springs[i];
+                let d = s.b.position(&frames, q) - s.a.position(&frames, q);
+                let w = s.b.velocity(&frames, v) - s.a.velocity(&frames, v);
+                s.element.evaluate(&d, &w).tension
+            }
+            TensionProbe::Ancf { tether, element, xi } => {
+                let t = &self.ancf[tether];
+                let (oq, ov) = (t.q + 6 * element, t.v + 6 * element);
+                let e = ElementVector::from_column_slice(&q[oq..oq + 12]);
+                let ed = ElementVector::from_column_slice(&v[ov..ov + 12]);
+                t.element.axial_force(&e, &ed, xi)
+            }
+        }
+    }
+
+    /// The axial wave-speed and element scale of the stiffest tether element: the largest
+    /// eigenfrequency bound ω_max (rad/s) of the tether discretisation, from element-level
+    /// stiffness and damping over mass (Gershgorin-type bound), used to propose an RK4 step.
+    pub fn stiffest_rate(&self) -> f64 {
+        let mut w: f64 = 0.0;
+        for s in &self.springs {
+            // Lightest point mass at either end (bodies are far heavier).
+            let m = [s.a, s.b]
+                .iter()
+                .filter_map(|p| match p {
+                    Point::Node { v, .. } => self.point_masses.iter().find(|m| m.v == *v).map(|m| m.mass),
+                    Point::Body { body, .. } => Some(self.bodies[*body].mass),
+                })
+                .fold(f64::INFINITY, f64::min);
+            let k = s.element.stiffness;
+            let c = s.element.damping;
+            // Two equal masses joined at both sides: ω ≤ 2√(k/m)·… and the damping rate 4c/m.
+            w = w.max((4.0 * k / m).sqrt()).max(4.0 * c / m);
+        }
+        for t in &self.ancf {
+            let l = t.element.length;
+            let rho_a = t.element.mass_per_length;
+            // Cubic Hermite elements: highest axial element frequency ≈ 2√15·c/l (c = √(EA/ρA));
+            // damping rate ≈ 60 ηA/(ρA l²); bending ω ≈ 4√(210·EI/ρA)/l² bound.
+            let c = (t.element.ea / rho_a).sqrt();
+            let axial = 2.0 * 15f64.sqrt() * c / l;
+            let damping = 60.0 * t.element.damping_ea / (rho_a * l * l);
+            let bending = 4.0 * (210.0 * t.element.ei / rho_a).sqrt() / (l * l);
+            w = w.max(axial).max(damping).max(bending);
+        }
+        w
+    }
+}
+
+fn point_skew(a: &Vector3<f64>) -> Matrix3<f64> {
+    crate::math::rotation::skew(a)
+}
+
+/// Buffers for [`System::accelerations`], made once.
+#[derive(Debug, Clone)]
+pub struct Workspace {
+    f: Vec<f64>,
+    zeros: Vec<f64>,
+    col: Vec<f64>,
+    unit: Vec<f64>,
+    r0: Vec<f64>,
+    r1: Vec<f64>,
+    r2: Vec<f64>,
+    schur: DMatrix<f64>,
+    minv_gt: DMatrix<f64>,
+}
+
+impl Workspace {
+    /// A scratch buffer of length nv.
+    pub fn force_buffer(&mut self) -> &mut [f64] {
+        &mut self.f
+    }
+    /// A scratch buffer of length nc.
+    pub fn constraint_buffer(&mut self) -> &mut [f64] {
+        &mut self.r0
+    }
+}
+
+/// M⁻¹ by blocks: bodies (1/m, J⁻¹), point masses, and per ANCF tether a banded Cholesky factor
+/// of the scalar (per-component) mass matrix, applied to each of the three components.
+#[derive(Debug, Clone, Default)]
+struct MassSolver {
+    ancf: Vec<BandedCholesky>,
+}
+
+impl MassSolver {
+    fn new(system: &System) -> Result<MassSolver, String> {
+        let mut ancf = Vec::new();
+        for t in &system.ancf {
+            let n = 2 * (t.elements + 1);
+            let me = t.element.mass_matrix_scalar();
+            let mut band = BandedCholesky::zeros(n, 3);
+            for k in 0..t.elements {
+                for i in 0..4 {
+                    for j in 0..=i {
+                        band.add(2 * k + i, 2 * k + j, me[(i, j)]);
+                    }
+                }
+            }
+            band.factor().map_err(|e| format!("ANCF mass matrix: {e}"))?;
+            ancf.push(band);
+        }
+        Ok(MassSolver { ancf })
+    }
+
+    fn solve(&self, system: &System, x: &mut [f64]) {
+        for b in &system.bodies {
+            for i in 0..3 {
+                x[b.voff + i] /= b.mass;
+            }
+            let w = Vector3::new(x[b.voff + 3], x[b.voff + 4], x[b.voff + 5]);
+            let a = b.inertia_inv * w;
+            x[b.voff + 3..b.voff + 6].copy_from_slice(a.as_slice());
+        }
+        for p in &system.point_masses {
+            for i in 0..3 {
+                x[p.v + i] /= p.mass;
+            }
+        }
+        for (t, chol) in system.ancf.iter().zip(&self.ancf) {
+            // 1-D index 2k + j (j = 0 position, 1 slope) ↔ v index t.v + 6k + 3j + component.
+            for comp in 0..3 {
+                chol.solve_strided(x, |i| t.v + 3 * i + comp);
+            }
+        }
+    }
+}
+
+/// Cholesky factorisation of a symmetric positive-definite band matrix (lower band of
+/// half-width p), stored row by row: `l[i*(p+1) + (i-j)]` holds L(i, j) for i − p ≤ j ≤ i.
+#[derive(Debug, Clone)]
+struct BandedCholesky {
+    n: usize,
+    p: usize,
+    l: Vec<f64>,
+}
+
+impl BandedCholesky {
+    fn zeros(n: usize, p: usize) -> BandedCholesky {
+        BandedCholesky { n, p, l: vec![0.0; n * (p + 1)] }
+    }
+    fn add(&mut self, i: usize, j: usize, v: f64) {
+        debug_assert!(j <= i && i - j <= self.p);
+        self.l[i * (self.p + 1) + (i - j)] += v;
+    }
+    fn get(&self, i: usize, j: usize) -> f64 {
+        self.l[i * (self.p + 1) + (i - j)]
+    }
+    fn factor(&mut self) -> Result<(), String> {
+        let p = self.p;
+        for i in 0..self.n {
+            for j in i.saturating_sub(p)..=i {
+                let mut s = self.get(i, j);
+                for k in i.saturating_sub(p).max(j.saturating_sub(p))..j {
+                    s -= self.get(i, k) * self.get(j, k);
+                }
+                let idx = i * (p + 1) + (i - j);
+                if i == j {
+                    if s <= 0.0 {
+                        return Err(format!("not positive definite at row {i}"));
+                    }
+                    self.l[idx] = s.sqrt();
+                } else {
+                    self.l[idx] = s / self.get(j, j);
+                }
+            }
+        }
+        Ok(())
+    }
+    /// Solves L Lᵀ y = x in place on the entries x[index(i)].
+    fn solve_strided(&self, x: &mut [f64], index: impl Fn(usize) -> usize) {
+        let p = self.p;
+        for i in 0..self.n {
+            let mut s = x[index(i)];
+            for k in i.saturating_sub(p)..i {
+                s -= self.get(i, k) * x[index(k)];
+            }
+            x[index(i)] = s / self.get(i, i);
+        }
+        for i in (0..self.n).rev() {
+            let mut s = x[index(i)];
+            for k in (i + 1)..(i + 1 + p).min(self.n) {
+                s -= self.get(k, i) * x[index(k)];
+            }
+            x[index(i)] = s / self.get(i, i);
+        }
+    }
+}

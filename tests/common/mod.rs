@@ -1,0 +1,45 @@
+//! Shared test problems: the scenario files in models/ with overrides, and a deterministic
+//! random-number generator (no external crate).
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+
+use tether_dae::scenario::{load_with, Overrides};
+use tether_dae::Config;
+
+/// Path of a file in models/.
+pub fn model_path(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("models").join(name)
+}
+
+/// A scenario from models/ with the given model and discretisation.
+pub fn scenario(file: &str, model: &str, lumped_points: usize, ancf_elements: usize) -> Config {
+    let ov = Overrides {
+        model: Some(model.to_string()),
+        lumped_points: Some(lumped_points),
+        ancf_elements: Some(ancf_elements),
+        ..Overrides::default()
+    };
+    load_with(&model_path(file), &ov).expect("shipped scenario loads")
+}
+
+/// The six model × configuration combinations of the paper, small discretisations.
+pub fn six_combinations(lumped_points: usize, ancf_elements: usize) -> Vec<(String, Config)> {
+    let mut out = Vec::new();
+    for file in ["paper-single-tether.toml", "paper-sub-tether.toml"] {
+        for model in ["dumbbell", "lumped-mass", "ancf"] {
+            out.push((format!("{file}/{model}"), scenario(file, model, lumped_points, ancf_elements)));
+        }
+    }
+    out
+}
+
+/// Deterministic uniform numbers in [-1, 1) (64-bit LCG, Knuth's constants).
+pub struct Lcg(pub u64);
+
+impl Lcg {
+    pub fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+}
