@@ -21,12 +21,15 @@
 pub mod config;
 pub mod dae;
 pub mod error;
+pub mod integrate;
 pub mod math;
 pub mod modal;
 pub mod model;
 pub mod output;
 pub mod scenario;
+pub mod solve;
 pub mod system;
 
 pub use config::Config;
 pub use error::Error;
+pub use solve::{solve_dae, solve_system, Solution, SolveError};

@@ -991,3 +991,102 @@ fn evaluate_without_tangent_leaves_matrices_untouched_and_force_identical() {
     assert!(out.stiffness.iter().all(|&x| x == 7.0));
     assert!(out.damping.iter().all(|&x| x == 0.0));
 }
+
+fn composite_rule(n: usize, parts: usize) -> tether_dae::math::gauss::GaussRule {
+    let base = gauss_legendre(n);
+    let mut p = Vec::new();
+    let mut w = Vec::new();
+    for j in 0..parts {
+        for (x, wi) in base.points.iter().zip(base.weights) {
+            p.push((j as f64 + x) / parts as f64);
+            w.push(wi / parts as f64);
+        }
+    }
+    tether_dae::math::gauss::GaussRule {
+        points: Box::leak(p.into_boxed_slice()),
+        weights: Box::leak(w.into_boxed_slice()),
+    }
+}
+
+#[test]
+fn zz_study() {
+    let reference = composite_rule(8, 64);
+    let a5 = gauss_legendre(5);
+    let cable = AncfCable {
+        ea: 0.0,
+        damping_ea: 0.0,
+        ..AncfCable::from_material(&paper_material(), L7)
+    };
+    let l = L7;
+    let mut states: Vec<(String, ElementVector)> = Vec::new();
+    for angle in [0.1, 0.25, 0.5] {
+        for (name, ax0, ax1) in [
+            ("arch", Vector3::z(), -Vector3::z()),
+            ("S", Vector3::z(), Vector3::z()),
+            ("twist", Vector3::z(), Vector3::y()),
+        ] {
+            let chord = Vector3::x() * (l * 1.01);
+            let mut e = AncfCable::straight(&Vector3::zeros(), &chord, l);
+            let s0 = Rotation3::from_scaled_axis(ax0 * angle) * (Vector3::x() * 1.01);
+            let s1 = Rotation3::from_scaled_axis(ax1 * angle) * (Vector3::x() * 1.01);
+            e.fixed_rows_mut::<3>(3).copy_from(&s0);
+            e.fixed_rows_mut::<3>(9).copy_from(&s1);
+            states.push((format!("{name} {angle}"), e));
+        }
+    }
+    let mut rng = Lcg(1);
+    for i in 0..4 {
+        states.push((format!("random {i}"), random_state(&mut rng, l)));
+    }
+    let zero = ElementVector::zeros();
+    for (name, e) in states {
+        let mut oref = AncfEval::default();
+        cable.evaluate_with_rules(&e, &zero, true, &a5, &reference, &mut oref);
+        let uref = cable.bending_energy_with_rule(&e, &reference);
+        let kmax = (0..=20)
+            .map(|i| cable.curvature(&e, i as f64 / 20.0) * l)
+            .fold(0.0, f64::max);
+        let amin = (0..=20)
+            .map(|i| cable.slope(&e, i as f64 / 20.0).norm())
+            .fold(9.0, f64::min);
+        let amax = (0..=20)
+            .map(|i| cable.slope(&e, i as f64 / 20.0).norm())
+            .fold(0.0, f64::max);
+        print!("{name:12} max kl {kmax:.2} |a| {amin:.2}-{amax:.2}:");
+        for n in 2..=8 {
+            let r = gauss_legendre(n);
+            let mut o = AncfEval::default();
+            cable.evaluate_with_rules(&e, &zero, true, &a5, &r, &mut o);
+            let eu = (cable.bending_energy_with_rule(&e, &r) - uref).abs() / uref;
+            let ef = rel_err_vec(&o.force, &oref.force);
+            let ek = rel_err_mat(&o.stiffness, &oref.stiffness);
+            print!(" n{n} {:.0e}/{:.0e}/{:.0e}", eu, ef, ek);
+        }
+        println!();
+    }
+}
+
+#[test]
+fn zz_timing() {
+    let cable = AncfCable::from_material(&paper_material(), L7);
+    let mut rng = Lcg(9);
+    let states: Vec<(ElementVector, ElementVector)> = (0..64).map(|_| (random_state(&mut rng, L7), random_rate(&mut rng))).collect();
+    for tangent in [false, true] {
+        for (na, nb) in [(5, 5), (5, 4), (5, 3), (6, 6)] {
+            let ra = gauss_legendre(na);
+            let rb = gauss_legendre(nb);
+            let mut out = AncfEval::default();
+            let mut acc = 0.0;
+            let t = std::time::Instant::now();
+            let reps = 20000;
+            for _ in 0..reps {
+                for (e, ed) in &states {
+                    cable.evaluate_with_rules(std::hint::black_box(e), ed, tangent, &ra, &rb, &mut out);
+                    acc += out.force[0] + out.stiffness[(3, 4)];
+                }
+            }
+            let ns = t.elapsed().as_nanos() as f64 / (reps * states.len()) as f64;
+            println!("tangent {tangent} axial {na} bending {nb}: {ns:.0} ns/element ({acc:.1e})");
+        }
+    }
+}

@@ -461,9 +461,9 @@ fn ancf_converges_to_the_analytical_frequencies() {
 #[test]
 fn lumped_mass_converges_to_the_analytical_frequencies() {
     // With 400 interior points the first five frequencies agree with Eq. 24 / Eq. 26: uniform
-    // lumping to 1e-4 relative (the chain's dispersion error is ~(kπ/2n)²/6 ≈ 2.6e-5 for k = 5);
+    // lumping to 1e-4 relative (the chain's dispersion error is ~(kπ/2S)²/6 ≈ 6.4e-5 for k = 5, S = 401);
     // the paper's lumping to 2e-3, because its n = N + 2 equal masses over n − 1 springs make
-    // ω₁ = 2√(k/m) sin(π/2n) ≈ (π/L)√(E/ρ)·√(1 − 1/n), a first-order error 1/(2n) ≈ 1.2e-3.
+    // ω₁ = 2√(k/m) sin(π/2n) ≈ (π/L)√(E/ρ)·√(1 − 1/n), a first-order error 1/(2n) ≈ 1.24e-3 (plus the dispersion, 1.3e-3 in all).
     for p in OTHER {
         for lumping in [Lumping::Paper, Lumping::Uniform] {
             let c = config_with(p, lumping);
@@ -567,13 +567,13 @@ fn convergence_study_rows_and_files() {
     assert!((pick(DiscreteModel::LumpedMass, Case::System, 10, 2) - 74.5740).abs() < 1e-4);
     assert!((pick(DiscreteModel::Ancf, Case::System, 7, 5) - 286.46367).abs() < 1e-5);
     // Converged ends of the curves (Figs. 16–17 show errors falling with the count): with the
-    // paper's lumping, the 200-point chain is within 1/(2(N + 2)) + (5π/2(N + 2))²/6 < 2.6e-3
-    // of the analytical values (first-order error of the equal end masses, see
+    // paper's lumping, the 200-point chain is within 1/(2(N + 2)) + (5π/2(N + 2))²/6 ≈ 2.73e-3
+    // (bound 2.8e-3) of the analytical values (first-order error of the equal end masses, see
     // lumped_mass_converges_to_the_analytical_frequencies, plus dispersion), and 30 ANCF
     // elements within 1e-6.
     for case in [Case::Tether, Case::System] {
         for r in study.rows_of(DiscreteModel::LumpedMass, case).filter(|r| r.count == 200) {
-            assert!(r.relative_error < 2.6e-3, "{r:?}");
+            assert!(r.relative_error < 2.8e-3, "{r:?}");
         }
         for r in study.rows_of(DiscreteModel::Ancf, case).filter(|r| r.count == 30) {
             assert!(r.relative_error < 1e-6, "{r:?}");

@@ -207,3 +207,48 @@ impl TetherDae {
         self.system.constraints(q, v, a, r, Some((sink, ccols, l.a())));
     }
 }
+
+impl TetherDae {
+    /// Absolute tolerances per unknown, sized to each kind of unknown: positions `atol_position`
+    /// (m); ANCF slopes `atol_position / l_e` (dimensionless, l_e the element length);
+    /// quaternions `atol_position / R_b` (R_b the body's half-diagonal); velocities
+    /// `atol_velocity` (m/s), slope rates `atol_velocity / l_e`, angular velocities
+    /// `atol_velocity / R_b`. Algebraic unknowns (accelerations, joint forces) get the
+    /// tolerances of the velocities they drive scaled by `algebraic_rate` (1/s) — forces by the
+    /// mass they act on — so that they are controlled only as tightly as their effect on the
+    /// differential states requires.
+    pub fn absolute_tolerances(&self, atol_position: f64, atol_velocity: f64, algebraic_rate: f64) -> Vec<f64> {
+        let l = self.layout;
+        let s = &self.system;
+        let mut pos = vec![atol_position; l.nq];
+        let mut vel = vec![atol_velocity; l.nv];
+        for b in &s.bodies {
+            let r = b.half_extents.norm();
+            for k in 3..7 {
+                pos[b.qoff + k] = atol_position / r;
+            }
+            for k in 3..6 {
+                vel[b.voff + k] = atol_velocity / r;
+            }
+        }
+        for t in &s.ancf {
+            let le = t.element.length;
+            for node in 0..=t.elements {
+                for k in 3..6 {
+                    pos[t.q + 6 * node + k] = atol_position / le;
+                    vel[t.v + 6 * node + k] = atol_velocity / le;
+                }
+            }
+        }
+        let mut out = pos;
+        out.extend_from_slice(&vel);
+        if l.constrained {
+            let acc: Vec<f64> = vel.iter().map(|v| v * algebraic_rate).collect();
+            out.extend_from_slice(&acc);
+            // Joint force tolerance: the acceleration tolerance times the lightest body mass.
+            let m = s.bodies.iter().map(|b| b.mass).fold(f64::INFINITY, f64::min);
+            out.extend(std::iter::repeat(atol_velocity * algebraic_rate * m).take(l.nc));
+        }
+        out
+    }
+}

@@ -146,3 +146,66 @@ pub fn modes(config: &Config, count: usize) -> Result<ModesReport, Error> {
         ancf_elements: m.ancf_elements,
     })
 }
+
+impl ModesReport {
+    /// A plain-text table of the report: one block per case (tether alone, tethered system),
+    /// one row per mode, columns analytical exact, simplified, dumbbell, lumped mass, ANCF, in
+    /// Hz with seven significant digits; "-" where a model has no such mode.
+    pub fn table(&self) -> String {
+        let mut out = format!(
+            "Axial natural frequencies of the main tether, Hz \
+             (lumped mass: N = {} interior points; ANCF: {} elements)\n",
+            self.lumped_points, self.ancf_elements
+        );
+        let blocks = [
+            (
+                "Main tether alone (free-free), cf. Table 4",
+                ["Eq. 24", "Eq. 24"],
+                &self.tether,
+            ),
+            (
+                "Tethered system (chaser and target as tip masses), cf. Table 5",
+                ["Eq. 26", "Eq. 27"],
+                &self.system,
+            ),
+        ];
+        for (title, analytical, r) in blocks {
+            out.push_str(&format!("\n{title}\n"));
+            out.push_str(&format!(
+                "{:>4} {:>13} {:>13} {:>13} {:>13} {:>13}\n",
+                "mode", "analytical", "simplified", "dumbbell", "lumped mass", "ANCF"
+            ));
+            out.push_str(&format!(
+                "{:>4} {:>13} {:>13} {:>13} {:>13} {:>13}\n",
+                "", analytical[0], analytical[1], "Eqs. 28-30", "Eq. 31", "Eqs. 32-37"
+            ));
+            let columns = [
+                &r.analytical_exact,
+                &r.analytical_simplified,
+                &r.dumbbell,
+                &r.lumped_mass,
+                &r.ancf,
+            ];
+            let rows = columns.iter().map(|c| c.len()).max().unwrap_or(0);
+            for k in 0..rows {
+                out.push_str(&format!("{:>4}", k + 1));
+                for c in columns {
+                    let cell = c.get(k).map_or_else(|| "-".to_string(), |&f| significant(f, 7));
+                    out.push_str(&format!(" {cell:>13}"));
+                }
+                out.push('\n');
+            }
+        }
+        out
+    }
+}
+
+/// `value` with `digits` significant digits in fixed notation (at most 12 decimals).
+fn significant(value: f64, digits: i32) -> String {
+    if value == 0.0 || !value.is_finite() {
+        return format!("{value}");
+    }
+    let magnitude = value.abs().log10().floor() as i32;
+    let decimals = (digits - 1 - magnitude).clamp(0, 12) as usize;
+    format!("{value:.decimals$}")
+}

@@ -127,6 +127,24 @@ pub struct AncfEval {
     pub damping: ElementMatrix,
 }
 
+/// The coordinate blocks whose shape functions are independent: r₁, r₁ₓ, r₂ₓ. Block 2 (r₂)
+/// has S₃′ = −S₁′, S₃″ = −S₁″, so its force and tangent rows/columns are mirrored.
+const INDEPENDENT: [usize; 3] = [0, 1, 3];
+
+/// Fills block row and column 2 of an element matrix from block row and column 0:
+/// M₂ₘ = −M₀ₘ, Mₖ₂ = −Mₖ₀ (k, m ≠ 2), M₂₂ = M₀₀.
+#[inline(always)]
+fn mirror_node_two(m: &mut ElementMatrix) {
+    for j in INDEPENDENT {
+        let row = m.fixed_view::<3, 3>(0, 3 * j).into_owned();
+        m.fixed_view_mut::<3, 3>(6, 3 * j).copy_from(&(-row));
+        let col = m.fixed_view::<3, 3>(3 * j, 0).into_owned();
+        m.fixed_view_mut::<3, 3>(3 * j, 6).copy_from(&(-col));
+    }
+    let corner = m.fixed_view::<3, 3>(0, 0).into_owned();
+    m.fixed_view_mut::<3, 3>(6, 6).copy_from(&corner);
+}
+
 /// The 3-vector block k (0..4) of an element vector.
 #[inline(always)]
 fn block(e: &ElementVector, k: usize) -> Vector3<f64> {
@@ -350,7 +368,8 @@ impl AncfCable {
         );
     }
 
-    /// As [`Self::evaluate`] with given axial and bending rules (quadrature studies).
+    /// As [`Self::evaluate`] with given axial and bending rules (quadrature studies). When both
+    /// are the same rule the integrals run in one fused pass, otherwise in two.
     pub fn evaluate_with_rules(
         &self,
         e: &ElementVector,
@@ -365,9 +384,21 @@ impl AncfCable {
             out.stiffness.fill(0.0);
             out.damping.fill(0.0);
         }
-        self.add_axial(e, edot, tangent, axial, out);
-        if self.ei != 0.0 {
-            self.add_bending(e, tangent, bending, out);
+        let with_bending = self.ei != 0.0;
+        if !with_bending || axial.points == bending.points {
+            self.accumulate(e, edot, tangent, axial, true, with_bending, out);
+        } else {
+            self.accumulate(e, edot, tangent, axial, true, false, out);
+            self.accumulate(e, edot, tangent, bending, false, true, out);
+        }
+        // S₃′ = −S₁′ and S₃″ = −S₁″ (translation invariance): the rows and columns of node 2's
+        // position are the negatives of node 1's. `accumulate` skips them; fill them here
+        // (bitwise what the direct sums would give, since negation is exact).
+        let f0 = out.force.fixed_rows::<3>(0).into_owned();
+        out.force.fixed_rows_mut::<3>(6).copy_from(&(-f0));
+        if tangent {
+            mirror_node_two(&mut out.stiffness);
+            mirror_node_two(&mut out.damping);
         }
     }
 
@@ -378,104 +409,107 @@ impl AncfCable {
         out.force
     }
 
-    /// Axial part: fₖ += ∫ N Sₖ′ a dx; K_km += ∫ Sₖ′Sₘ′ (EA aaᵀ + N I + ηA aȧᵀ) dx;
-    /// C_km += ∫ Sₖ′Sₘ′ ηA aaᵀ dx.
-    #[inline]
-    fn add_axial(
+    /// Adds the axial and/or bending integrals over `rule` to `out` (see the module
+    /// documentation for the integrands). At each point the 3-vectors multiplying Sₖ′ and Sₖ″
+    /// in fₖ and the 3 × 3 blocks H_aa, H_ab, H_bb multiplying Sₖ′Sₘ′, Sₖ′Sₘ″, Sₖ″Sₘ″ in K_km
+    /// are formed once, then scattered to the 4 × 4 blocks.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn accumulate(
         &self,
         e: &ElementVector,
         edot: &ElementVector,
         tangent: bool,
         rule: &GaussRule,
+        axial: bool,
+        bending: bool,
         out: &mut AncfEval,
     ) {
+        let half_ei = 0.5 * self.ei;
         for (&xi, &w) in rule.points.iter().zip(rule.weights) {
             let wt = w * self.length;
             let s1 = self.shape_derivatives(xi);
             let a = combine(e, &s1);
-            let adot = combine(edot, &s1);
-            let eps = 0.5 * (a.norm_squared() - 1.0);
-            let eps_rate = a.dot(&adot);
-            let n = self.ea * eps + self.damping_ea * eps_rate;
-            let fa = a * (wt * n);
-            for k in 0..4 {
-                let mut fk = out.force.fixed_rows_mut::<3>(3 * k);
-                fk += fa * s1[k];
-            }
-            if tangent {
-                let aat = a * a.transpose();
-                let mut g = aat * (wt * self.ea) + a * adot.transpose() * (wt * self.damping_ea);
-                g[(0, 0)] += wt * n;
-                g[(1, 1)] += wt * n;
-                g[(2, 2)] += wt * n;
-                let h = aat * (wt * self.damping_ea);
-                for k in 0..4 {
-                    for m in 0..4 {
-                        let s = s1[k] * s1[m];
-                        let mut kb = out.stiffness.fixed_view_mut::<3, 3>(3 * k, 3 * m);
-                        kb += g * s;
-                        let mut cb = out.damping.fixed_view_mut::<3, 3>(3 * k, 3 * m);
-                        cb += h * s;
+            let q = a.norm_squared();
+            // Coefficients of Sₖ′ and Sₖ″ in the force, and of the shape products in K and C.
+            let mut fa = Vector3::zeros();
+            let mut fb = Vector3::zeros();
+            let mut h_aa = Matrix3::zeros();
+            let mut h_ab = Matrix3::zeros();
+            let mut h_bb = Matrix3::zeros();
+            let mut c_aa = Matrix3::zeros();
+            let mut s2 = [0.0; 4];
+            if axial {
+                let adot = combine(edot, &s1);
+                let eps = 0.5 * (q - 1.0);
+                let n = self.ea * eps + self.damping_ea * a.dot(&adot);
+                fa += a * (wt * n);
+                if tangent {
+                    let aat = a * a.transpose();
+                    h_aa += aat * (wt * self.ea) + a * adot.transpose() * (wt * self.damping_ea);
+                    for d in 0..3 {
+                        h_aa[(d, d)] += wt * n;
                     }
+                    c_aa = aat * (wt * self.damping_ea);
                 }
             }
-        }
-    }
-
-    /// Bending part: fₖ += ½EI ∫ (Sₖ′ g_a + Sₖ″ g_b) dx and the Hessian terms of K.
-    #[inline]
-    fn add_bending(&self, e: &ElementVector, tangent: bool, rule: &GaussRule, out: &mut AncfEval) {
-        let half_ei = 0.5 * self.ei;
-        for (&xi, &w) in rule.points.iter().zip(rule.weights) {
-            let s1 = self.shape_derivatives(xi);
-            let s2 = self.shape_second_derivatives(xi);
-            let a = combine(e, &s1);
-            let b = combine(e, &s2);
-            let q = a.norm_squared();
-            if q < MIN_SLOPE_SQUARED {
+            let bending_here = bending && q >= MIN_SLOPE_SQUARED;
+            if bending_here {
+                s2 = self.shape_second_derivatives(xi);
+                let b = combine(e, &s2);
+                let bb = b.norm_squared();
+                let ab = a.dot(&b);
+                let p = q * bb - ab * ab;
+                let inv_q = 1.0 / q;
+                // ½EI·w·l₀·q⁻³, shared by the gradient and the Hessian of κ² = p/q³.
+                let c = half_ei * wt * inv_q * inv_q * inv_q;
+                let p_a = a * (2.0 * bb) - b * (2.0 * ab);
+                let p_b = b * (2.0 * q) - a * (2.0 * ab);
+                fa += (p_a - a * (6.0 * p * inv_q)) * c;
+                fb = p_b * c;
+                if tangent {
+                    let aat = a * a.transpose();
+                    let mut g_aa = (b * b.transpose()) * (-2.0)
+                        - (p_a * a.transpose() + a * p_a.transpose()) * (6.0 * inv_q)
+                        + aat * (48.0 * p * inv_q * inv_q);
+                    let mut g_ab = a * b.transpose() * 4.0
+                        - b * a.transpose() * 2.0
+                        - a * p_b.transpose() * (6.0 * inv_q);
+                    let mut g_bb = aat * (-2.0);
+                    let diag_aa = 2.0 * bb - 6.0 * p * inv_q;
+                    for d in 0..3 {
+                        g_aa[(d, d)] += diag_aa;
+                        g_ab[(d, d)] -= 2.0 * ab;
+                        g_bb[(d, d)] += 2.0 * q;
+                    }
+                    h_aa += g_aa * c;
+                    h_ab = g_ab * c;
+                    h_bb = g_bb * c;
+                }
+            }
+            for k in INDEPENDENT {
+                let mut fk = out.force.fixed_rows_mut::<3>(3 * k);
+                fk += fa * s1[k] + fb * s2[k];
+            }
+            if !tangent {
                 continue;
             }
-            let bb = b.norm_squared();
-            let ab = a.dot(&b);
-            let p = q * bb - ab * ab;
-            let inv_q = 1.0 / q;
-            // Scale c = ½EI·w·l₀·q⁻³ shared by the gradient and the Hessian.
-            let c = half_ei * w * self.length * inv_q * inv_q * inv_q;
-            let p_a = a * (2.0 * bb) - b * (2.0 * ab);
-            let p_b = b * (2.0 * q) - a * (2.0 * ab);
-            let g_a = (p_a - a * (6.0 * p * inv_q)) * c;
-            let g_b = p_b * c;
-            for k in 0..4 {
-                let mut fk = out.force.fixed_rows_mut::<3>(3 * k);
-                fk += g_a * s1[k] + g_b * s2[k];
-            }
-            if tangent {
-                let aat = a * a.transpose();
-                let mut h_aa = (b * b.transpose()) * (-2.0)
-                    - (p_a * a.transpose() + a * p_a.transpose()) * (6.0 * inv_q)
-                    + aat * (48.0 * p * inv_q * inv_q);
-                let diag_aa = 2.0 * bb - 6.0 * p * inv_q;
-                let mut h_ab = a * b.transpose() * 4.0
-                    - b * a.transpose() * 2.0
-                    - a * p_b.transpose() * (6.0 * inv_q);
-                let mut h_bb = aat * (-2.0);
-                for d in 0..3 {
-                    h_aa[(d, d)] += diag_aa;
-                    h_ab[(d, d)] -= 2.0 * ab;
-                    h_bb[(d, d)] += 2.0 * q;
-                }
-                h_aa *= c;
-                h_ab *= c;
-                h_bb *= c;
-                let h_ba = h_ab.transpose();
-                for k in 0..4 {
-                    for m in 0..4 {
-                        let block: Matrix3<f64> = h_aa * (s1[k] * s1[m])
-                            + h_ab * (s1[k] * s2[m])
-                            + h_ba * (s2[k] * s1[m])
-                            + h_bb * (s2[k] * s2[m]);
-                        let mut kb = out.stiffness.fixed_view_mut::<3, 3>(3 * k, 3 * m);
-                        kb += block;
+            // K_km = (Sₖ′ H_aa + Sₖ″ H_abᵀ) Sₘ′ + (Sₖ′ H_ab + Sₖ″ H_bb) Sₘ″.
+            let h_ba = h_ab.transpose();
+            for k in INDEPENDENT {
+                let row_a = h_aa * s1[k] + h_ba * s2[k];
+                let row_b = h_ab * s1[k] + h_bb * s2[k];
+                let c_row = c_aa * s1[k];
+                for m in INDEPENDENT {
+                    let mut kb = out.stiffness.fixed_view_mut::<3, 3>(3 * k, 3 * m);
+                    if bending_here {
+                        kb += row_a * s1[m] + row_b * s2[m];
+                    } else {
+                        kb += row_a * s1[m];
+                    }
+                    if axial {
+                        let mut cb = out.damping.fixed_view_mut::<3, 3>(3 * k, 3 * m);
+                        cb += c_row * s1[m];
                     }
                 }
             }

@@ -238,13 +238,17 @@ fn prepare(plot: &LinePlot) -> Result<Prepared, String> {
     })
 }
 
-/// A linear range padded by 5 % (a degenerate one widened), or a logarithmic range widened to
-/// whole decades so that the axis always shows at least two labelled decades.
+/// A linear range padded by 5 % (a degenerate one widened). A logarithmic range spanning at
+/// least a decade is padded by a factor 1.15 at each end; a narrower one is widened to whole
+/// decades, so that the axis always shows at least two labelled powers of ten.
 fn axis_range((lo, hi): (f64, f64), log: bool) -> (f64, f64) {
     if log {
+        if hi >= 10.0 * lo {
+            return (lo / 1.15, hi * 1.15);
+        }
         let a = lo.log10().floor();
         let mut b = hi.log10().ceil();
-        if b <= a {
+        if b <= a + 1.0 {
             b = a + 1.0;
         }
         (10f64.powf(a), 10f64.powf(b))
@@ -259,24 +263,20 @@ fn axis_range((lo, hi): (f64, f64), log: bool) -> (f64, f64) {
     }
 }
 
-/// Tick label: plain for moderate magnitudes, scientific (1e-5) otherwise.
+/// Tick label: plain for magnitudes in [10⁻³, 10⁵), otherwise scientific with at most four
+/// significant digits (1e-5, 2.5e7).
 fn tick_label(v: &f64) -> String {
     let a = v.abs();
     if *v == 0.0 {
         "0".into()
     } else if (1e-3..1e5).contains(&a) {
         let s = format!("{v:.6}");
-        let s = s.trim_end_matches('0').trim_end_matches('.');
-        s.to_string()
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
     } else {
-        let s = format!("{v:e}");
+        // `{:.3e}` rounds the mantissa correctly (9.9999999e-4 → 1.000e-3).
+        let s = format!("{v:.3e}");
         match s.split_once('e') {
-            Some((m, e)) => {
-                let m: f64 = m.parse().unwrap_or(0.0);
-                let m = format!("{m:.3}");
-                let m = m.trim_end_matches('0').trim_end_matches('.');
-                format!("{m}e{e}")
-            }
+            Some((m, e)) => format!("{}e{e}", m.trim_end_matches('0').trim_end_matches('.')),
             None => s,
         }
     }
@@ -398,11 +398,12 @@ where
 mod tests {
     use super::*;
 
-    // Reference: the decade rule of `axis_range` (exact powers of ten).
+    // Reference: the documented rules of `axis_range` (decades, factor 1.15, 5 % padding).
     #[test]
     fn log_range_is_widened_to_whole_decades() {
-        assert_eq!(axis_range((2e-5, 3e-2), true), (1e-5, 1e-1));
+        assert_eq!(axis_range((2e-5, 3e-5), true), (1e-5, 1e-4));
         assert_eq!(axis_range((5.0, 5.0), true), (1.0, 10.0));
+        assert_eq!(axis_range((1.0, 200.0), true), (1.0 / 1.15, 200.0 * 1.15));
         assert_eq!(axis_range((0.0, 10.0), false), (-0.5, 10.5));
     }
 
@@ -410,6 +411,8 @@ mod tests {
     #[test]
     fn tick_labels_are_short() {
         assert_eq!(tick_label(&1e-5), "1e-5");
+        assert_eq!(tick_label(&9.999999999e-5), "1e-4");
+        assert_eq!(tick_label(&2.5e7), "2.5e7");
         assert_eq!(tick_label(&0.01), "0.01");
         assert_eq!(tick_label(&250.0), "250");
         assert_eq!(tick_label(&0.0), "0");

@@ -325,7 +325,7 @@ impl Checker<'_> {
             .copied()
             .collect();
         moments.sort_by(f64::total_cmp);
-        if !(moments[0] > 0.0) {
+        if moments[0] <= 0.0 {
             return Err(self.invalid(
                 field,
                 value,
@@ -355,7 +355,9 @@ impl Checker<'_> {
             return Err(self.invalid(
                 field,
                 list(&q),
-                format!("must be a unit quaternion [w, x, y, z] (|q| within 1e-6 of 1), |q| = {norm}"),
+                format!(
+                    "must be a unit quaternion [w, x, y, z] (|q| within 1e-6 of 1), |q| = {norm}"
+                ),
             ));
         }
         Ok(UnitQuaternion::from_quaternion(Quaternion::new(
@@ -594,7 +596,7 @@ impl Checker<'_> {
             ));
         }
         let outward = if side > 0.0 { normal } else { -normal };
-        if !(length > rho) {
+        if length <= rho {
             return Err(self.invalid(
                 "configuration.sub_tether_length",
                 length,

@@ -43,3 +43,23 @@ impl Lcg {
         ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
     }
 }
+
+/// Puts the whole assembly into rigid rotation at `rate` (rad/s) about the z axis through the
+/// bodies' common centre of mass (each body also spins at `rate`), which keeps the tether taut
+/// by centrifugal tension: a start whose motion stays smooth, for convergence-order tests.
+pub fn spin_assembly(config: &mut Config, rate: f64) {
+    use nalgebra::Vector3;
+    let (mc, mt) = (config.chaser.mass, config.target.mass);
+    let cm = (config.chaser.position * mc + config.target.position * mt) / (mc + mt);
+    let w = Vector3::new(0.0, 0.0, rate);
+    for body in [&mut config.chaser, &mut config.target] {
+        body.velocity = w.cross(&(body.position - cm));
+        // Body-frame rate; the shipped scenarios start at the identity orientation.
+        body.angular_velocity = body.orientation.inverse() * w;
+    }
+}
+
+/// Removes all damping (Kelvin–Voigt η·A = 0).
+pub fn undamped(config: &mut Config) {
+    config.tether.material.damping_ea = 0.0;
+}

@@ -1,0 +1,110 @@
+//! Integrators over the [`TetherDae`] interface: the explicit fixed-step RK4 reference
+//! ([`rk4`]) and diffsol's implicit BDF, ESDIRK34 and TR-BDF2 ([`implicit`]).
+//!
+//! Both report each output sample through an observer as soon as it is computed, so a run that
+//! fails part-way still hands over everything up to the failure, and both return the same
+//! [`Counters`] and, on failure, a [`StepFailure`] saying when and why.
+
+pub mod implicit;
+pub mod rk4;
+
+use crate::config::IntegratorKind;
+use crate::dae::TetherDae;
+
+/// Integrator settings (SI units).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SolveOptions {
+    /// Method.
+    pub integrator: IntegratorKind,
+    /// End time, s.
+    pub t_end: f64,
+    /// RK4 fixed step, s (`None`: proposed from the stiffest element, see [`rk4::proposed_step`]).
+    pub step: Option<f64>,
+    /// Implicit methods: relative tolerance.
+    pub rtol: f64,
+    /// Implicit methods: absolute tolerance on positions, m (slopes, quaternions and angular
+    /// quantities are scaled by the element length or body size, see
+    /// [`TetherDae::absolute_tolerances`]).
+    pub atol_position: f64,
+    /// Implicit methods: absolute tolerance on velocities, m/s.
+    pub atol_velocity: f64,
+    /// Implicit methods: largest number of steps.
+    pub max_steps: usize,
+    /// Interval between output samples, s.
+    pub output_interval: f64,
+}
+
+impl SolveOptions {
+    /// The options a scenario asks for.
+    pub fn from_config(config: &crate::Config) -> SolveOptions {
+        SolveOptions {
+            integrator: config.solver.integrator,
+            t_end: config.solver.t_end,
+            step: config.solver.step,
+            rtol: config.solver.rtol,
+            atol_position: config.solver.atol_position,
+            atol_velocity: config.solver.atol_velocity,
+            max_steps: config.solver.max_steps,
+            output_interval: config.output.interval,
+        }
+    }
+
+    /// Output times 0, Δ, 2Δ, …, t_end (t_end always included).
+    pub fn output_times(&self) -> Vec<f64> {
+        let n = (self.t_end / self.output_interval).floor() as usize;
+        let mut t: Vec<f64> = (0..=n).map(|k| k as f64 * self.output_interval).collect();
+        if self.t_end - t[t.len() - 1] > 1e-9 * self.output_interval {
+            t.push(self.t_end);
+        } else {
+            *t.last_mut().unwrap() = self.t_end;
+        }
+        t
+    }
+}
+
+/// Work done by an integrator.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct Counters {
+    /// Accepted steps.
+    pub steps: usize,
+    /// Rejected steps (error test or Newton failures).
+    pub rejected_steps: usize,
+    /// Residual (right-hand side) evaluations.
+    pub residual_evaluations: usize,
+    /// Jacobian evaluations.
+    pub jacobian_evaluations: usize,
+    /// Matrix factorisations.
+    pub factorisations: usize,
+    /// Newton iterations (implicit methods).
+    pub newton_iterations: usize,
+}
+
+/// Why and when an integration stopped early.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("integration stopped at t = {time:.6} s: {reason}")]
+pub struct StepFailure {
+    /// Time reached, s.
+    pub time: f64,
+    /// What went wrong.
+    pub reason: String,
+}
+
+/// Receives (t, y) at each output time, in order.
+pub type Observer<'a> = dyn FnMut(f64, &[f64]) + 'a;
+
+/// Runs `options.integrator` on `dae` from its consistent initial state, calling `observe` at
+/// each of `output_times` (the first must be 0).
+pub fn integrate(
+    dae: &TetherDae,
+    options: &SolveOptions,
+    output_times: &[f64],
+    observe: &mut Observer,
+) -> Result<Counters, (Counters, StepFailure)> {
+    match options.integrator {
+        IntegratorKind::Rk4 => {
+            let step = options.step.unwrap_or_else(|| rk4::proposed_step(dae));
+            rk4::integrate(dae, step, output_times, observe)
+        }
+        method => implicit::integrate(dae, method, options, output_times, observe),
+    }
+}

@@ -1,0 +1,112 @@
+//! Dynamics with the explicit RK4 reference: conservation laws of undamped runs, their
+//! convergence order, and unstable steps ending in clear errors with the samples kept.
+
+mod common;
+
+use common::{six_combinations, spin_assembly, undamped};
+use tether_dae::config::IntegratorKind;
+use tether_dae::dae::TetherDae;
+use tether_dae::integrate::{rk4, SolveOptions};
+use tether_dae::system::System;
+use tether_dae::{solve_system, SolveError};
+
+struct Drift {
+    energy: f64,
+    angular: f64,
+    linear: f64,
+}
+
+fn drifts(config: &tether_dae::Config, h: f64, t_end: f64) -> Drift {
+    let mut options = SolveOptions::from_config(config);
+    options.integrator = IntegratorKind::Rk4;
+    options.step = Some(h);
+    options.t_end = t_end;
+    options.output_interval = t_end / 10.0;
+    let s = solve_system(System::new(config).unwrap(), &options).expect("stable step");
+    let r = &s.trajectory.records;
+    let e0 = r[0].energy;
+    let h0 = nalgebra::Vector3::from(r[0].angular_momentum);
+    let p0 = nalgebra::Vector3::from(r[0].linear_momentum);
+    let mut d = Drift { energy: 0.0, angular: 0.0, linear: 0.0 };
+    // Momentum scale for the linear-momentum check: the largest body momentum magnitude.
+    let pscale = r.iter().map(|x| x.kinetic_energy).fold(0.0, f64::max).sqrt();
+    for x in r {
+        d.energy = d.energy.max((x.energy - e0).abs() / e0.abs());
+        d.angular = d.angular.max((nalgebra::Vector3::from(x.angular_momentum) - h0).norm() / h0.norm());
+        d.linear = d.linear.max((nalgebra::Vector3::from(x.linear_momentum) - p0).norm() / pscale);
+    }
+    d
+}
+
+#[test]
+fn undamped_runs_conserve_momentum_and_energy_at_rk4_order() {
+    for (name, mut config) in six_combinations(4, 3) {
+        undamped(&mut config);
+        // 1 rad/s about the common centre of mass: centrifugal tension ≈ 7 N against 3.9 N from
+        // the 1 cm initial stretch, so no segment ever goes slack and the motion is smooth.
+        spin_assembly(&mut config, 1.0);
+        let dae = TetherDae::new(System::new(&config).unwrap());
+        // An eighth of the proposed (near-stability-limit) step: the convergence ratio is only
+        // asymptotic once hω is small for the fastest axial modes. Measured ratios on halving,
+        // sub-tether ANCF: 5.9 at the proposed step, 8.5 at 1/4, 29.5 at 1/8, 31.9 at 1/16.
+        let h = rk4::proposed_step(&dae) / 8.0;
+        let coarse = drifts(&config, h, 0.5);
+        let fine = drifts(&config, h / 2.0, 0.5);
+        eprintln!(
+            "{name}: h = {h:.3e} s: energy drift {:.3e} -> {:.3e} (ratio {:.1}), angular {:.3e} -> {:.3e} (ratio {:.1}), linear {:.1e}",
+            coarse.energy,
+            fine.energy,
+            coarse.energy / fine.energy,
+            coarse.angular,
+            fine.angular,
+            coarse.angular / fine.angular,
+            coarse.linear.max(fine.linear)
+        );
+        // Linear momentum: every internal force acts in equal and opposite pairs, so it is
+        // conserved by RK4 exactly up to round-off (1e-12 of the momentum scale).
+        assert!(coarse.linear < 1e-12 && fine.linear < 1e-12, "{name}: linear momentum drift {}", coarse.linear);
+        // Energy and angular momentum: RK4's error is O(h⁴), halving h divides it by 16; we
+        // require at least 8 (order ≥ 3) unless the drift is already at round-off (< 1e-12).
+        for (what, c, f) in [("energy", coarse.energy, fine.energy), ("angular momentum", coarse.angular, fine.angular)] {
+            assert!(c < 1e-4, "{name}: {what} drift {c} too large at the proposed step");
+            assert!(c < 1e-12 || c / f > 8.0, "{name}: {what} drift {c} -> {f} does not fall at RK4's order");
+        }
+    }
+}
+
+#[test]
+fn quaternion_norm_stays_at_one() {
+    // The spinning target over 5 s of the paper run: the stabilised kinematics keep |q| − 1 at
+    // round-off level (RK4 alone would let it drift by O(h⁴) per step).
+    let (_, config) = six_combinations(4, 3).into_iter().next().unwrap();
+    let mut options = SolveOptions::from_config(&config);
+    options.integrator = IntegratorKind::Rk4;
+    options.t_end = 5.0;
+    let s = solve_system(System::new(&config).unwrap(), &options).unwrap();
+    eprintln!("largest quaternion norm error over 5 s: {:.2e}", s.statistics.max_quaternion_norm_error);
+    assert!(s.statistics.max_quaternion_norm_error < 1e-12);
+}
+
+#[test]
+fn unstable_step_ends_in_clear_error_with_samples_kept() {
+    let (_, config) = six_combinations(4, 3).into_iter().nth(2).unwrap(); // single tether, ANCF
+    let dae = TetherDae::new(System::new(&config).unwrap());
+    let h = 20.0 * rk4::proposed_step(&dae);
+    let mut options = SolveOptions::from_config(&config);
+    options.integrator = IntegratorKind::Rk4;
+    options.step = Some(h);
+    options.t_end = 1.0;
+    options.output_interval = 0.001;
+    match solve_system(System::new(&config).unwrap(), &options) {
+        Err(SolveError::Integration { failure, partial }) => {
+            eprintln!("{failure}");
+            assert!(failure.reason.contains("unstable"), "{failure}");
+            assert!(failure.time > 0.0 && failure.time < 1.0);
+            // Samples up to the failure are kept, and all of them are finite.
+            assert!(!partial.trajectory.records.is_empty());
+            assert!(partial.trajectory.records.last().unwrap().t <= failure.time);
+            assert!(partial.trajectory.records.iter().all(|r| r.energy.is_finite()));
+        }
+        other => panic!("expected an integration failure, got {:?}", other.map(|s| s.statistics)),
+    }
+}
