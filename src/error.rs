@@ -8,6 +8,10 @@ pub enum Error {
     /// A scenario file that cannot be read, parsed or validated.
     #[error(transparent)]
     Scenario(#[from] ScenarioError),
+    /// A run that cannot be assembled or whose integration failed (the partial solution is
+    /// inside).
+    #[error(transparent)]
+    Solve(#[from] crate::solve::SolveError),
     /// A modal analysis that cannot be carried out (e.g. a mass matrix that is not positive definite).
     #[error("modal analysis: {reason}")]
     Modal {

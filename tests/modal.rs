@@ -4,15 +4,15 @@
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
 use tether_dae::config::{Config, Lumping};
 use tether_dae::modal::analytical::{characteristic_function, tethered_roots};
 use tether_dae::modal::convergence::{
     Case, DiscreteModel, ANCF_ELEMENTS, CONVERGENCE_MODES, CSV_FILE, FIG16_FILE, FIG17_FILE,
     LUMPED_POINTS,
 };
-use tether_dae::modal::discrete::{self, AncfAssembly};
-use tether_dae::modal::eigen::{axial_frequencies, eigenvalues};
+use tether_dae::modal::discrete::{self, AncfAssembly, AxialModel, MAX_DOF};
+use tether_dae::modal::eigen::{eigenvalues, elastic_frequencies};
 use tether_dae::modal::{self, CharacteristicEquation, ElasticRod, ModalResults, TipMasses};
 use tether_dae::scenario::{self, Overrides};
 use tether_dae::Error;
@@ -297,8 +297,8 @@ fn lumped_chain_matches_closed_forms() {
             for n_points in [1, 4, 25] {
                 let segments = n_points + 1;
                 let k = material.ea() * segments as f64 / p.length;
-                let model = discrete::lumped_mass(&c.tether, n_points, lumping, None);
-                let f = axial_frequencies(&model.stiffness, &model.mass, 1000).unwrap();
+                let model = discrete::lumped_mass(&c.tether, n_points, lumping, None).unwrap();
+                let f = elastic_frequencies(&model, 1000).unwrap();
                 assert_eq!(f.len(), n_points + 1, "N + 1 elastic modes");
                 let expected: Vec<f64> = match lumping {
                     Lumping::Paper => {
@@ -341,7 +341,7 @@ fn dumbbell_matches_closed_form() {
             (Some(tips_of(&c)), p.chaser, p.target),
         ] {
             let model = discrete::dumbbell(&c.tether, tips);
-            let f = axial_frequencies(&model.stiffness, &model.mass, 5).unwrap();
+            let f = elastic_frequencies(&model, 5).unwrap();
             assert_eq!(f.len(), 1);
             let expected = (k * (1.0 / m1 + 1.0 / m2)).sqrt() / (2.0 * PI);
             assert!(rel(f[0], expected) < 1e-4, "{p:?}: {} vs {expected}", f[0]);
@@ -435,15 +435,15 @@ fn ancf_converges_to_the_analytical_frequencies() {
                     .unwrap(),
             ),
         ] {
-            let m = discrete::ancf(&c.tether, 30, tips);
-            let f = axial_frequencies(&m.stiffness, &m.mass, 5).unwrap();
+            let m = discrete::ancf(&c.tether, 30, tips).unwrap();
+            let f = elastic_frequencies(&m, 5).unwrap();
             for (k, (&fk, &fa)) in f.iter().zip(&reference).enumerate() {
                 assert!(rel(fk, fa) < 1e-4, "{p:?} tips {tips:?} mode {}: {fk} vs {fa}", k + 1);
             }
             let mut last = vec![f64::INFINITY; 5];
             for n in [2, 4, 8, 16] {
-                let m = discrete::ancf(&c.tether, n, tips);
-                let f = axial_frequencies(&m.stiffness, &m.mass, 5).unwrap();
+                let m = discrete::ancf(&c.tether, n, tips).unwrap();
+                let f = elastic_frequencies(&m, 5).unwrap();
                 for (k, (&fk, &fa)) in f.iter().zip(&reference).enumerate() {
                     let e = rel(fk, fa);
                     // Monotonicity is meaningful only above round-off (a tip-dominated first
@@ -477,8 +477,8 @@ fn lumped_mass_converges_to_the_analytical_frequencies() {
                         .unwrap(),
                 ),
             ] {
-                let m = discrete::lumped_mass(&c.tether, 400, lumping, tips);
-                let f = axial_frequencies(&m.stiffness, &m.mass, 5).unwrap();
+                let m = discrete::lumped_mass(&c.tether, 400, lumping, tips).unwrap();
+                let f = elastic_frequencies(&m, 5).unwrap();
                 for (k, (&fk, &fa)) in f.iter().zip(&reference).enumerate() {
                     let tol = if lumping == Lumping::Paper { 2e-3 } else { 1e-4 };
                     assert!(
@@ -494,28 +494,70 @@ fn lumped_mass_converges_to_the_analytical_frequencies() {
 
 #[test]
 fn ancf_axial_and_transverse_coordinates_decouple() {
-    // At the straight unstressed reference the axial–transverse blocks of the assembled K and M
-    // vanish (to round-off, 1e-12 of the largest entry), so bending cannot leak into the axial
-    // spectrum. Also: the full 3-D K has exactly the expected rigid/zero modes count ≥ 1 in the
-    // axial block — checked by axial_frequencies not failing.
+    // At the straight unstressed reference the axial–transverse blocks of the assembled 3-D K
+    // and M vanish (to round-off, 1e-12 of the largest entry), so bending cannot leak into the
+    // axial spectrum; and the element-by-element axial extraction used by `discrete::ancf`
+    // gives the same matrices as picking the axial rows/columns of the 3-D assembly (to 1e-12
+    // of the largest entry: only the summation order differs).
     for p in OTHER {
         let c = config_with(p, Lumping::Paper);
+        let t = tips_of(&c);
         for n in [1, 3, 7, 12] {
-            let a = AncfAssembly::new(&c.tether, n);
+            let a = AncfAssembly::new(&c.tether, n).unwrap();
             let (k, m) = a.axial_coupling();
             assert!(k < 1e-12 && m < 1e-12, "{p:?} n={n}: coupling K {k:e}, M {m:e}");
-            // The axial block is a Hermite bar: its elastic mode count is 2(n+1) − 1.
-            let axial = a.axial_model(None);
-            let f = axial_frequencies(&axial.stiffness, &axial.mass, 1000).unwrap();
+            for tips in [None, Some(t)] {
+                let full = a.axial_model(tips);
+                let direct = discrete::ancf(&c.tether, n, tips).unwrap();
+                let dk = (&full.stiffness - &direct.stiffness).amax();
+                let dm = (&full.mass - &direct.mass).amax();
+                assert!(dk <= 1e-12 * full.stiffness.amax(), "{p:?} n={n}: ΔK {dk:e}");
+                assert!(dm <= 1e-12 * full.mass.amax(), "{p:?} n={n}: ΔM {dm:e}");
+                assert_eq!(full.rigid_mode, direct.rigid_mode);
+            }
+            // The axial block is a Hermite bar: 2(n + 1) coordinates, 2n + 1 elastic modes.
+            let f = elastic_frequencies(&a.axial_model(None), 1000).unwrap();
             assert_eq!(f.len(), 2 * n + 1);
         }
     }
 }
 
 #[test]
+fn fine_discretisations_keep_the_tip_mode() {
+    // With 600 lumped points the paper system's tip mode (ω² ≈ 150 rad²/s²) is 5e-9 of
+    // ω²_max ≈ 2.9e10, so a size threshold such as 1e-8·ω²_max cannot tell it from the rigid
+    // mode; the exact removal keeps it. References: Eq. 26, 1.9482 Hz (FACTS.md; to 1e-4
+    // relative, FACTS.md's digits), and Eq. 24, 71.5945 Hz alone: within the paper lumping's
+    // first-order error 1/(2(N + 2)) ≈ 8.3e-4 (bound 9e-4) for the chain, 1e-6 for 300 ANCF
+    // elements.
+    let c = paper(600, 300);
+    let r = modal::modes(&c, 5).unwrap();
+    assert!(rel(r.system.lumped_mass[0], 1.9482) < 1e-4, "{:?}", r.system.lumped_mass);
+    assert!(rel(r.system.ancf[0], 1.9482) < 1e-4, "{:?}", r.system.ancf);
+    assert!(rel(r.tether.lumped_mass[0], 71.5945) < 9e-4, "{:?}", r.tether.lumped_mass);
+    assert!(rel(r.tether.ancf[0], 71.5945) < 1e-6, "{:?}", r.tether.ancf);
+}
+
+#[test]
+fn oversized_discretisations_are_refused() {
+    // More than MAX_DOF axial coordinates is an error before any allocation (the scenario
+    // layer allows counts up to 100000; a dense 100002² problem would need 80 GB).
+    for (points, elements) in [(100_000, 7), (10, 100_000), (MAX_DOF - 1, 7), (10, MAX_DOF / 2)] {
+        match modal::modes(&paper(points, elements), 5) {
+            Err(Error::Modal { reason }) => assert!(reason.contains("limit"), "{reason}"),
+            other => panic!("N={points}, n={elements}: expected an error, got {other:?}"),
+        }
+    }
+    let mut c = paper(10, 7);
+    c.model.lumped_points = 0;
+    assert!(matches!(modal::modes(&c, 5), Err(Error::Modal { .. })));
+}
+
+#[test]
 fn eigen_solver_rejects_bad_problems() {
-    // A mass matrix that is not positive definite, and a stiffness with two rigid modes (two
-    // disconnected springs), are reported as Error::Modal, not as wrong numbers.
+    // A mass matrix that is not positive definite, a stiffness with two rigid modes (two
+    // disconnected springs), and a "rigid mode" that K does not annihilate are reported as
+    // Error::Modal, not as wrong numbers.
     let k = DMatrix::from_row_slice(2, 2, &[1.0, -1.0, -1.0, 1.0]);
     let m = DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, -1.0]);
     assert!(matches!(eigenvalues(&k, &m), Err(Error::Modal { .. })));
@@ -526,14 +568,36 @@ fn eigen_solver_rejects_bad_problems() {
         k4[(i, j)] -= 1.0;
         k4[(j, i)] -= 1.0;
     }
-    let m4 = DMatrix::identity(4, 4);
-    match axial_frequencies(&k4, &m4, 5) {
-        Err(Error::Modal { reason }) => assert!(reason.contains("found 2"), "{reason}"),
-        other => panic!("expected a rigid-mode error, got {other:?}"),
+    let disconnected = AxialModel {
+        stiffness: k4,
+        mass: DMatrix::identity(4, 4),
+        rigid_mode: DVector::from_element(4, 1.0),
+    };
+    match elastic_frequencies(&disconnected, 5) {
+        Err(Error::Modal { reason }) => assert!(reason.contains("second zero mode"), "{reason}"),
+        other => panic!("expected a zero-mode error, got {other:?}"),
     }
-    // The unit spring with unit masses: ω² = 2 (closed form √(k(1/m₁ + 1/m₂))).
-    let f = axial_frequencies(&k, &DMatrix::identity(2, 2), 5).unwrap();
+    let wrong_rigid = AxialModel {
+        stiffness: k.clone(),
+        mass: DMatrix::identity(2, 2),
+        rigid_mode: DVector::from_vec(vec![1.0, 0.0]),
+    };
+    assert!(matches!(
+        elastic_frequencies(&wrong_rigid, 5),
+        Err(Error::Modal { .. })
+    ));
+    // The unit spring between unit masses: ω² = 2 (closed form √(k(1/m₁ + 1/m₂))); the full
+    // spectrum is {0, 2}.
+    let spring = AxialModel {
+        stiffness: k.clone(),
+        mass: DMatrix::identity(2, 2),
+        rigid_mode: DVector::from_element(2, 1.0),
+    };
+    let f = elastic_frequencies(&spring, 5).unwrap();
+    assert_eq!(f.len(), 1);
     assert!(rel(f[0], 2f64.sqrt() / (2.0 * PI)) < 1e-12);
+    let all = eigenvalues(&k, &DMatrix::identity(2, 2)).unwrap();
+    assert!(all[0].abs() < 1e-15 && (all[1] - 2.0).abs() < 1e-14, "{all:?}");
 }
 
 // ---------------------------------------------------------------------------------------------

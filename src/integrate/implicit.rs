@@ -1,9 +1,667 @@
-//! diffsol adapter (being written).
+//! The implicit integrators: diffsol's variable-order BDF, ESDIRK34 and TR-BDF2 on the DAE
+//! M_y ẏ = F(y) of [`TetherDae`], with its analytic sparse Jacobian and a sparse LU (faer).
+//!
+//! # The adapter
+//!
+//! diffsol's equation traits are implemented directly on a thin wrapper around `&TetherDae`
+//! (no closures): the right-hand side F is a `NonLinearOp` whose `jacobian_sparsity()` is the
+//! DAE's recorded [`Pattern`](crate::system::sparse::Pattern) (structural, so entries that are
+//! zero right now, such as a slack segment, are kept) and whose `jacobian_inplace()` runs the
+//! assembly straight into the value array of diffsol's `FaerSparseMat` — no allocation, no
+//! probing. The mass is a `LinearOp` with its own pattern, `gemv_inplace` (y = M·x + β·y) over
+//! its entries and a `matrix_inplace` that copies the stored values (diffsol's default would
+//! build it column by column with n products). The initial condition is the DAE's consistent
+//! y₀; there is no root function and no output function.
+//!
+//! # Tolerances and the algebraic unknowns
+//!
+//! diffsol's error norm is the root mean square over *all* unknowns of
+//! e_i / (atol_i + rtol·|y_i|) (`squared_norm` in diffsol-la), and the Newton convergence test
+//! uses the same weights: there is no switch that leaves the algebraic unknowns out. They can
+//! only be weighted. The per-unknown atol comes from [`TetherDae::absolute_tolerances`]: the
+//! accelerations get `atol_velocity · algebraic_rate` (per unit of the velocity they drive), the
+//! joint forces that times the lightest body mass. [`ImplicitTuning::algebraic_rate`] is that
+//! rate; its default and the evidence for it are documented there.
+//!
+//! # diffsol details this adapter works around
+//!
+//! - Without algebraic unknowns but with a non-identity mass (the dumbbell and lumped-mass
+//!   models, mass diag(I, M)) diffsol initialises ẏ₀ to F(y₀) instead of M⁻¹F(y₀). ESDIRK34 and
+//!   TR-BDF2 use ẏ₀ as their explicit first stage and BDF as its first predictor, so the adapter
+//!   replaces it by the true derivative (the DAE's mass solve) and recomputes the initial step.
+//! - `max_number_timesteps` defaults to 5,000; it is set from [`SolveOptions::max_steps`].
+//! - The default minimum step is machine epsilon in absolute terms, which lets a failing run
+//!   grind on steps that no longer advance t; it is raised to the resolution of t.
+//! - `FaerSparseLU` panics (instead of returning an error) when faer's factorisation fails, e.g.
+//!   on a structurally singular matrix. The DAE's joint topology is well-posed by construction
+//!   ([`crate::system::System::new`] validates it), so this cannot be reached from a scenario
+//!   file; the whole solve still runs under `catch_unwind`, and a panic comes back as a
+//!   [`StepFailure`] with the time reached and everything observed so far kept.
+
+use std::cell::{Cell, RefCell};
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+use diffsol::error::DiffsolError;
+use diffsol::op::OpStatistics;
+use diffsol::vector::VectorCommon;
+use diffsol::{
+    ConstantOp, FaerContext, FaerSparseLU, FaerSparseMat, FaerVec, LinearOp, Matrix,
+    NonLinearOp, NonLinearOpJacobian, OdeBuilder, OdeEquations, OdeEquationsRef,
+    OdeSolverMethod, OdeSolverOptions, OdeSolverProblem, OdeSolverState, OdeSolverStopReason,
+    Op, Tableau, UnitCallable, Vector,
+};
+use faer::sparse::{SparseColMat, SymbolicSparseColMat};
+
 use super::{Counters, Observer, SolveOptions, StepFailure};
 use crate::config::IntegratorKind;
 use crate::dae::TetherDae;
+use crate::system::sparse::Pattern;
 
-/// Implicit integration with diffsol.
-pub fn integrate(_: &TetherDae, m: IntegratorKind, _: &SolveOptions, _: &[f64], _: &mut Observer) -> Result<Counters, (Counters, StepFailure)> {
-    Err((Counters::default(), StepFailure { time: 0.0, reason: format!("{} not available yet", m.name()) }))
+type Mat = FaerSparseMat<f64>;
+type Vec64 = FaerVec<f64>;
+type Lu = FaerSparseLU<f64>;
+
+/// Solver settings beyond [`SolveOptions`], with the values [`integrate`] uses by default.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImplicitTuning {
+    /// Rate (1/s) that turns the velocity tolerance into the tolerance on the accelerations
+    /// (and, times the lightest body mass, on the joint forces), see
+    /// [`TetherDae::absolute_tolerances`]. `f64::INFINITY` leaves the algebraic unknowns out of
+    /// the error test and the Newton convergence test altogether.
+    ///
+    /// Default `f64::INFINITY`. An error e_a in an acceleration moves the velocity by about
+    /// h·e_a over a step, and that effect is already measured on v, so for this semi-explicit
+    /// index-1 DAE the algebraic unknowns need no error test of their own (the practice of
+    /// IDA's `IDASetSuppressAlg`). Measured on the Kevlar ANCF case (20 elements, rtol 1e-6):
+    /// a finite rate (10–10⁴ 1/s) made BDF resolve the axial vibration in the accelerations,
+    /// which is 10²–10⁴ times larger than in the velocities it produces, and took several times
+    /// more steps for the same error in (q, v) against RK4; see the module report in
+    /// tests/implicit.rs.
+    pub algebraic_rate: f64,
+    /// Newton iterations per nonlinear solve (diffsol default 10).
+    pub max_newton_iterations: usize,
+    /// Steps between refreshes of the Newton matrix M − c·J with the same J (diffsol default 20).
+    pub update_jacobian_after_steps: usize,
+    /// Steps between evaluations of J = ∂F/∂y (diffsol default 50).
+    pub update_rhs_jacobian_after_steps: usize,
+    /// Relative step change |h/h_J − 1| that refreshes M − c·J (diffsol default 0.3).
+    pub threshold_to_update_jacobian: f64,
+}
+
+impl Default for ImplicitTuning {
+    fn default() -> Self {
+        ImplicitTuning {
+            algebraic_rate: f64::INFINITY,
+            max_newton_iterations: 10,
+            update_jacobian_after_steps: 20,
+            update_rhs_jacobian_after_steps: 50,
+            threshold_to_update_jacobian: 0.3,
+        }
+    }
+}
+
+/// Integrates `dae` from its consistent initial state with `method` (BDF, ESDIRK34 or
+/// TR-BDF2), calling `observe(t, y)` at each of `output_times` (non-decreasing, the first 0) as
+/// soon as the solver has passed it, with the default [`ImplicitTuning`].
+///
+/// Every failure — a diffsol error (too many steps, Newton failures, error-test failures, step
+/// too small), invalid options, or a panic inside the solver — comes back as
+/// `Err((counters so far, StepFailure { time reached, reason }))`; the samples observed before it
+/// stay with the caller.
+pub fn integrate(
+    dae: &TetherDae,
+    method: IntegratorKind,
+    options: &SolveOptions,
+    output_times: &[f64],
+    observe: &mut Observer,
+) -> Result<Counters, (Counters, StepFailure)> {
+    integrate_tuned(dae, method, options, &ImplicitTuning::default(), output_times, observe)
+}
+
+/// [`integrate`] with explicit solver settings.
+pub fn integrate_tuned(
+    dae: &TetherDae,
+    method: IntegratorKind,
+    options: &SolveOptions,
+    tuning: &ImplicitTuning,
+    output_times: &[f64],
+    observe: &mut Observer,
+) -> Result<Counters, (Counters, StepFailure)> {
+    let fail = |time: f64, reason: String| (Counters::default(), StepFailure { time, reason });
+    check_inputs(method, options, tuning, output_times).map_err(|r| fail(0.0, r))?;
+    let equations = Equations::new(dae).map_err(|r| fail(0.0, r))?;
+    let problem = build_problem(equations, options, tuning, output_times).map_err(|e| fail(0.0, e))?;
+    let equations = &problem.eqn;
+
+    let mut progress = Progress::default();
+    let outcome = catch_unwind(AssertUnwindSafe(|| {
+        run_method(&problem, dae, method, output_times, observe, &mut progress)
+    }));
+    let mut counters = progress.solver;
+    equations.add_counts(&mut counters);
+    let result = match outcome {
+        Ok(Ok(())) => Ok(()),
+        Ok(Err(e)) => Err(StepFailure { time: progress.t, reason: e }),
+        Err(payload) => Err(StepFailure {
+            time: progress.t,
+            reason: format!("the solver panicked: {}", panic_message(&payload)),
+        }),
+    };
+    match result {
+        Ok(()) if equations.pattern_mismatch.get() => Err((
+            counters,
+            StepFailure {
+                time: progress.t,
+                reason: "diffsol's Jacobian storage does not hold the DAE's pattern".into(),
+            },
+        )),
+        Ok(()) => Ok(counters),
+        Err(f) => Err((counters, f)),
+    }
+}
+
+/// The Jacobian and mass matrices as diffsol holds them, at the state reached after `steps`
+/// BDF steps (0: the initial state), as (row, column, value) in diffsol's storage order, with
+/// that state. For checking the adapter: these are the matrices the Newton iteration is built
+/// from.
+#[derive(Debug, Clone)]
+pub struct DiffsolMatrices {
+    /// Time of the state, s.
+    pub t: f64,
+    /// The state.
+    pub y: Vec<f64>,
+    /// ∂F/∂y as assembled by diffsol through the adapter.
+    pub jacobian: Vec<(usize, usize, f64)>,
+    /// The mass matrix as assembled by diffsol through the adapter.
+    pub mass: Vec<(usize, usize, f64)>,
+}
+
+/// See [`DiffsolMatrices`].
+pub fn diffsol_matrices(dae: &TetherDae, options: &SolveOptions, steps: usize) -> Result<DiffsolMatrices, StepFailure> {
+    let fail = |time: f64, reason: String| StepFailure { time, reason };
+    let equations = Equations::new(dae).map_err(|r| fail(0.0, r))?;
+    let times = [0.0, options.t_end];
+    let problem = build_problem(equations, options, &ImplicitTuning::default(), &times).map_err(|e| fail(0.0, e))?;
+    let state = consistent_state(dae, &problem, problem.bdf_state::<Lu>()).map_err(|e| fail(0.0, e))?;
+    let mut solver = problem.bdf_solver::<Lu>(state).map_err(|e| fail(0.0, e.to_string()))?;
+    solver.set_stop_time(options.t_end).map_err(|e| fail(0.0, e.to_string()))?;
+    for _ in 0..steps {
+        match solver.step() {
+            Ok(OdeSolverStopReason::TstopReached) => break,
+            Ok(_) => {}
+            Err(e) => return Err(fail(solver.state().t, e.to_string())),
+        }
+    }
+    let t = solver.state().t;
+    let y = slice(solver.state().y).to_vec();
+    let triplets = |m: &Mat| {
+        let (idx, val) = m.triplet_iter();
+        idx.zip(val).map(|((i, j), v)| (i, j, v)).collect::<Vec<_>>()
+    };
+    let jacobian = solver.jacobian().map(|m| triplets(&m)).ok_or_else(|| fail(t, "no Jacobian".into()))?;
+    let mass = solver.mass().map(|m| triplets(&m)).ok_or_else(|| fail(t, "no mass".into()))?;
+    Ok(DiffsolMatrices { t, y, jacobian, mass })
+}
+
+fn check_inputs(method: IntegratorKind, options: &SolveOptions, tuning: &ImplicitTuning, times: &[f64]) -> Result<(), String> {
+    if method == IntegratorKind::Rk4 {
+        return Err("rk4 is not an implicit method (use integrate::rk4)".into());
+    }
+    let positive = |x: f64| x > 0.0 && x.is_finite();
+    if !positive(options.rtol) {
+        return Err(format!("rtol must be positive and finite, got {}", options.rtol));
+    }
+    if !positive(options.atol_position) || !positive(options.atol_velocity) {
+        return Err(format!(
+            "atol_position and atol_velocity must be positive and finite, got {} and {}",
+            options.atol_position, options.atol_velocity
+        ));
+    }
+    if !(tuning.algebraic_rate > 0.0) {
+        return Err(format!("algebraic_rate must be positive, got {}", tuning.algebraic_rate));
+    }
+    if options.max_steps == 0 {
+        return Err("max_steps must be at least 1".into());
+    }
+    if tuning.max_newton_iterations == 0 {
+        return Err("max_newton_iterations must be at least 1".into());
+    }
+    match times.first() {
+        None => return Err("no output times".into()),
+        Some(&t0) if t0 != 0.0 => return Err(format!("the first output time must be 0, got {t0}")),
+        _ => {}
+    }
+    if times.iter().any(|t| !t.is_finite()) || times.windows(2).any(|w| w[1] < w[0]) {
+        return Err("output times must be finite and non-decreasing".into());
+    }
+    Ok(())
+}
+
+fn build_problem<'d>(
+    equations: Equations<'d>,
+    options: &SolveOptions,
+    tuning: &ImplicitTuning,
+    times: &[f64],
+) -> Result<OdeSolverProblem<Equations<'d>>, String> {
+    let dae = equations.dae;
+    let atol = dae.absolute_tolerances(options.atol_position, options.atol_velocity, tuning.algebraic_rate);
+    let mut problem = OdeBuilder::<Mat>::new()
+        .rtol(options.rtol)
+        .atol(atol)
+        .build_from_eqn(equations)
+        .map_err(|e| e.to_string())?;
+    let t_end = times.last().copied().unwrap_or(0.0);
+    problem.ode_options = OdeSolverOptions {
+        max_number_timesteps: options.max_steps,
+        max_nonlinear_solver_iterations: tuning.max_newton_iterations,
+        // t carries ~16 digits: a step below 100 ulp of t_end can no longer advance it reliably.
+        min_timestep: (100.0 * f64::EPSILON * t_end.abs()).max(1e-14),
+        update_jacobian_after_steps: tuning.update_jacobian_after_steps,
+        update_rhs_jacobian_after_steps: tuning.update_rhs_jacobian_after_steps,
+        threshold_to_update_jacobian: tuning.threshold_to_update_jacobian,
+        ..OdeSolverOptions::default()
+    };
+    Ok(problem)
+}
+
+/// Solver statistics and time reached, kept outside the unwinding closure.
+#[derive(Default)]
+struct Progress {
+    solver: Counters,
+    t: f64,
+}
+
+fn run_method<'d>(
+    problem: &OdeSolverProblem<Equations<'d>>,
+    dae: &TetherDae,
+    method: IntegratorKind,
+    times: &[f64],
+    observe: &mut Observer,
+    progress: &mut Progress,
+) -> Result<(), String> {
+    match method {
+        IntegratorKind::Bdf => {
+            let state = consistent_state(dae, problem, problem.bdf_state::<Lu>())?;
+            let solver = problem.bdf_solver::<Lu>(state).map_err(|e| e.to_string())?;
+            drive(solver, times, observe, progress)
+        }
+        IntegratorKind::Esdirk34 | IntegratorKind::TrBdf2 => {
+            let tableau = if method == IntegratorKind::Esdirk34 { Tableau::esdirk34() } else { Tableau::tr_bdf2() };
+            let state = consistent_state(dae, problem, problem.rk_state_and_consistent::<Lu>(&tableau))?;
+            let solver = problem.sdirk_solver::<Lu, _>(state, tableau).map_err(|e| e.to_string())?;
+            drive(solver, times, observe, progress)
+        }
+        IntegratorKind::Rk4 => Err("rk4 is not an implicit method".into()),
+    }
+}
+
+/// Replaces diffsol's ẏ₀ = F(y₀) by M⁻¹F(y₀) when the mass is non-singular and not the
+/// identity (no algebraic unknowns), and recomputes the initial step from it.
+fn consistent_state<'d, S: OdeSolverState<Vec64>>(
+    dae: &TetherDae,
+    problem: &OdeSolverProblem<Equations<'d>>,
+    state: Result<S, DiffsolError>,
+) -> Result<S, String> {
+    let mut state = state.map_err(|e| format!("initial state: {e}"))?;
+    if !dae.layout.constrained {
+        let l = dae.layout;
+        {
+            let s = state.as_mut();
+            let y = slice(s.y).to_vec();
+            let dy = slice_mut(s.dy);
+            dae.residual(&y, dy);
+            dae.system.mass_solve(&mut dy[l.v()..l.v() + l.nv]);
+        }
+        state.set_step_size(problem.h0, &problem.atol, problem.rtol, &problem.eqn, 1);
+    }
+    Ok(state)
+}
+
+/// Steps to the last output time, observing each output time as soon as it is passed.
+fn drive<'a, Eqn, S>(mut solver: S, times: &[f64], observe: &mut Observer, progress: &mut Progress) -> Result<(), String>
+where
+    Eqn: OdeEquations<T = f64, V = Vec64, M = Mat, C = FaerContext> + 'a,
+    S: OdeSolverMethod<'a, Eqn>,
+{
+    let t_end = times[times.len() - 1];
+    let mut next = 0;
+    let y0 = slice(solver.state().y).to_vec();
+    while next < times.len() && times[next] <= 0.0 {
+        observe(times[next], &y0);
+        next += 1;
+    }
+    if next == times.len() {
+        return Ok(());
+    }
+    let mut y = Vec64::zeros(y0.len(), FaerContext::default());
+    solver.set_stop_time(t_end).map_err(|e| e.to_string())?;
+    loop {
+        let reason = solver.step();
+        progress.t = solver.state().t;
+        progress.solver = solver_counters(solver.get_statistics());
+        let reason = reason.map_err(describe)?;
+        while next < times.len() && times[next] <= progress.t {
+            solver.interpolate_inplace(times[next], &mut y).map_err(|e| e.to_string())?;
+            observe(times[next], slice(&y));
+            next += 1;
+        }
+        if matches!(reason, OdeSolverStopReason::TstopReached) || next == times.len() {
+            return Ok(());
+        }
+    }
+}
+
+fn describe(e: DiffsolError) -> String {
+    use diffsol::error::OdeSolverError as E;
+    match &e {
+        DiffsolError::OdeSolverError(E::TooManyTimesteps { num_steps, .. }) => {
+            format!("reached the maximum number of steps ({num_steps}); raise solver.max_steps")
+        }
+        DiffsolError::OdeSolverError(E::TooManyNonlinearSolverFailures { num_failures, .. }) => {
+            format!("Newton iteration failed to converge {num_failures} times in one step")
+        }
+        DiffsolError::OdeSolverError(E::TooManyErrorTestFailures { num_failures, .. }) => {
+            format!("the local error test failed {num_failures} times in a row")
+        }
+        DiffsolError::OdeSolverError(E::StepSizeTooSmall { .. }) => {
+            "the step size fell below the resolution of t".into()
+        }
+        _ => e.to_string(),
+    }
+}
+
+fn solver_counters(s: &diffsol::ode_solver::OdeSolverStatistics) -> Counters {
+    Counters {
+        steps: s.number_of_steps,
+        rejected_steps: s.number_of_error_test_failures + s.number_of_nonlinear_solver_fails,
+        factorisations: s.number_of_linear_solver_setups,
+        newton_iterations: s.number_of_nonlinear_solver_iterations,
+        ..Counters::default()
+    }
+}
+
+fn panic_message(payload: &Box<dyn std::any::Any + Send>) -> String {
+    if let Some(s) = payload.downcast_ref::<&str>() {
+        s.to_string()
+    } else if let Some(s) = payload.downcast_ref::<String>() {
+        s.clone()
+    } else {
+        "(no message)".into()
+    }
+}
+
+fn slice(v: &Vec64) -> &[f64] {
+    v.inner().col(0).try_as_col_major().expect("an owned faer column is contiguous").as_slice()
+}
+
+fn slice_mut(v: &mut Vec64) -> &mut [f64] {
+    v.inner_mut().col_mut(0).try_as_col_major_mut().expect("an owned faer column is contiguous").as_slice_mut()
+}
+
+fn symbolic(p: &Pattern) -> Result<SymbolicSparseColMat<usize>, String> {
+    SymbolicSparseColMat::try_new_from_indices(
+        p.nrows,
+        p.ncols,
+        &p.entries().map(|(r, c)| faer::sparse::Pair::new(r, c)).collect::<Vec<_>>(),
+    )
+    .map(|(s, _)| s)
+    .map_err(|e| format!("sparsity pattern: {e:?}"))
+}
+
+/// Whether faer's matrix stores exactly the pattern `p` (same order).
+fn same_pattern(m: &SparseColMat<usize, f64>, p: &Pattern) -> bool {
+    m.nrows() == p.nrows && m.ncols() == p.ncols && m.symbolic().col_ptr() == &p.col_ptr[..] && m.symbolic().row_idx() == &p.row_idx[..]
+}
+
+/// Copies values stored in the order of `p` into `m`, whose pattern must contain `p`'s;
+/// entries of `m` outside `p` are zeroed. Returns false if an entry of `p` is missing from `m`.
+fn scatter(p: &Pattern, values: &[f64], m: &mut SparseColMat<usize, f64>) -> bool {
+    if m.ncols() != p.ncols || m.nrows() != p.nrows {
+        return false;
+    }
+    let col_ptr: Vec<usize> = m.symbolic().col_ptr().to_vec();
+    let rows: Vec<usize> = m.symbolic().row_idx().to_vec();
+    let dst = m.val_mut();
+    let mut ok = true;
+    for c in 0..p.ncols {
+        let mut k = col_ptr[c];
+        for s in p.col_ptr[c]..p.col_ptr[c + 1] {
+            while k < col_ptr[c + 1] && rows[k] < p.row_idx[s] {
+                dst[k] = 0.0;
+                k += 1;
+            }
+            if k < col_ptr[c + 1] && rows[k] == p.row_idx[s] {
+                dst[k] = values[s];
+                k += 1;
+            } else {
+                ok = false;
+            }
+        }
+        while k < col_ptr[c + 1] {
+            dst[k] = 0.0;
+            k += 1;
+        }
+    }
+    ok
+}
+
+/// The DAE in diffsol's terms.
+struct Equations<'d> {
+    dae: &'d TetherDae,
+    ctx: FaerContext,
+    jacobian_sparsity: SymbolicSparseColMat<usize>,
+    mass_pattern: Pattern,
+    mass_sparsity: SymbolicSparseColMat<usize>,
+    mass_values: Vec<f64>,
+    y0: Vec<f64>,
+    /// Jacobian values for `jac_mul_inplace` (allocated once).
+    scratch: RefCell<Vec<f64>>,
+    residuals: Cell<usize>,
+    jacobians: Cell<usize>,
+    jac_muls: Cell<usize>,
+    pattern_mismatch: Cell<bool>,
+}
+
+impl<'d> Equations<'d> {
+    fn new(dae: &'d TetherDae) -> Result<Self, String> {
+        let n = dae.n();
+        let writes: Vec<(usize, usize)> = dae.mass().iter().map(|&(i, j, _)| (i, j)).collect();
+        let mass_pattern = Pattern::build(n, n, &writes);
+        let mut mass_values = vec![0.0; mass_pattern.nnz()];
+        for (k, &(_, _, v)) in dae.mass().iter().enumerate() {
+            mass_values[mass_pattern.slots[k]] += v;
+        }
+        Ok(Equations {
+            dae,
+            ctx: FaerContext::default(),
+            jacobian_sparsity: symbolic(dae.pattern())?,
+            mass_sparsity: symbolic(&mass_pattern)?,
+            mass_pattern,
+            mass_values,
+            y0: dae.initial_state().map_err(|e| format!("initial state: {e}"))?,
+            scratch: RefCell::new(vec![0.0; dae.pattern().nnz()]),
+            residuals: Cell::new(0),
+            jacobians: Cell::new(0),
+            jac_muls: Cell::new(0),
+            pattern_mismatch: Cell::new(false),
+        })
+    }
+
+    fn add_counts(&self, c: &mut Counters) {
+        c.residual_evaluations += self.residuals.get();
+        // A Jacobian-vector product evaluates the whole Jacobian, so it counts as one.
+        c.jacobian_evaluations += self.jacobians.get() + self.jac_muls.get();
+    }
+}
+
+impl Op for Equations<'_> {
+    type T = f64;
+    type V = Vec64;
+    type M = Mat;
+    type C = FaerContext;
+    fn context(&self) -> &FaerContext {
+        &self.ctx
+    }
+    fn nstates(&self) -> usize {
+        self.dae.n()
+    }
+    fn nout(&self) -> usize {
+        self.dae.n()
+    }
+    fn nparams(&self) -> usize {
+        0
+    }
+    fn statistics(&self) -> OpStatistics {
+        Rhs { eq: self }.statistics()
+    }
+}
+
+/// F(y).
+struct Rhs<'a, 'd> {
+    eq: &'a Equations<'d>,
+}
+/// M_y.
+struct Mass<'a, 'd> {
+    eq: &'a Equations<'d>,
+}
+/// y₀.
+struct Init<'a, 'd> {
+    eq: &'a Equations<'d>,
+}
+
+macro_rules! square_op {
+    ($t:ident) => {
+        impl Op for $t<'_, '_> {
+            type T = f64;
+            type V = Vec64;
+            type M = Mat;
+            type C = FaerContext;
+            fn context(&self) -> &FaerContext {
+                &self.eq.ctx
+            }
+            fn nstates(&self) -> usize {
+                self.eq.dae.n()
+            }
+            fn nout(&self) -> usize {
+                self.eq.dae.n()
+            }
+            fn nparams(&self) -> usize {
+                0
+            }
+            fn statistics(&self) -> OpStatistics {
+                OpStatistics {
+                    number_of_calls: self.eq.residuals.get(),
+                    number_of_jac_muls: self.eq.jac_muls.get(),
+                    number_of_matrix_evals: self.eq.jacobians.get(),
+                    number_of_jac_adj_muls: 0,
+                }
+            }
+        }
+    };
+}
+square_op!(Rhs);
+square_op!(Mass);
+square_op!(Init);
+
+impl NonLinearOp for Rhs<'_, '_> {
+    fn call_inplace(&self, x: &Vec64, _t: f64, y: &mut Vec64) {
+        self.eq.residuals.set(self.eq.residuals.get() + 1);
+        self.eq.dae.residual(slice(x), slice_mut(y));
+    }
+}
+
+impl NonLinearOpJacobian for Rhs<'_, '_> {
+    fn jac_mul_inplace(&self, x: &Vec64, _t: f64, v: &Vec64, y: &mut Vec64) {
+        self.eq.jac_muls.set(self.eq.jac_muls.get() + 1);
+        let p = self.eq.dae.pattern();
+        let mut values = self.eq.scratch.borrow_mut();
+        self.eq.dae.jacobian_values(slice(x), &mut values);
+        let (v, y) = (slice(v), slice_mut(y));
+        y.iter_mut().for_each(|yi| *yi = 0.0);
+        for c in 0..p.ncols {
+            for k in p.col_ptr[c]..p.col_ptr[c + 1] {
+                y[p.row_idx[k]] += values[k] * v[c];
+            }
+        }
+    }
+
+    fn jacobian_inplace(&self, x: &Vec64, _t: f64, y: &mut Mat) {
+        self.eq.jacobians.set(self.eq.jacobians.get() + 1);
+        let p = self.eq.dae.pattern();
+        let x = slice(x);
+        for m in y.inner_mut().iter_mut() {
+            if same_pattern(m, p) {
+                // diffsol built this matrix from our sparsity: assemble straight into it.
+                self.eq.dae.jacobian_values(x, m.val_mut());
+            } else {
+                let mut values = self.eq.scratch.borrow_mut();
+                self.eq.dae.jacobian_values(x, &mut values);
+                if !scatter(p, &values, m) {
+                    self.eq.pattern_mismatch.set(true);
+                }
+            }
+        }
+    }
+
+    fn jacobian_sparsity(&self) -> Option<SymbolicSparseColMat<usize>> {
+        Some(self.eq.jacobian_sparsity.clone())
+    }
+}
+
+impl LinearOp for Mass<'_, '_> {
+    fn gemv_inplace(&self, x: &Vec64, _t: f64, beta: f64, y: &mut Vec64) {
+        let (x, y) = (slice(x), slice_mut(y));
+        if beta == 0.0 {
+            y.iter_mut().for_each(|yi| *yi = 0.0);
+        } else if beta != 1.0 {
+            y.iter_mut().for_each(|yi| *yi *= beta);
+        }
+        for &(i, j, m) in self.eq.dae.mass() {
+            y[i] += m * x[j];
+        }
+    }
+
+    fn matrix_inplace(&self, _t: f64, y: &mut Mat) {
+        let p = &self.eq.mass_pattern;
+        for m in y.inner_mut().iter_mut() {
+            if same_pattern(m, p) {
+                m.val_mut().copy_from_slice(&self.eq.mass_values);
+            } else if !scatter(p, &self.eq.mass_values, m) {
+                self.eq.pattern_mismatch.set(true);
+            }
+        }
+    }
+
+    fn sparsity(&self) -> Option<SymbolicSparseColMat<usize>> {
+        Some(self.eq.mass_sparsity.clone())
+    }
+}
+
+impl ConstantOp for Init<'_, '_> {
+    fn call_inplace(&self, _t: f64, y: &mut Vec64) {
+        slice_mut(y).copy_from_slice(&self.eq.y0);
+    }
+}
+
+impl<'a, 'd> OdeEquationsRef<'a> for Equations<'d> {
+    type Mass = Mass<'a, 'd>;
+    type Rhs = Rhs<'a, 'd>;
+    type Root = UnitCallable<Mat>;
+    type Init = Init<'a, 'd>;
+    type Out = UnitCallable<Mat>;
+    type Reset = UnitCallable<Mat>;
+}
+
+impl<'d> OdeEquations for Equations<'d> {
+    fn rhs(&self) -> Rhs<'_, 'd> {
+        Rhs { eq: self }
+    }
+    fn mass(&self) -> Option<Mass<'_, 'd>> {
+        Some(Mass { eq: self })
+    }
+    fn init(&self) -> Init<'_, 'd> {
+        Init { eq: self }
+    }
+    fn set_params(&mut self, _p: &Vec64) {}
+    fn get_params(&self, _p: &mut Vec64) {}
 }

@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 use crate::config::{Config, Lumping};
 use crate::modal::analytical::{CharacteristicEquation, ElasticRod};
 use crate::modal::discrete::{self, TipMasses};
-use crate::modal::eigen::axial_frequencies;
+use crate::modal::eigen::elastic_frequencies;
 use crate::modal::tip_masses;
 use crate::output::plot::{draw_panels, Legend, LinePlot, Series};
 use crate::Error;
@@ -137,10 +137,12 @@ pub fn convergence(config: &Config) -> Result<ConvergenceStudy, Error> {
             };
             for &count in counts {
                 let axial = match model {
-                    DiscreteModel::LumpedMass => discrete::lumped_mass(tether, count, lumping, tip),
-                    DiscreteModel::Ancf => discrete::ancf(tether, count, tip),
+                    DiscreteModel::LumpedMass => {
+                        discrete::lumped_mass(tether, count, lumping, tip)?
+                    }
+                    DiscreteModel::Ancf => discrete::ancf(tether, count, tip)?,
                 };
-                let f = axial_frequencies(&axial.stiffness, &axial.mass, CONVERGENCE_MODES)?;
+                let f = elastic_frequencies(&axial, CONVERGENCE_MODES)?;
                 for (k, (&fk, &fa)) in f.iter().zip(reference).enumerate() {
                     rows.push(ConvergenceRow {
                         model,

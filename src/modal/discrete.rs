@@ -34,15 +34,35 @@
 //! rₓᵀ S′ has only x-components, and the bending energy is quadratic in rₓ × rₓₓ, which axial
 //! perturbations keep at zero. [`AncfAssembly::axial_coupling`] measures the coupling blocks so
 //! that tests can verify it; only the 2(n + 1) axial rows and columns are kept, so bending modes
-//! cannot enter the axial spectrum. With the bodies, m_S and m_T are added to the axial position
-//! mass of the first and last node (Eq. 37, M_n = M + M_r).
+//! cannot enter the axial spectrum. [`ancf`] extracts the axial rows and columns element by
+//! element (checking each element's coupling blocks) so that it never forms the 3-D matrices.
+//! With the bodies, m_S and m_T are added to the axial position mass of the first and last node
+//! (Eq. 37, M_n = M + M_r).
+//!
+//! # Rigid-body mode and size limit
+//!
+//! Every model is free at both ends, so it has exactly one rigid-body mode, uniform axial
+//! translation: all nodal displacements 1 (ANCF: positions 1, slopes 0). [`AxialModel`] carries
+//! it so that the eigensolver can remove it exactly ([`crate::modal::eigen`]). The eigensolver is
+//! dense (O(n³) time, O(n²) memory); models with more than [`MAX_DOF`] axial coordinates are
+//! refused with [`Error::Modal`] before anything is allocated.
 
-use nalgebra::{DMatrix, Vector3};
+use nalgebra::{DMatrix, DVector, Vector3};
 
 use crate::config::{Lumping, TetherConfig};
-use crate::model::ancf::{AncfCable, AncfEval, ElementVector};
+use crate::model::ancf::{AncfCable, AncfEval, ElementMatrix, ElementVector};
 use crate::model::lumping::node_masses;
 use crate::model::spring::SpringDamper;
+use crate::Error;
+
+/// Largest number of axial coordinates of a discrete model: 1500 lumped-mass nodes
+/// (N ≤ 1498 interior points) or 749 ANCF elements. The dense eigensolver takes about 4 s at
+/// this size on one core; the paper's models have 102 and 16.
+pub const MAX_DOF: usize = 1500;
+
+/// Relative size, against the element's largest entry, above which an axial–transverse entry of
+/// an ANCF element matrix counts as coupling (round-off is ~1e-16).
+pub const AXIAL_COUPLING_TOLERANCE: f64 = 1e-12;
 
 /// The two bodies as axial point masses at the tether ends, kg.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -53,13 +73,29 @@ pub struct TipMasses {
     pub target: f64,
 }
 
-/// An axial eigenproblem K φ = ω² M φ (N/m and kg, or N and kg·m² in slope coordinates).
+/// An axial eigenproblem K φ = ω² M φ (N/m and kg; N and kg·m² in ANCF slope coordinates)
+/// with its rigid-body mode.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AxialModel {
-    /// Stiffness matrix K.
+    /// Stiffness matrix K (symmetric positive semi-definite).
     pub stiffness: DMatrix<f64>,
-    /// Mass matrix M.
+    /// Mass matrix M (symmetric positive definite).
     pub mass: DMatrix<f64>,
+    /// The rigid-body mode r (uniform translation), K r = 0.
+    pub rigid_mode: DVector<f64>,
+}
+
+/// Refuses a model of `dofs` axial coordinates larger than [`MAX_DOF`].
+fn check_size(what: &str, count: usize, dofs: usize) -> Result<(), Error> {
+    if dofs > MAX_DOF {
+        return Err(Error::Modal {
+            reason: format!(
+                "{what} {count} give {dofs} axial coordinates, more than the dense \
+                 eigensolver's limit of {MAX_DOF}"
+            ),
+        });
+    }
+    Ok(())
 }
 
 /// The modified dumbbell (Eqs. 28–30): two masses joined by k = EA/L.
@@ -74,23 +110,32 @@ pub fn dumbbell(tether: &TetherConfig, tips: Option<TipMasses>) -> AxialModel {
     };
     AxialModel {
         stiffness: chain_stiffness(k, 2),
-        mass: DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![m1, m2])),
+        mass: DMatrix::from_diagonal(&DVector::from_vec(vec![m1, m2])),
+        rigid_mode: DVector::from_element(2, 1.0),
     }
 }
 
 /// The lumped-mass chain (Eq. 31) with `interior_points` = N ≥ 1 interior points: N + 2 nodes,
 /// N + 1 springs of stiffness EA(N + 1)/L.
 ///
-/// # Panics
-/// If `interior_points` is 0 (programmer error: the count is validated in the configuration).
-#[track_caller]
+/// # Errors
+/// [`Error::Modal`] if N is 0 or N + 2 exceeds [`MAX_DOF`].
 pub fn lumped_mass(
     tether: &TetherConfig,
     interior_points: usize,
     lumping: Lumping,
     tips: Option<TipMasses>,
-) -> AxialModel {
-    assert!(interior_points >= 1, "lumped_mass: at least one interior point");
+) -> Result<AxialModel, Error> {
+    if interior_points == 0 {
+        return Err(Error::Modal {
+            reason: "a lumped-mass chain needs at least one interior point".into(),
+        });
+    }
+    check_size(
+        "lumped points",
+        interior_points,
+        interior_points.saturating_add(2),
+    )?;
     let segments = interior_points + 1;
     let k = SpringDamper::from_material(&tether.material, tether.length / segments as f64).stiffness;
     let mut masses = node_masses(
@@ -102,10 +147,11 @@ pub fn lumped_mass(
         masses[0] += t.chaser;
         masses[segments] += t.target;
     }
-    AxialModel {
+    Ok(AxialModel {
         stiffness: chain_stiffness(k, segments + 1),
-        mass: DMatrix::from_diagonal(&nalgebra::DVector::from_vec(masses)),
-    }
+        mass: DMatrix::from_diagonal(&DVector::from_vec(masses)),
+        rigid_mode: DVector::from_element(segments + 1, 1.0),
+    })
 }
 
 /// The tridiagonal stiffness of a chain of `nodes` nodes joined by equal springs k (Eq. 31).
@@ -137,13 +183,23 @@ pub struct AncfAssembly {
 }
 
 impl AncfAssembly {
-    /// Assembles n = `elements` ≥ 1 elements of length L/n along x, from x = 0 to x = L.
+    /// Assembles n = `elements` ≥ 1 elements of length L/n along x, from x = 0 to x = L, over
+    /// all 6(n + 1) coordinates (a diagnostic of the axial decoupling; [`ancf`] does not form
+    /// these matrices).
     ///
-    /// # Panics
-    /// If `elements` is 0 (programmer error: the count is validated in the configuration).
-    #[track_caller]
-    pub fn new(tether: &TetherConfig, elements: usize) -> Self {
-        assert!(elements >= 1, "AncfAssembly::new: at least one element");
+    /// # Errors
+    /// [`Error::Modal`] if `elements` is 0 or 6(n + 1) exceeds 3·[`MAX_DOF`].
+    pub fn new(tether: &TetherConfig, elements: usize) -> Result<Self, Error> {
+        if elements == 0 {
+            return Err(Error::Modal {
+                reason: "an ANCF tether needs at least one element".into(),
+            });
+        }
+        if elements.saturating_add(1).saturating_mul(ANCF_NODE_COORDINATES) > 3 * MAX_DOF {
+            return Err(Error::Modal {
+                reason: format!("{elements} ANCF elements are too many for the 3-D assembly"),
+            });
+        }
         let l = tether.length / elements as f64;
         let cable = AncfCable::from_material(&tether.material, l);
         let element_mass = cable.mass_matrix();
@@ -165,11 +221,11 @@ impl AncfAssembly {
                 }
             }
         }
-        Self {
+        Ok(Self {
             elements,
             stiffness,
             mass,
-        }
+        })
     }
 
     /// Global indices of the axial coordinates, node by node: [x₀, xₓ₀, x₁, xₓ₁, …].
@@ -218,15 +274,99 @@ impl AncfAssembly {
             mass[(0, 0)] += t.chaser;
             mass[(last, last)] += t.target;
         }
-        AxialModel { stiffness, mass }
+        let rigid_mode = DVector::from_fn(axial.len(), |i, _| if i % 2 == 0 { 1.0 } else { 0.0 });
+        AxialModel {
+            stiffness,
+            mass,
+            rigid_mode,
+        }
     }
 }
 
-/// The ANCF tether of `elements` elements as an axial eigenproblem (Eqs. 32–37).
+/// Indices of the axial coordinates within one element vector e = [r₁, r₁ₓ, r₂, r₂ₓ].
+const ELEMENT_AXIAL: [usize; 4] = [0, 3, 6, 9];
+
+/// The largest axial–transverse entry of a 12 × 12 element matrix relative to its largest entry.
+fn element_coupling(a: &ElementMatrix) -> f64 {
+    let scale = a.amax();
+    let mut worst = 0.0_f64;
+    for r in 0..12 {
+        for c in 0..12 {
+            if ELEMENT_AXIAL.contains(&r) != ELEMENT_AXIAL.contains(&c) {
+                worst = worst.max(a[(r, c)].abs());
+            }
+        }
+    }
+    if scale > 0.0 {
+        worst / scale
+    } else {
+        worst
+    }
+}
+
+/// The ANCF tether of `elements` elements as an axial eigenproblem (Eqs. 32–37): for each
+/// element, the axial 4 × 4 blocks (rows/columns [0, 3, 6, 9]) of its mass matrix and of its
+/// tangent stiffness at the straight unstressed state, assembled over the 2(n + 1) axial
+/// coordinates [x₀, xₓ₀, x₁, xₓ₁, …]; the tip masses are added to x₀ and x_n (Eq. 37).
 ///
-/// # Panics
-/// If `elements` is 0 (programmer error: the count is validated in the configuration).
-#[track_caller]
-pub fn ancf(tether: &TetherConfig, elements: usize, tips: Option<TipMasses>) -> AxialModel {
-    AncfAssembly::new(tether, elements).axial_model(tips)
+/// # Errors
+/// [`Error::Modal`] if `elements` is 0, 2(n + 1) exceeds [`MAX_DOF`], or an element's
+/// axial–transverse coupling exceeds [`AXIAL_COUPLING_TOLERANCE`] (which would mean the
+/// element kernel is not the straight-state cable the axial analysis assumes).
+pub fn ancf(
+    tether: &TetherConfig,
+    elements: usize,
+    tips: Option<TipMasses>,
+) -> Result<AxialModel, Error> {
+    if elements == 0 {
+        return Err(Error::Modal {
+            reason: "an ANCF tether needs at least one element".into(),
+        });
+    }
+    check_size(
+        "ANCF elements",
+        elements,
+        elements.saturating_add(1).saturating_mul(2),
+    )?;
+    let l = tether.length / elements as f64;
+    let cable = AncfCable::from_material(&tether.material, l);
+    let element_mass = cable.mass_matrix();
+    let size = 2 * (elements + 1);
+    let mut stiffness = DMatrix::zeros(size, size);
+    let mut mass = DMatrix::zeros(size, size);
+    let mut eval = AncfEval::default();
+    let zero = ElementVector::zeros();
+    for i in 0..elements {
+        let p0 = Vector3::new(i as f64 * l, 0.0, 0.0);
+        let p1 = Vector3::new((i + 1) as f64 * l, 0.0, 0.0);
+        cable.evaluate(&AncfCable::straight(&p0, &p1, l), &zero, true, &mut eval);
+        for (name, a) in [("stiffness", &eval.stiffness), ("mass", &element_mass)] {
+            let coupling = element_coupling(a);
+            if coupling > AXIAL_COUPLING_TOLERANCE {
+                return Err(Error::Modal {
+                    reason: format!(
+                        "ANCF element {i}: axial-transverse {name} coupling {coupling:e} at the \
+                         straight reference state"
+                    ),
+                });
+            }
+        }
+        let offset = 2 * i;
+        for (r, &er) in ELEMENT_AXIAL.iter().enumerate() {
+            for (c, &ec) in ELEMENT_AXIAL.iter().enumerate() {
+                stiffness[(offset + r, offset + c)] += eval.stiffness[(er, ec)];
+                mass[(offset + r, offset + c)] += element_mass[(er, ec)];
+            }
+        }
+    }
+    if let Some(t) = tips {
+        mass[(0, 0)] += t.chaser;
+        mass[(size - 2, size - 2)] += t.target;
+    }
+    let rigid_mode = DVector::from_fn(size, |i, _| if i % 2 == 0 { 1.0 } else { 0.0 });
+    Ok(AxialModel {
+        stiffness,
+        mass,
+        rigid_mode,
+    })
 }

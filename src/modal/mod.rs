@@ -23,8 +23,9 @@
 //! | `ancf` | n ANCF cable elements | Eqs. (32)–(37), 2n + 1 elastic modes |
 //!
 //! The discrete models are generalised symmetric eigenproblems K φ = ω² M φ (Eq. 30) solved by
-//! [`eigen::axial_frequencies`], which removes the single rigid-body mode. Frequencies are in
-//! Hz, lowest first.
+//! [`eigen::elastic_frequencies`], which removes the single rigid-body mode exactly.
+//! Frequencies are in Hz, lowest first. The dense eigensolver limits a discrete model to
+//! [`discrete::MAX_DOF`] axial coordinates; larger requests are an [`Error::Modal`].
 
 pub mod analytical;
 pub mod convergence;
@@ -82,7 +83,8 @@ pub fn tip_masses(config: &Config) -> TipMasses {
 /// frequencies per method.
 ///
 /// # Errors
-/// [`Error::Modal`] if a count is zero or an eigenproblem or root search fails.
+/// [`Error::Modal`] if a count is zero or too large ([`discrete::MAX_DOF`]), or an
+/// eigenproblem or root search fails.
 pub fn case_frequencies(
     config: &Config,
     tips: Option<TipMasses>,
@@ -107,13 +109,13 @@ pub fn case_frequencies(
             rod.tethered(t.chaser, t.target, CharacteristicEquation::Simplified, count)?,
         ),
     };
-    let solve = |m: AxialModel| eigen::axial_frequencies(&m.stiffness, &m.mass, count);
+    let solve = |m: AxialModel| eigen::elastic_frequencies(&m, count);
     Ok(ModalResults {
         analytical_exact: exact,
         analytical_simplified: simplified,
         dumbbell: solve(discrete::dumbbell(tether, tips))?,
-        lumped_mass: solve(discrete::lumped_mass(tether, lumped_points, lumping, tips))?,
-        ancf: solve(discrete::ancf(tether, ancf_elements, tips))?,
+        lumped_mass: solve(discrete::lumped_mass(tether, lumped_points, lumping, tips)?)?,
+        ancf: solve(discrete::ancf(tether, ancf_elements, tips)?)?,
     })
 }
 
@@ -122,7 +124,8 @@ pub fn case_frequencies(
 /// `model.lumped_points`, `model.lumping` and `model.ancf_elements`.
 ///
 /// # Errors
-/// [`Error::Modal`] if an eigenproblem or root search fails.
+/// [`Error::Modal`] if a discretisation exceeds [`discrete::MAX_DOF`] or an eigenproblem or
+/// root search fails.
 pub fn modes(config: &Config, count: usize) -> Result<ModesReport, Error> {
     let m = &config.model;
     Ok(ModesReport {

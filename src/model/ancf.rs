@@ -67,19 +67,42 @@
 //!   energy density ε², the force integrand N Sₖ′ a and the tangent integrands are polynomials
 //!   of degree 8: the 5-point rule (exact to degree 9) integrates them exactly. The test
 //!   `axial_quadrature_is_exact_with_five_points` shows 5 and 8 points agree to round-off
-//!   (relative differences ≈ 1e−16 in energy, force and K) while 4 points do not.
-//! - **Bending: [`BENDING_GAUSS_POINTS`] = 4 points.** The integrand p/q³ is rational. On a
-//!   representative element (l₀ = 0.32 m, stretched 2 %, end slopes turned ±0.5 rad in two
-//!   planes, i.e. κ l₀ ≈ 1) the relative errors against 8 points are, for 2 / 3 / 4 / 5 points:
-//!   bending energy 5.3e−2 / 9.0e−4 / 1.3e−5 / 1.9e−7, bending force 4.6e−2 / 1.7e−3 / 2.9e−5 /
-//!   4.1e−7, bending tangent 3.8e−1 / 1.2e−2 / 2.0e−4 / 3.0e−6 (test
-//!   `bending_quadrature_convergence`). 4 points keep the bending error below 1e−4 of the
-//!   bending terms, which themselves are ~1e−6 of the axial terms for the paper's tether
-//!   (EI/(EA l₀²) ≈ 1.5e−5 for d = 5 mm, l₀ = 0.32 m): negligible in the total. Because the
-//!   orders differ, the axial and bending integrals run in two separate loops.
+//!   (worst relative difference 1.5e−15 over energy, force, K and C on strongly deformed
+//!   states) while 4 points miss by 1e−2.
+//! - **Bending: [`BENDING_GAUSS_POINTS`] = 5 points, the axial points.** The integrand
+//!   κ² = p/q³ is rational, so no rule is exact; with the stretch varying along the element
+//!   the factor |r′|⁻⁶ converges slowly. Relative errors of the bending energy / force /
+//!   tangent against a converged reference (8 points on each of 64 sub-intervals), element
+//!   l₀ = 2.25/7 m stretched 1 % (test `bending_quadrature_convergence`):
+//!
+//!   | points | planar arch, κl₀ ≈ 0.5 | 3-D twisted, κl₀ = 0.4–1.1 | random state, κl₀ ≤ 0.65 |
+//!   |--------|------------------------|----------------------------|--------------------------|
+//!   | 2      | 9e−4 / 9e−2 / 1e−1     | 1e−2 / 3e−1 / 3e−1         | 5e−2 / 1e−1 / 2e−1       |
+//!   | 3      | 8e−6 / 7e−4 / 5e−3     | 1e−2 / 3e−2 / 1e−1         | 4e−3 / 1e−2 / 3e−2       |
+//!   | 4      | 4e−7 / 3e−5 / 3e−5     | 3e−4 / 5e−3 / 1e−2         | 3e−4 / 9e−4 / 3e−3       |
+//!   | 5      | 3e−9 / 8e−7 / 3e−6     | 9e−5 / 4e−4 / 2e−3         | 2e−5 / 6e−5 / 3e−4       |
+//!   | 8      | 2e−16 / 2e−12 / 2e−11  | 4e−8 / 5e−7 / 2e−6         | 6e−9 / 2e−8 / 1e−7       |
+//!
+//!   3 points are not enough (1–10 % in force and tangent). 4 points leave up to 0.5 % in
+//!   the force and 1 % in the tangent of 3-D curved states; 5 points cut that by 10× (≤ 4e−4
+//!   force, 2e−3 tangent), far below the Hermite cubic's own curvature error at such
+//!   curvatures (≈ 0.08 (κl₀)², i.e. 2 % at κl₀ = 0.5, test
+//!   `circular_arc_has_curvature_one_over_radius`). The deciding fact is cost: on the 5
+//!   axial points a, r′ and the shape derivatives are already computed, so axial and bending
+//!   run in **one fused pass** that scatters into K once per point. Measured (release, one
+//!   core, random states, paper material): force only 120 ns per element fused 5/5 vs 131 ns
+//!   for 5 axial + 4 bending points in two passes (113 ns for 5 + 3, 145 ns for 6/6); force
+//!   and tangents 805 ns vs 829 ns (762 ns for 5 + 3, 898 ns for 6/6). 5 shared points are
+//!   thus cheaper than 5 + 4 and more accurate. For the paper's tether the bending terms are
+//!   in any case small beside the axial ones (EI/(EA l₀²) ≈ 1.5e−5 at d = 5 mm) except where
+//!   the tether is slack. [`AncfCable::evaluate_with_rules`] accepts other rules (two passes
+//!   when they differ) for such studies.
 //!
 //! The shape-function derivatives at a Gauss point are computed from ξ (about 20 flops, no
-//! tables, no allocation); everything is fixed-size.
+//! tables, no allocation); everything is fixed-size. Since S₃ = 1 − S₁, the force rows and
+//! the tangent rows and columns of node 2's position are the negatives of node 1's: they are
+//! copied once after the quadrature instead of being summed (9 of the 16 3 × 3 blocks are
+//! accumulated).
 
 use nalgebra::{Matrix3, Matrix4, SMatrix, SVector, Vector3};
 
@@ -96,7 +119,7 @@ pub type ElementMatrix = SMatrix<f64, 12, 12>;
 pub const AXIAL_GAUSS_POINTS: usize = 5;
 /// Gauss points for the bending integrals (rational integrand): chosen on the measured
 /// convergence given in the module documentation.
-pub const BENDING_GAUSS_POINTS: usize = 4;
+pub const BENDING_GAUSS_POINTS: usize = 5;
 
 /// Below this value of |r′|² the bending integrand is taken as zero (curvature undefined).
 const MIN_SLOPE_SQUARED: f64 = 1e-12;
@@ -454,6 +477,9 @@ impl AncfCable {
                 }
             }
             let bending_here = bending && q >= MIN_SLOPE_SQUARED;
+            if !axial && !bending_here {
+                continue;
+            }
             if bending_here {
                 s2 = self.shape_second_derivatives(xi);
                 let b = combine(e, &s2);
@@ -499,7 +525,6 @@ impl AncfCable {
             for k in INDEPENDENT {
                 let row_a = h_aa * s1[k] + h_ba * s2[k];
                 let row_b = h_ab * s1[k] + h_bb * s2[k];
-                let c_row = c_aa * s1[k];
                 for m in INDEPENDENT {
                     let mut kb = out.stiffness.fixed_view_mut::<3, 3>(3 * k, 3 * m);
                     if bending_here {
@@ -509,7 +534,8 @@ impl AncfCable {
                     }
                     if axial {
                         let mut cb = out.damping.fixed_view_mut::<3, 3>(3 * k, 3 * m);
-                        cb += c_row * s1[m];
+                        // (s₁ₖ s₁ₘ) as one factor keeps C exactly symmetric.
+                        cb += c_aa * (s1[k] * s1[m]);
                     }
                 }
             }

@@ -1,3 +1,4 @@
 //! Output: plots, CSV and JSON writers.
 
 pub mod plot;
+pub mod run;

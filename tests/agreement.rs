@@ -1,0 +1,123 @@
+//! Cross-model agreement (the paper's Figs. 10–11) and the ANCF tension against a single
+//! spring–damper, with RK4 at its proposed step. Reference values are the measured differences
+//! written in the README; each tolerance is the measured value with a stated margin.
+
+mod common;
+
+use common::{scenario, spin_assembly};
+use tether_dae::config::IntegratorKind;
+use tether_dae::integrate::SolveOptions;
+use tether_dae::solve::Record;
+use tether_dae::{solve_dae, Config};
+
+fn run(config: &Config, t_end: f64) -> Vec<Record> {
+    let mut o = SolveOptions::from_config(config);
+    o.integrator = IntegratorKind::Rk4;
+    o.t_end = t_end;
+    o.output_interval = 0.01;
+    solve_dae(config, &o).expect("RK4 at the proposed step is stable").trajectory.records
+}
+
+/// Largest differences (target position m, |ω| rad/s) between two runs over samples with t ≤ until.
+fn differences(a: &[Record], b: &[Record], until: f64) -> (f64, f64) {
+    let mut out = (0.0f64, 0.0f64);
+    for (ra, rb) in a.iter().zip(b).filter(|(r, _)| r.t <= until + 1e-12) {
+        let dp = (0..3).map(|k| (ra.target_position[k] - rb.target_position[k]).abs()).fold(0.0, f64::max);
+        out.0 = out.0.max(dp);
+        out.1 = out.1.max((ra.target_omega_norm - rb.target_omega_norm).abs());
+    }
+    out
+}
+
+fn three_models(file: &str, spin: Option<f64>, t_end: f64) -> Vec<(&'static str, Vec<Record>)> {
+    ["dumbbell", "lumped-mass", "ancf"]
+        .into_iter()
+        .map(|m| {
+            let mut c = scenario(file, m, 10, 7);
+            if let Some(w) = spin {
+                spin_assembly(&mut c, w);
+            }
+            (m, run(&c, t_end))
+        })
+        .collect()
+}
+
+#[test]
+fn paper_single_tether_models_agree_until_the_tether_first_goes_slack() {
+    // Paper-like start (bodies at rest, 1 cm stretch, target spinning at 0.3 rad/s): the
+    // tension reaches zero at t ≈ 0.129 s (FACTS.md). Up to 0.12 s the three models differ by
+    // at most 2.9e-5 m and 3.1e-5 rad/s (measured); tolerance 1e-4 for both.
+    let runs = three_models("paper-single-tether.toml", None, 5.0);
+    for i in 0..3 {
+        for j in i + 1..3 {
+            let (dp, dw) = differences(&runs[i].1, &runs[j].1, 0.12);
+            eprintln!("{} vs {} up to 0.12 s: position {dp:.2e} m, |ω| {dw:.2e} rad/s", runs[i].0, runs[j].0);
+            assert!(dp < 1e-4 && dw < 1e-4, "{} vs {}: {dp} m, {dw} rad/s", runs[i].0, runs[j].0);
+        }
+    }
+    // The tension-only models agree over the whole run: 2.4e-4 m and 3.2e-4 rad/s measured,
+    // of the order of the tether-to-target mass ratio (0.019/3.5 = 5e-3) times the motion;
+    // tolerance 1e-3 for both.
+    let (dp, dw) = differences(&runs[0].1, &runs[1].1, 5.0);
+    eprintln!("dumbbell vs lumped-mass over 5 s: position {dp:.2e} m, |ω| {dw:.2e} rad/s");
+    assert!(dp < 1e-3 && dw < 1e-3, "{dp} m, {dw} rad/s");
+    // The ANCF cable carries compression once the bodies rebound (min force < 0; the paper's
+    // Fig. 12 notes the same), and buckles: it departs from the tension-only models by 0.26 m
+    // and 0.08 rad/s over 5 s. Assert that difference is real (> 0.05 m), so that the README's
+    // statement stays true.
+    let (dp, dw) = differences(&runs[0].1, &runs[2].1, 5.0);
+    eprintln!("dumbbell vs ANCF over 5 s: position {dp:.2e} m, |ω| {dw:.2e} rad/s");
+    assert!(dp > 0.05 && dw > 0.01, "{dp} m, {dw} rad/s");
+    let min_ancf = runs[2].1.iter().map(|r| r.tension_chaser).fold(f64::INFINITY, f64::min);
+    let min_springs = runs[..2].iter().flat_map(|(_, r)| r.iter().map(|x| x.tension_chaser)).fold(f64::INFINITY, f64::min);
+    assert!(min_ancf < 0.0 && min_springs >= 0.0, "ANCF min {min_ancf} N, springs min {min_springs} N");
+}
+
+#[test]
+fn models_agree_over_the_run_when_the_tether_stays_taut() {
+    // The same system with the whole assembly rotating at 1 rad/s about its centre of mass:
+    // centrifugal tension (≈ 7 N mean, never below 3.9 N) keeps every model taut. Measured
+    // over 5 s: target position within 1.0e-2 m (of ~3 m travelled), |ω| within 1.1e-3 rad/s;
+    // tolerances 2e-2 m and 3e-3 rad/s (the ANCF and lumped models carry axial waves that the
+    // dumbbell cannot, so their phases drift apart slowly).
+    let runs = three_models("paper-single-tether.toml", Some(1.0), 5.0);
+    for i in 0..3 {
+        for j in i + 1..3 {
+            let (dp, dw) = differences(&runs[i].1, &runs[j].1, 5.0);
+            eprintln!("taut: {} vs {} over 5 s: position {dp:.2e} m, |ω| {dw:.2e} rad/s", runs[i].0, runs[j].0);
+            assert!(dp < 2e-2 && dw < 3e-3, "{} vs {}: {dp} m, {dw} rad/s", runs[i].0, runs[j].0);
+        }
+    }
+    let min_ancf = runs[2].1.iter().map(|r| r.tension_chaser).fold(f64::INFINITY, f64::min);
+    assert!(min_ancf > 0.0, "{min_ancf}");
+}
+
+#[test]
+fn ancf_tension_matches_a_spring_damper_in_the_static_limit() {
+    // At t = 0 the tether is straight, at rest relative to its ends, stretched by 1 cm over
+    // 2.25 m (ε = 4.444e-3): the ANCF axial force is EA·ε_G with the Green strain
+    // ε_G = ε + ε²/2, the spring–damper's is EA·ε; they differ by ε/2 = 0.22 %.
+    let c = scenario("paper-single-tether.toml", "ancf", 10, 7);
+    let ea = c.tether.material.ea();
+    let eps = 0.01 / 2.25;
+    let ancf = run(&c, 0.01)[0].tension_chaser;
+    let spring = run(&scenario("paper-single-tether.toml", "dumbbell", 10, 7), 0.01)[0].tension_chaser;
+    let green = ea * (eps + 0.5 * eps * eps);
+    eprintln!("t = 0: ANCF {ancf:.6} N, EA·ε_G {green:.6} N, spring–damper {spring:.6} N, EA·ε {:.6} N", ea * eps);
+    // The positions in the file are printed to 1e-12 m: relative error < 1e-9.
+    assert!((ancf - green).abs() < 1e-9 * green);
+    assert!((spring - ea * eps).abs() < 1e-9 * spring);
+    assert!(((ancf - spring) / spring - eps / 2.0).abs() < 1e-6);
+}
+
+#[test]
+fn ancf_joints_stay_closed_over_the_paper_run() {
+    // Baumgarte-stabilised acceleration-level joints: the position residual stays at
+    // round-off over the 5 s paper run (measured 5.3e-15 m single, 1.3e-14 m sub-tether).
+    for file in ["paper-single-tether.toml", "paper-sub-tether.toml"] {
+        let r = run(&scenario(file, "ancf", 10, 7), 5.0);
+        let worst = r.iter().map(|x| x.constraint_residual).fold(0.0, f64::max);
+        eprintln!("{file}: largest joint residual {worst:.2e} m");
+        assert!(worst < 1e-10, "{file}: {worst}");
+    }
+}
