@@ -32,4 +32,4 @@ pub mod system;
 
 pub use config::Config;
 pub use error::Error;
-pub use solve::{solve_dae, solve_system, Solution, SolveError};
+pub use solve::{solve_dae, solve_system, solve_system_with, Solution, SolveError};

@@ -151,6 +151,12 @@ pub fn solve_dae(config: &Config, options: &SolveOptions) -> Result<Solution, So
 
 /// Solves an assembled system.
 pub fn solve_system(system: System, options: &SolveOptions) -> Result<Solution, SolveError> {
+    solve_system_with(system, options, &mut |_| {})
+}
+
+/// Solves an assembled system, handing each output record to `on_sample` as soon as it is
+/// computed (for progress reporting).
+pub fn solve_system_with(system: System, options: &SolveOptions, on_sample: &mut dyn FnMut(&Record)) -> Result<Solution, SolveError> {
     let dae = TetherDae::new(system);
     let times = options.output_times();
     let mut trajectory = Trajectory::default();
@@ -159,7 +165,9 @@ pub fn solve_system(system: System, options: &SolveOptions) -> Result<Solution, 
     let result = {
         let mut observe = |t: f64, y: &[f64]| {
             let (q, v) = (&y[..nq], &y[nq..nq + nv]);
-            trajectory.records.push(record(&dae.system, t, q, v));
+            let r = record(&dae.system, t, q, v);
+            on_sample(&r);
+            trajectory.records.push(r);
             trajectory.states.push((q.to_vec(), v.to_vec()));
         };
         integrate(&dae, options, &times, &mut observe)

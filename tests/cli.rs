@@ -54,7 +54,11 @@ fn reproduces(table: &str, case: &str) {
         "--ancf-elements",
         &ancf,
     ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let json: serde_json::Value = serde_json::from_slice(&out.stdout).expect("stdout is JSON");
     let obj = json.as_object().unwrap();
     let mut keys: Vec<&str> = obj.keys().map(String::as_str).collect();
@@ -63,11 +67,22 @@ fn reproduces(table: &str, case: &str) {
     assert_eq!(json["lumped_points"].as_u64().unwrap().to_string(), lumped);
     assert_eq!(json["ancf_elements"].as_u64().unwrap().to_string(), ancf);
     for c in ["tether", "system"] {
-        let mut k: Vec<&str> = json[c].as_object().unwrap().keys().map(String::as_str).collect();
+        let mut k: Vec<&str> = json[c]
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(String::as_str)
+            .collect();
         k.sort_unstable();
         assert_eq!(
             k,
-            ["analytical_exact", "analytical_simplified", "ancf", "dumbbell", "lumped_mass"]
+            [
+                "analytical_exact",
+                "analytical_simplified",
+                "ancf",
+                "dumbbell",
+                "lumped_mass"
+            ]
         );
         let exact = floats(&json[c]["analytical_exact"]);
         assert!(exact.windows(2).all(|w| w[0] < w[1]), "lowest first");
@@ -135,7 +150,12 @@ fn modes_table_is_readable() {
     let rows: Vec<Vec<Option<f64>>> = text
         .lines()
         .filter(|l| l.trim_start().starts_with(|c: char| c.is_ascii_digit()))
-        .map(|l| l.split_whitespace().skip(1).map(|c| c.parse().ok()).collect())
+        .map(|l| {
+            l.split_whitespace()
+                .skip(1)
+                .map(|c| c.parse().ok())
+                .collect()
+        })
         .collect();
     assert_eq!(rows.len(), 10, "five modes per case:\n{text}");
     assert!(rows.iter().all(|r| r.len() == 5), "{text}");
@@ -161,7 +181,11 @@ fn convergence_writes_csv_and_figures() {
         "--out",
         dir.to_str().unwrap(),
     ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     for f in [
         "convergence.csv",
         "fig16-lumped-mass-convergence.png",
@@ -206,7 +230,11 @@ fn bad_inputs_fail_with_one_line() {
 
     let malformed = scratch("malformed.toml");
     std::fs::write(&malformed, "[chaser\nmass = 10\n").unwrap();
-    fails_cleanly(&["modes", malformed.to_str().unwrap()], 1, &["malformed.toml"]);
+    fails_cleanly(
+        &["modes", malformed.to_str().unwrap()],
+        1,
+        &["malformed.toml"],
+    );
 
     let text = std::fs::read_to_string(root().join("models/paper-single-tether.toml")).unwrap();
     let unphysical = scratch("negative-mass.toml");
@@ -217,32 +245,70 @@ fn bad_inputs_fail_with_one_line() {
         &["negative-mass.toml", "target.mass"],
     );
     let zero_modulus = scratch("zero-modulus.toml");
-    std::fs::write(&zero_modulus, text.replace("youngs_modulus = 4.456e7", "youngs_modulus = 0.0"))
-        .unwrap();
+    std::fs::write(
+        &zero_modulus,
+        text.replace("youngs_modulus = 4.456e7", "youngs_modulus = 0.0"),
+    )
+    .unwrap();
     fails_cleanly(
-        &["convergence", zero_modulus.to_str().unwrap(), "--out", "unused"],
+        &[
+            "convergence",
+            zero_modulus.to_str().unwrap(),
+            "--out",
+            "unused",
+        ],
         1,
         &["zero-modulus.toml", "tether.youngs_modulus"],
     );
 
     fails_cleanly(
-        &["modes", "models/paper-single-tether.toml", "--lumped-points", "0"],
+        &[
+            "modes",
+            "models/paper-single-tether.toml",
+            "--lumped-points",
+            "0",
+        ],
         1,
         &["paper-single-tether.toml", "lumped_points"],
     );
     fails_cleanly(
-        &["modes", "models/paper-single-tether.toml", "--ancf-elements", "0"],
+        &[
+            "modes",
+            "models/paper-single-tether.toml",
+            "--ancf-elements",
+            "0",
+        ],
         1,
         &["ancf_elements"],
+    );
+    // Counts the scenario layer accepts but the dense eigensolver cannot hold.
+    fails_cleanly(
+        &[
+            "modes",
+            "models/paper-single-tether.toml",
+            "--lumped-points",
+            "100000",
+        ],
+        1,
+        &["modal analysis", "limit"],
     );
     // Usage errors are clap's: status 2.
     fails_cleanly(&["modes"], 2, &["SCENARIO"]);
     fails_cleanly(
-        &["modes", "models/paper-single-tether.toml", "--lumped-points", "-3"],
+        &[
+            "modes",
+            "models/paper-single-tether.toml",
+            "--lumped-points",
+            "-3",
+        ],
         2,
         &[],
     );
-    fails_cleanly(&["convergence", "models/paper-single-tether.toml"], 2, &["--out"]);
+    fails_cleanly(
+        &["convergence", "models/paper-single-tether.toml"],
+        2,
+        &["--out"],
+    );
 }
 
 #[test]

@@ -992,12 +992,8 @@ fn bending_quadrature_convergence() {
         }
         // Convergence: two more points gain more than a decade in every quantity.
         for i in 0..errors.len() - 2 {
-            for q in 0..3 {
-                assert!(
-                    errors[i + 2][q] < 0.1 * errors[i][q],
-                    "{name}: n = {}",
-                    i + 2
-                );
+            for (later, earlier) in errors[i + 2].iter().zip(&errors[i]) {
+                assert!(*later < 0.1 * earlier, "{name}: n = {}", i + 2);
             }
         }
         // The chosen count (measured: arch 3e−9 / 8e−7 / 3e−6, twisted 9e−5 / 4e−4 / 2e−3,

@@ -86,3 +86,95 @@ fn diffsol_sees_our_jacobian_and_mass_entry_for_entry() {
         }
     }
 }
+
+/// Largest error of `run` against `reference` over the differential unknowns (q, v) at the
+/// common output times, in units of the local tolerance atol_i + rtol·|y_i|, and the largest
+/// absolute position error (m).
+fn weighted_error(dae: &TetherDae, options: &SolveOptions, run: &Samples, reference: &Samples) -> (f64, f64) {
+    let atol = dae.absolute_tolerances(options.atol_position, options.atol_velocity, 1.0);
+    let nd = dae.layout.n_differential();
+    let (mut worst, mut worst_position) = (0.0f64, 0.0f64);
+    assert_eq!(run.len(), reference.len(), "sample counts differ");
+    for ((t, y), (tr, yr)) in run.iter().zip(reference) {
+        assert!((t - tr).abs() < 1e-12, "sample times differ: {t} vs {tr}");
+        for i in 0..nd {
+            let e = (y[i] - yr[i]).abs();
+            worst = worst.max(e / (atol[i] + options.rtol * yr[i].abs()));
+            if i < dae.layout.nq && atol[i] == options.atol_position {
+                worst_position = worst_position.max(e);
+            }
+        }
+    }
+    (worst, worst_position)
+}
+
+#[test]
+fn explore_agreement() {
+    for (file, model, n) in [("paper-single-tether.toml", "ancf", 4), ("paper-single-tether.toml", "lumped-mass", 10), ("paper-sub-tether.toml", "ancf", 3)] {
+        let cfg = config(file, model, n, 0.1);
+        let dae = dae_of(&cfg);
+        let mut options = SolveOptions::from_config(&cfg);
+        options.output_interval = 0.005;
+        let times = options.output_times();
+        let h = rk4::proposed_step(&dae);
+        let t0 = std::time::Instant::now();
+        let reference = run_rk4(&dae, h / 4.0, &times);
+        let coarse = run_rk4(&dae, h / 2.0, &times);
+        let (rk, rkp) = weighted_error(&dae, &options, &coarse, &reference);
+        eprintln!("{file}/{model}: n {} RK4 h/4={:.2e} ({:.2}s); h/2 vs h/4 {rk:.2e} ({rkp:.2e} m)", dae.n(), h/4.0, t0.elapsed().as_secs_f64());
+        for method in [IntegratorKind::Bdf, IntegratorKind::Esdirk34, IntegratorKind::TrBdf2] {
+            for rtol in [1e-5, 1e-6, 1e-7] {
+                let mut o = options.clone();
+                o.rtol = rtol;
+                o.atol_position = rtol * 1e-2;
+                o.atol_velocity = rtol;
+                let t0 = std::time::Instant::now();
+                let (res, s) = run_implicit(&dae, method, &o);
+                let wall = t0.elapsed().as_secs_f64();
+                match res {
+                    Ok(c) => {
+                        let (e, ep) = weighted_error(&dae, &o, &s, &reference);
+                        eprintln!("  {:9} rtol {rtol:.0e}: err {e:8.2} tol-units, {ep:.2e} m; {c:?} {wall:.3}s", method.name());
+                    }
+                    Err((c, f)) => eprintln!("  {:9} rtol {rtol:.0e}: FAILED {f} {c:?}", method.name()),
+                }
+            }
+        }
+    }
+}
+
+#[test]
+#[ignore]
+fn explore_kevlar() {
+    let t_end: f64 = std::env::var("T_END").ok().and_then(|s| s.parse().ok()).unwrap_or(2.0);
+    let cfg = config("kevlar-tumbling-target.toml", "ancf", 20, t_end);
+    let dae = dae_of(&cfg);
+    let mut options = SolveOptions::from_config(&cfg);
+    options.output_interval = 0.01;
+    let times = options.output_times();
+    let h = rk4::proposed_step(&dae);
+    let mut reference = None;
+    for f in [1.0, 0.5] {
+        let t0 = std::time::Instant::now();
+        let mut s = Vec::new();
+        let r = rk4::integrate(&dae, h * f, &times, &mut |t, y| s.push((t, y.to_vec())));
+        eprintln!("RK4 h={:.3e}: {:?} {:.3}s n={}", h * f, r, t0.elapsed().as_secs_f64(), dae.n());
+        if let Some(r) = &reference { eprintln!("   vs previous: {:?}", weighted_error(&dae, &options, &s, r)); }
+        reference = Some(s);
+    }
+    let reference = reference.unwrap();
+    let rates: Vec<f64> = std::env::var("RATES").ok().map(|s| s.split(',').map(|x| x.parse().unwrap()).collect()).unwrap_or(vec![f64::INFINITY]);
+    for method in [IntegratorKind::Bdf, IntegratorKind::Esdirk34, IntegratorKind::TrBdf2] {
+        for &rate in &rates {
+            let tuning = implicit::ImplicitTuning { algebraic_rate: rate, ..Default::default() };
+            let mut s = Vec::new();
+            let t0 = std::time::Instant::now();
+            let r = implicit::integrate_tuned(&dae, method, &options, &tuning, &times, &mut |t, y| s.push((t, y.to_vec())));
+            let wall = t0.elapsed().as_secs_f64();
+            match r {
+                Ok(c) => eprintln!("{} rate {rate:e}: {:?} {c:?} {wall:.3}s", method.name(), weighted_error(&dae, &options, &s, &reference)),
+                Err((c, f)) => eprintln!("{} rate {rate:e}: FAILED {f} {c:?} {wall:.3}s", method.name()),
+            }
+        }
+    }
+}

@@ -164,9 +164,15 @@ fn compare(name: &str, table: &PrintedTable, ours: &ModalResults) {
             "ancf" => &ours.ancf,
             _ => unreachable!(),
         };
-        assert!(computed.len() >= printed.len(), "{name} {column}: too few modes");
+        assert!(
+            computed.len() >= printed.len(),
+            "{name} {column}: too few modes"
+        );
         for (k, (&p, &c)) in printed.iter().zip(computed).enumerate() {
-            println!("{name} {column:>11} mode {}: paper {p:>9}  ours {c:.6}", k + 1);
+            println!(
+                "{name} {column:>11} mode {}: paper {p:>9}  ours {c:.6}",
+                k + 1
+            );
             if (p - c).abs() > tolerance {
                 failures.push(format!(
                     "{name} {column} mode {}: paper {p}, ours {c:.6} (|Δ| = {:.2e} > {tolerance:e})",
@@ -272,7 +278,10 @@ fn sub_tether_configuration_uses_the_main_tether_only() {
         .expect("sub-tether scenario loads");
     let mut single = paper(10, 7);
     single.model.lumping = sub.model.lumping;
-    assert_eq!(sub.tether, single.tether, "same main tether as the single scenario");
+    assert_eq!(
+        sub.tether, single.tether,
+        "same main tether as the single scenario"
+    );
     let a = modal::modes(&sub, 5).unwrap();
     let b = modal::modes(&single, 5).unwrap();
     assert_eq!(a, b);
@@ -336,10 +345,7 @@ fn dumbbell_matches_closed_form() {
         let c = config_with(p, Lumping::Paper);
         let k = c.tether.material.ea() / p.length;
         let half = 0.5 * c.tether.material.mass_per_length() * p.length;
-        for (tips, m1, m2) in [
-            (None, half, half),
-            (Some(tips_of(&c)), p.chaser, p.target),
-        ] {
+        for (tips, m1, m2) in [(None, half, half), (Some(tips_of(&c)), p.chaser, p.target)] {
             let model = discrete::dumbbell(&c.tether, tips);
             let f = elastic_frequencies(&model, 5).unwrap();
             assert_eq!(f.len(), 1);
@@ -368,7 +374,10 @@ fn characteristic_roots_satisfy_their_equations() {
         let c = config_with(p, Lumping::Paper);
         let m_t = c.tether.material.mass_per_length() * p.length;
         let (mu_s, mu_t) = (p.chaser / m_t, p.target / m_t);
-        for eq in [CharacteristicEquation::Exact, CharacteristicEquation::Simplified] {
+        for eq in [
+            CharacteristicEquation::Exact,
+            CharacteristicEquation::Simplified,
+        ] {
             let roots = tethered_roots(eq, mu_s, mu_t, count).unwrap();
             assert_eq!(roots.len(), count);
             let width = match eq {
@@ -377,7 +386,10 @@ fn characteristic_roots_satisfy_their_equations() {
             };
             for (k, &theta) in roots.iter().enumerate() {
                 let base = k as f64 * PI;
-                assert!(theta > base && theta < base + width, "{p:?} {eq:?} root {k}");
+                assert!(
+                    theta > base && theta < base + width,
+                    "{p:?} {eq:?} root {k}"
+                );
                 if k > 0 {
                     assert!(theta > roots[k - 1]);
                 }
@@ -390,7 +402,10 @@ fn characteristic_roots_satisfy_their_equations() {
                 };
                 let mut d = theta.tan().atan() - rhs.atan();
                 d -= PI * (d / PI).round();
-                assert!(d.abs() < 1e-10, "{p:?} {eq:?} root {k}: tan-form angle residual {d}");
+                assert!(
+                    d.abs() < 1e-10,
+                    "{p:?} {eq:?} root {k}: tan-form angle residual {d}"
+                );
             }
             // Dense sampling of the pole-free function.
             let steps = 2000 * count;
@@ -438,7 +453,11 @@ fn ancf_converges_to_the_analytical_frequencies() {
             let m = discrete::ancf(&c.tether, 30, tips).unwrap();
             let f = elastic_frequencies(&m, 5).unwrap();
             for (k, (&fk, &fa)) in f.iter().zip(&reference).enumerate() {
-                assert!(rel(fk, fa) < 1e-4, "{p:?} tips {tips:?} mode {}: {fk} vs {fa}", k + 1);
+                assert!(
+                    rel(fk, fa) < 1e-4,
+                    "{p:?} tips {tips:?} mode {}: {fk} vs {fa}",
+                    k + 1
+                );
             }
             let mut last = vec![f64::INFINITY; 5];
             for n in [2, 4, 8, 16] {
@@ -449,7 +468,12 @@ fn ancf_converges_to_the_analytical_frequencies() {
                     // Monotonicity is meaningful only above round-off (a tip-dominated first
                     // mode is exact to 1e-13 already with two elements).
                     if e > 1e-10 {
-                        assert!(e < last[k], "{p:?} n={n} mode {}: error {e} ≥ {}", k + 1, last[k]);
+                        assert!(
+                            e < last[k],
+                            "{p:?} n={n} mode {}: error {e} ≥ {}",
+                            k + 1,
+                            last[k]
+                        );
                     }
                     last[k] = e;
                 }
@@ -480,7 +504,11 @@ fn lumped_mass_converges_to_the_analytical_frequencies() {
                 let m = discrete::lumped_mass(&c.tether, 400, lumping, tips).unwrap();
                 let f = elastic_frequencies(&m, 5).unwrap();
                 for (k, (&fk, &fa)) in f.iter().zip(&reference).enumerate() {
-                    let tol = if lumping == Lumping::Paper { 2e-3 } else { 1e-4 };
+                    let tol = if lumping == Lumping::Paper {
+                        2e-3
+                    } else {
+                        1e-4
+                    };
                     assert!(
                         rel(fk, fa) < tol,
                         "{p:?} {lumping:?} tips {tips:?} mode {}: {fk} vs {fa}",
@@ -505,13 +533,19 @@ fn ancf_axial_and_transverse_coordinates_decouple() {
         for n in [1, 3, 7, 12] {
             let a = AncfAssembly::new(&c.tether, n).unwrap();
             let (k, m) = a.axial_coupling();
-            assert!(k < 1e-12 && m < 1e-12, "{p:?} n={n}: coupling K {k:e}, M {m:e}");
+            assert!(
+                k < 1e-12 && m < 1e-12,
+                "{p:?} n={n}: coupling K {k:e}, M {m:e}"
+            );
             for tips in [None, Some(t)] {
                 let full = a.axial_model(tips);
                 let direct = discrete::ancf(&c.tether, n, tips).unwrap();
                 let dk = (&full.stiffness - &direct.stiffness).amax();
                 let dm = (&full.mass - &direct.mass).amax();
-                assert!(dk <= 1e-12 * full.stiffness.amax(), "{p:?} n={n}: ΔK {dk:e}");
+                assert!(
+                    dk <= 1e-12 * full.stiffness.amax(),
+                    "{p:?} n={n}: ΔK {dk:e}"
+                );
                 assert!(dm <= 1e-12 * full.mass.amax(), "{p:?} n={n}: ΔM {dm:e}");
                 assert_eq!(full.rigid_mode, direct.rigid_mode);
             }
@@ -532,9 +566,17 @@ fn fine_discretisations_keep_the_tip_mode() {
     // elements.
     let c = paper(600, 300);
     let r = modal::modes(&c, 5).unwrap();
-    assert!(rel(r.system.lumped_mass[0], 1.9482) < 1e-4, "{:?}", r.system.lumped_mass);
+    assert!(
+        rel(r.system.lumped_mass[0], 1.9482) < 1e-4,
+        "{:?}",
+        r.system.lumped_mass
+    );
     assert!(rel(r.system.ancf[0], 1.9482) < 1e-4, "{:?}", r.system.ancf);
-    assert!(rel(r.tether.lumped_mass[0], 71.5945) < 9e-4, "{:?}", r.tether.lumped_mass);
+    assert!(
+        rel(r.tether.lumped_mass[0], 71.5945) < 9e-4,
+        "{:?}",
+        r.tether.lumped_mass
+    );
     assert!(rel(r.tether.ancf[0], 71.5945) < 1e-6, "{:?}", r.tether.ancf);
 }
 
@@ -542,7 +584,12 @@ fn fine_discretisations_keep_the_tip_mode() {
 fn oversized_discretisations_are_refused() {
     // More than MAX_DOF axial coordinates is an error before any allocation (the scenario
     // layer allows counts up to 100000; a dense 100002² problem would need 80 GB).
-    for (points, elements) in [(100_000, 7), (10, 100_000), (MAX_DOF - 1, 7), (10, MAX_DOF / 2)] {
+    for (points, elements) in [
+        (100_000, 7),
+        (10, 100_000),
+        (MAX_DOF - 1, 7),
+        (10, MAX_DOF / 2),
+    ] {
         match modal::modes(&paper(points, elements), 5) {
             Err(Error::Modal { reason }) => assert!(reason.contains("limit"), "{reason}"),
             other => panic!("N={points}, n={elements}: expected an error, got {other:?}"),
@@ -597,7 +644,10 @@ fn eigen_solver_rejects_bad_problems() {
     assert_eq!(f.len(), 1);
     assert!(rel(f[0], 2f64.sqrt() / (2.0 * PI)) < 1e-12);
     let all = eigenvalues(&k, &DMatrix::identity(2, 2)).unwrap();
-    assert!(all[0].abs() < 1e-15 && (all[1] - 2.0).abs() < 1e-14, "{all:?}");
+    assert!(
+        all[0].abs() < 1e-15 && (all[1] - 2.0).abs() < 1e-14,
+        "{all:?}"
+    );
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -636,10 +686,16 @@ fn convergence_study_rows_and_files() {
     // lumped_mass_converges_to_the_analytical_frequencies, plus dispersion), and 30 ANCF
     // elements within 1e-6.
     for case in [Case::Tether, Case::System] {
-        for r in study.rows_of(DiscreteModel::LumpedMass, case).filter(|r| r.count == 200) {
+        for r in study
+            .rows_of(DiscreteModel::LumpedMass, case)
+            .filter(|r| r.count == 200)
+        {
             assert!(r.relative_error < 2.8e-3, "{r:?}");
         }
-        for r in study.rows_of(DiscreteModel::Ancf, case).filter(|r| r.count == 30) {
+        for r in study
+            .rows_of(DiscreteModel::Ancf, case)
+            .filter(|r| r.count == 30)
+        {
             assert!(r.relative_error < 1e-6, "{r:?}");
         }
     }
@@ -657,6 +713,10 @@ fn convergence_study_rows_and_files() {
     for f in [FIG16_FILE, FIG17_FILE] {
         let bytes = std::fs::read(dir.join(f)).unwrap();
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{f} is a PNG");
-        assert!(bytes.len() > 20_000, "{f} has content ({} bytes)", bytes.len());
+        assert!(
+            bytes.len() > 20_000,
+            "{f} has content ({} bytes)",
+            bytes.len()
+        );
     }
 }

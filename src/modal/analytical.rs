@@ -170,7 +170,9 @@ pub fn characteristic_function(
 ) -> f64 {
     let (a, b) = (mu_s + mu_t, mu_s * mu_t);
     match equation {
-        CharacteristicEquation::Exact => (b * theta * theta - 1.0) * theta.sin() - a * theta * theta.cos(),
+        CharacteristicEquation::Exact => {
+            (b * theta * theta - 1.0) * theta.sin() - a * theta * theta.cos()
+        }
         CharacteristicEquation::Simplified => b * theta * theta.sin() - a * theta.cos(),
     }
 }
@@ -227,7 +229,11 @@ pub fn tethered_roots(
                 hi = mid;
             }
         }
-        let root = if shifted(hi).abs() < shifted(lo).abs() { hi } else { lo };
+        let root = if shifted(hi).abs() < shifted(lo).abs() {
+            hi
+        } else {
+            lo
+        };
         let previous = roots.last().copied().unwrap_or(0.0);
         if !(root > base && root < base + width && root > previous) {
             return Err(Error::Modal {

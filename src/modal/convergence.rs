@@ -92,7 +92,11 @@ pub struct ConvergenceStudy {
 
 impl ConvergenceStudy {
     /// The rows of one model and case, in order of count and mode.
-    pub fn rows_of(&self, model: DiscreteModel, case: Case) -> impl Iterator<Item = &ConvergenceRow> {
+    pub fn rows_of(
+        &self,
+        model: DiscreteModel,
+        case: Case,
+    ) -> impl Iterator<Item = &ConvergenceRow> {
         self.rows
             .iter()
             .filter(move |r| r.model == model && r.case == case)

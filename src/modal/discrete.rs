@@ -137,7 +137,8 @@ pub fn lumped_mass(
         interior_points.saturating_add(2),
     )?;
     let segments = interior_points + 1;
-    let k = SpringDamper::from_material(&tether.material, tether.length / segments as f64).stiffness;
+    let k =
+        SpringDamper::from_material(&tether.material, tether.length / segments as f64).stiffness;
     let mut masses = node_masses(
         tether.material.mass_per_length() * tether.length,
         segments,
@@ -195,7 +196,11 @@ impl AncfAssembly {
                 reason: "an ANCF tether needs at least one element".into(),
             });
         }
-        if elements.saturating_add(1).saturating_mul(ANCF_NODE_COORDINATES) > 3 * MAX_DOF {
+        if elements
+            .saturating_add(1)
+            .saturating_mul(ANCF_NODE_COORDINATES)
+            > 3 * MAX_DOF
+        {
             return Err(Error::Modal {
                 reason: format!("{elements} ANCF elements are too many for the 3-D assembly"),
             });

@@ -50,7 +50,9 @@ pub fn eigenvalues(stiffness: &DMatrix<f64>, mass: &DMatrix<f64>) -> Result<Vec<
     let l = cholesky.l();
     // X = L⁻¹ K, then C = L⁻¹ Xᵀ = L⁻¹ K L⁻ᵀ (K symmetric).
     let x = l.solve_lower_triangular(stiffness).ok_or_else(singular)?;
-    let c = l.solve_lower_triangular(&x.transpose()).ok_or_else(singular)?;
+    let c = l
+        .solve_lower_triangular(&x.transpose())
+        .ok_or_else(singular)?;
     let c = (&c + c.transpose()) * 0.5;
     let mut values: Vec<f64> = SymmetricEigen::new(c).eigenvalues.iter().copied().collect();
     if values.iter().any(|v| !v.is_finite()) {

@@ -106,7 +106,12 @@ pub fn case_frequencies(
         None => (rod.free_free(count), rod.free_free(count)),
         Some(t) => (
             rod.tethered(t.chaser, t.target, CharacteristicEquation::Exact, count)?,
-            rod.tethered(t.chaser, t.target, CharacteristicEquation::Simplified, count)?,
+            rod.tethered(
+                t.chaser,
+                t.target,
+                CharacteristicEquation::Simplified,
+                count,
+            )?,
         ),
     };
     let solve = |m: AxialModel| eigen::elastic_frequencies(&m, count);
@@ -193,7 +198,9 @@ impl ModesReport {
             for k in 0..rows {
                 out.push_str(&format!("{:>4}", k + 1));
                 for c in columns {
-                    let cell = c.get(k).map_or_else(|| "-".to_string(), |&f| significant(f, 7));
+                    let cell = c
+                        .get(k)
+                        .map_or_else(|| "-".to_string(), |&f| significant(f, 7));
                     out.push_str(&format!(" {cell:>13}"));
                 }
                 out.push('\n');

@@ -110,6 +110,8 @@ impl SpringDamper {
     ///
     /// Never produces NaN for finite input: l → 0 is slack (l ≤ l₀).
     #[inline]
+    // `!(x > y)` is deliberate: it sends NaN to the force-free branch.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     pub fn evaluate(&self, d: &Vector3<f64>, w: &Vector3<f64>) -> SpringState {
         let length = d.norm();
         // `!(length > l0)` also routes a NaN length to the slack branch instead of

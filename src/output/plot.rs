@@ -197,7 +197,10 @@ fn prepare(plot: &LinePlot) -> Result<Prepared, String> {
     }
     let valid = |v: f64, log: bool| v.is_finite() && (!log || v > 0.0);
     let mut runs = Vec::with_capacity(plot.series.len());
-    let (mut x, mut y) = ((f64::INFINITY, f64::NEG_INFINITY), (f64::INFINITY, f64::NEG_INFINITY));
+    let (mut x, mut y) = (
+        (f64::INFINITY, f64::NEG_INFINITY),
+        (f64::INFINITY, f64::NEG_INFINITY),
+    );
     for s in plot.series {
         if s.points.is_empty() {
             return Err(format!(
@@ -367,10 +370,7 @@ where
             }
             if plot.markers {
                 chart
-                    .draw_series(
-                        run.iter()
-                            .map(|&p| Circle::new(p, 3, colour.filled())),
-                    )
+                    .draw_series(run.iter().map(|&p| Circle::new(p, 3, colour.filled())))
                     .map_err(err)?;
             }
         }
@@ -416,5 +416,68 @@ mod tests {
         assert_eq!(tick_label(&0.01), "0.01");
         assert_eq!(tick_label(&250.0), "250");
         assert_eq!(tick_label(&0.0), "0");
+    }
+
+    fn scratch(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("tether-dae-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir.join(name)
+    }
+
+    // Reference: the documented data handling (skip non-finite / non-positive-on-log points,
+    // errors for empty input); the PNG signature is the 8 bytes of the PNG specification.
+    #[test]
+    fn draws_pngs_and_rejects_empty_input() {
+        let gappy = [
+            Series::new(
+                "with gaps",
+                vec![
+                    (1.0, 1.0),
+                    (2.0, f64::NAN),
+                    (3.0, 0.0),
+                    (4.0, 2.0),
+                    (f64::INFINITY, 1.0),
+                ],
+            ),
+            Series::new(
+                "line",
+                (1..20).map(|i| (i as f64, 0.1 * i as f64)).collect(),
+            ),
+        ];
+        let path = scratch("gaps.png");
+        let mut plot = LinePlot::new("gaps", "x (m)", "y (m)", &gappy);
+        draw(&path, &plot).unwrap();
+        plot.log_x = true;
+        plot.log_y = true;
+        plot.markers = true;
+        draw_panels(&path, &[plot, plot, plot], 2).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+
+        let fails = |panels: &[LinePlot], columns: usize, needle: &str| match draw_panels(
+            &scratch("bad.png"),
+            panels,
+            columns,
+        ) {
+            Err(Error::Plot { reason, .. }) => assert!(reason.contains(needle), "{reason}"),
+            other => panic!("expected a plot error containing {needle:?}, got {other:?}"),
+        };
+        let empty = [Series::new("nothing", vec![])];
+        fails(&[LinePlot::new("t", "x", "y", &empty)], 1, "nothing");
+        fails(&[LinePlot::new("none", "x", "y", &[])], 1, "no series");
+        let nan = [Series::new("nan", vec![(f64::NAN, 1.0)])];
+        fails(
+            &[LinePlot::new("all nan", "x", "y", &nan)],
+            1,
+            "no drawable point",
+        );
+        fails(&[], 1, "no panels");
+        fails(&[LinePlot::new("t", "x", "y", &gappy)], 0, "columns");
+        let negative = [Series::new("neg", vec![(1.0, -1.0), (2.0, -2.0)])];
+        let log = LinePlot {
+            log_y: true,
+            ..LinePlot::new("neg", "x", "y", &negative)
+        };
+        fails(&[log], 1, "logarithmic");
     }
 }

@@ -171,6 +171,7 @@ pub struct System {
     /// The mass matrix as (row, col, value) entries in v-space (duplicates summed).
     pub mass_entries: Vec<(usize, usize, f64)>,
     mass_solver: MassSolver,
+    translational: Vec<(usize, usize, usize)>,
     initial_q: Vec<f64>,
     initial_v: Vec<f64>,
 }
@@ -441,10 +442,12 @@ impl System {
             baumgarte: config.solver.baumgarte,
             mass_entries: Vec::new(),
             mass_solver: MassSolver::default(),
+            translational: Vec::new(),
             initial_q: q,
             initial_v: v,
         };
         system.mass_entries = system.assemble_mass();
+        system.translational = system.find_translational_blocks();
         system.mass_solver = MassSolver::new(&system).map_err(fail)?;
         Ok(system)
     }
@@ -470,7 +473,11 @@ impl System {
 
     /// Pairs (q offset, v offset, length) of the coordinates whose rate is their velocity
     /// (everything but the quaternions).
-    pub fn translational_blocks(&self) -> Vec<(usize, usize, usize)> {
+    pub fn translational_blocks(&self) -> &[(usize, usize, usize)] {
+        &self.translational
+    }
+
+    fn find_translational_blocks(&self) -> Vec<(usize, usize, usize)> {
         let mut out: Vec<(usize, usize, usize)> = self.bodies.iter().map(|b| (b.qoff, b.voff, 3)).collect();
         out.extend(self.point_masses.iter().map(|p| (p.q, p.v, 3)));
         out.extend(self.ancf.iter().map(|t| (t.q, t.v, 6 * (t.elements + 1))));
@@ -651,7 +658,7 @@ impl System {
 
     /// Position rates q̇ = N(q) v (length nq); `kappa` is the quaternion-norm stabilisation rate.
     pub fn position_rates(&self, q: &[f64], v: &[f64], out: &mut [f64]) {
-        for (oq, ov, n) in self.translational_blocks() {
+        for &(oq, ov, n) in self.translational_blocks() {
             out[oq..oq + n].copy_from_slice(&v[ov..ov + n]);
         }
         for b in &self.bodies {
@@ -664,7 +671,7 @@ impl System {
 
     /// Adds ∂q̇/∂q (columns from `qcol`) and ∂q̇/∂v (columns from `vcol`) at rows from `row`.
     pub fn add_position_rate_jacobian(&self, q: &[f64], v: &[f64], sink: &mut Sink, row: usize, qcol: usize, vcol: usize) {
-        for (oq, ov, n) in self.translational_blocks() {
+        for &(oq, ov, n) in self.translational_blocks() {
             for i in 0..n {
                 sink.add(row + oq + i, vcol + ov + i, 1.0);
             }
