@@ -20,27 +20,40 @@ use tether_dae::{solve_system, Config};
 
 fn kevlar(elements: usize) -> Config {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/kevlar-tumbling-target.toml");
-    let ov = Overrides { model: Some("ancf".into()), ancf_elements: Some(elements), ..Overrides::default() };
+    let ov = Overrides {
+        model: Some("ancf".into()),
+        ancf_elements: Some(elements),
+        ..Overrides::default()
+    };
     load_with(&path, &ov).expect("the shipped Kevlar scenario loads")
 }
 
 fn kernels(c: &mut Criterion) {
     let mut group = c.benchmark_group("kernels");
-    group.measurement_time(Duration::from_secs(3)).warm_up_time(Duration::from_secs(1));
+    group
+        .measurement_time(Duration::from_secs(3))
+        .warm_up_time(Duration::from_secs(1));
     for n in [10usize, 25, 50, 100, 200, 400] {
         let dae = TetherDae::new(System::new(&kevlar(n)).unwrap());
         let y = dae.initial_state().unwrap();
         let mut out = vec![0.0; dae.n()];
         let mut values = vec![0.0; dae.pattern().nnz()];
-        group.bench_with_input(BenchmarkId::new("residual", n), &n, |b, _| b.iter(|| dae.residual(black_box(&y), &mut out)));
-        group.bench_with_input(BenchmarkId::new("jacobian", n), &n, |b, _| b.iter(|| dae.jacobian_values(black_box(&y), &mut values)));
+        group.bench_with_input(BenchmarkId::new("residual", n), &n, |b, _| {
+            b.iter(|| dae.residual(black_box(&y), &mut out))
+        });
+        group.bench_with_input(BenchmarkId::new("jacobian", n), &n, |b, _| {
+            b.iter(|| dae.jacobian_values(black_box(&y), &mut values))
+        });
     }
     group.finish();
 }
 
 fn solves(c: &mut Criterion) {
     let mut group = c.benchmark_group("solve");
-    group.sample_size(10).measurement_time(Duration::from_secs(10)).warm_up_time(Duration::from_secs(1));
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(10))
+        .warm_up_time(Duration::from_secs(1));
     let config = kevlar(20);
     for method in [IntegratorKind::Bdf, IntegratorKind::Rk4] {
         let mut options = SolveOptions::from_config(&config);
@@ -49,7 +62,11 @@ fn solves(c: &mut Criterion) {
         options.output_interval = 0.01;
         options.rtol = 1e-6;
         group.bench_function(method.name(), |b| {
-            b.iter(|| solve_system(System::new(&config).unwrap(), &options).map(|s| s.statistics.counters.steps).unwrap_or(0))
+            b.iter(|| {
+                solve_system(System::new(&config).unwrap(), &options)
+                    .map(|s| s.statistics.counters.steps)
+                    .unwrap_or(0)
+            })
         });
     }
     group.finish();

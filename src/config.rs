@@ -182,8 +182,12 @@ pub enum IntegratorKind {
 
 impl IntegratorKind {
     /// All integrators.
-    pub const ALL: [IntegratorKind; 4] =
-        [IntegratorKind::Rk4, IntegratorKind::Bdf, IntegratorKind::Esdirk34, IntegratorKind::TrBdf2];
+    pub const ALL: [IntegratorKind; 4] = [
+        IntegratorKind::Rk4,
+        IntegratorKind::Bdf,
+        IntegratorKind::Esdirk34,
+        IntegratorKind::TrBdf2,
+    ];
     /// The scenario / command-line name.
     pub fn name(self) -> &'static str {
         match self {

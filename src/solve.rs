@@ -119,14 +119,21 @@ pub fn record(system: &System, t: f64, q: &[f64], v: &[f64]) -> Record {
         target_omega_norm: target.omega.norm(),
         chaser_position: arr(chaser.r),
         tension_chaser: system.tension(&system.chaser_tension, q, v),
-        sub_tensions: system.sub_tensions.iter().map(|p| system.tension(p, q, v)).collect(),
+        sub_tensions: system
+            .sub_tensions
+            .iter()
+            .map(|p| system.tension(p, q, v))
+            .collect(),
         kinetic_energy: ke,
         elastic_energy: pe,
         energy: ke + pe,
         constraint_residual: system.constraint_violation(q, v).0,
         linear_momentum: arr(p),
         angular_momentum: arr(h),
-        quaternion_norm_error: frames.iter().map(|f| (f.quat.norm() - 1.0).abs()).fold(0.0, f64::max),
+        quaternion_norm_error: frames
+            .iter()
+            .map(|f| (f.quat.norm() - 1.0).abs())
+            .fold(0.0, f64::max),
     }
 }
 
@@ -156,7 +163,11 @@ pub fn solve_system(system: System, options: &SolveOptions) -> Result<Solution, 
 
 /// Solves an assembled system, handing each output record to `on_sample` as soon as it is
 /// computed (for progress reporting).
-pub fn solve_system_with(system: System, options: &SolveOptions, on_sample: &mut dyn FnMut(&Record)) -> Result<Solution, SolveError> {
+pub fn solve_system_with(
+    system: System,
+    options: &SolveOptions,
+    on_sample: &mut dyn FnMut(&Record),
+) -> Result<Solution, SolveError> {
     let dae = TetherDae::new(system);
     let times = options.output_times();
     let mut trajectory = Trajectory::default();
@@ -182,21 +193,44 @@ pub fn solve_system_with(system: System, options: &SolveOptions, on_sample: &mut
         integrator: options.integrator.name().to_string(),
         model: dae.system.model.name().to_string(),
         step: match options.integrator {
-            crate::config::IntegratorKind::Rk4 => Some(options.step.unwrap_or_else(|| crate::integrate::rk4::proposed_step(&dae))),
+            crate::config::IntegratorKind::Rk4 => Some(
+                options
+                    .step
+                    .unwrap_or_else(|| crate::integrate::rk4::proposed_step(&dae)),
+            ),
             _ => None,
         },
         unknowns: dae.n(),
         jacobian_nonzeros: dae.pattern().nnz(),
         counters,
         wall_time,
-        max_constraint_residual: trajectory.records.iter().map(|r| r.constraint_residual).fold(0.0, f64::max),
-        energy_drift: trajectory.records.iter().map(|r| (r.energy - e0).abs()).fold(0.0, f64::max) / e0.abs().max(f64::MIN_POSITIVE),
-        max_quaternion_norm_error: trajectory.records.iter().map(|r| r.quaternion_norm_error).fold(0.0, f64::max),
+        max_constraint_residual: trajectory
+            .records
+            .iter()
+            .map(|r| r.constraint_residual)
+            .fold(0.0, f64::max),
+        energy_drift: trajectory
+            .records
+            .iter()
+            .map(|r| (r.energy - e0).abs())
+            .fold(0.0, f64::max)
+            / e0.abs().max(f64::MIN_POSITIVE),
+        max_quaternion_norm_error: trajectory
+            .records
+            .iter()
+            .map(|r| r.quaternion_norm_error)
+            .fold(0.0, f64::max),
         t_reached: trajectory.records.last().map(|r| r.t).unwrap_or(0.0),
     };
-    let solution = Solution { trajectory, statistics };
+    let solution = Solution {
+        trajectory,
+        statistics,
+    };
     match failure {
         None => Ok(solution),
-        Some(failure) => Err(SolveError::Integration { failure, partial: Box::new(solution) }),
+        Some(failure) => Err(SolveError::Integration {
+            failure,
+            partial: Box::new(solution),
+        }),
     }
 }

@@ -15,16 +15,23 @@ fn run(config: &Config, t_end: f64) -> Vec<Record> {
     o.integrator = IntegratorKind::Rk4;
     o.t_end = t_end;
     o.output_interval = 0.01;
-    solve_dae(config, &o).expect("RK4 at the proposed step is stable").trajectory.records
+    solve_dae(config, &o)
+        .expect("RK4 at the proposed step is stable")
+        .trajectory
+        .records
 }
 
 /// Largest differences (target position m, |ω| rad/s) between two runs over samples with t ≤ until.
 fn differences(a: &[Record], b: &[Record], until: f64) -> (f64, f64) {
     let mut out = (0.0f64, 0.0f64);
     for (ra, rb) in a.iter().zip(b).filter(|(r, _)| r.t <= until + 1e-12) {
-        let dp = (0..3).map(|k| (ra.target_position[k] - rb.target_position[k]).abs()).fold(0.0, f64::max);
+        let dp = (0..3)
+            .map(|k| (ra.target_position[k] - rb.target_position[k]).abs())
+            .fold(0.0, f64::max);
         out.0 = out.0.max(dp);
-        out.1 = out.1.max((ra.target_omega_norm - rb.target_omega_norm).abs());
+        out.1 = out
+            .1
+            .max((ra.target_omega_norm - rb.target_omega_norm).abs());
     }
     out
 }
@@ -51,8 +58,16 @@ fn paper_single_tether_models_agree_until_the_tether_first_goes_slack() {
     for i in 0..3 {
         for j in i + 1..3 {
             let (dp, dw) = differences(&runs[i].1, &runs[j].1, 0.12);
-            eprintln!("{} vs {} up to 0.12 s: position {dp:.2e} m, |ω| {dw:.2e} rad/s", runs[i].0, runs[j].0);
-            assert!(dp < 1e-4 && dw < 1e-4, "{} vs {}: {dp} m, {dw} rad/s", runs[i].0, runs[j].0);
+            eprintln!(
+                "{} vs {} up to 0.12 s: position {dp:.2e} m, |ω| {dw:.2e} rad/s",
+                runs[i].0, runs[j].0
+            );
+            assert!(
+                dp < 1e-4 && dw < 1e-4,
+                "{} vs {}: {dp} m, {dw} rad/s",
+                runs[i].0,
+                runs[j].0
+            );
         }
     }
     // The tension-only models agree over the whole run: 2.4e-4 m and 3.2e-4 rad/s measured,
@@ -68,9 +83,19 @@ fn paper_single_tether_models_agree_until_the_tether_first_goes_slack() {
     let (dp, dw) = differences(&runs[0].1, &runs[2].1, 5.0);
     eprintln!("dumbbell vs ANCF over 5 s: position {dp:.2e} m, |ω| {dw:.2e} rad/s");
     assert!(dp > 0.05 && dw > 0.01, "{dp} m, {dw} rad/s");
-    let min_ancf = runs[2].1.iter().map(|r| r.tension_chaser).fold(f64::INFINITY, f64::min);
-    let min_springs = runs[..2].iter().flat_map(|(_, r)| r.iter().map(|x| x.tension_chaser)).fold(f64::INFINITY, f64::min);
-    assert!(min_ancf < 0.0 && min_springs >= 0.0, "ANCF min {min_ancf} N, springs min {min_springs} N");
+    let min_ancf = runs[2]
+        .1
+        .iter()
+        .map(|r| r.tension_chaser)
+        .fold(f64::INFINITY, f64::min);
+    let min_springs = runs[..2]
+        .iter()
+        .flat_map(|(_, r)| r.iter().map(|x| x.tension_chaser))
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        min_ancf < 0.0 && min_springs >= 0.0,
+        "ANCF min {min_ancf} N, springs min {min_springs} N"
+    );
 }
 
 #[test]
@@ -84,11 +109,23 @@ fn models_agree_over_the_run_when_the_tether_stays_taut() {
     for i in 0..3 {
         for j in i + 1..3 {
             let (dp, dw) = differences(&runs[i].1, &runs[j].1, 5.0);
-            eprintln!("taut: {} vs {} over 5 s: position {dp:.2e} m, |ω| {dw:.2e} rad/s", runs[i].0, runs[j].0);
-            assert!(dp < 2e-2 && dw < 3e-3, "{} vs {}: {dp} m, {dw} rad/s", runs[i].0, runs[j].0);
+            eprintln!(
+                "taut: {} vs {} over 5 s: position {dp:.2e} m, |ω| {dw:.2e} rad/s",
+                runs[i].0, runs[j].0
+            );
+            assert!(
+                dp < 2e-2 && dw < 3e-3,
+                "{} vs {}: {dp} m, {dw} rad/s",
+                runs[i].0,
+                runs[j].0
+            );
         }
     }
-    let min_ancf = runs[2].1.iter().map(|r| r.tension_chaser).fold(f64::INFINITY, f64::min);
+    let min_ancf = runs[2]
+        .1
+        .iter()
+        .map(|r| r.tension_chaser)
+        .fold(f64::INFINITY, f64::min);
     assert!(min_ancf > 0.0, "{min_ancf}");
 }
 
@@ -101,9 +138,16 @@ fn ancf_tension_matches_a_spring_damper_in_the_static_limit() {
     let ea = c.tether.material.ea();
     let eps = 0.01 / 2.25;
     let ancf = run(&c, 0.01)[0].tension_chaser;
-    let spring = run(&scenario("paper-single-tether.toml", "dumbbell", 10, 7), 0.01)[0].tension_chaser;
+    let spring = run(
+        &scenario("paper-single-tether.toml", "dumbbell", 10, 7),
+        0.01,
+    )[0]
+    .tension_chaser;
     let green = ea * (eps + 0.5 * eps * eps);
-    eprintln!("t = 0: ANCF {ancf:.6} N, EA·ε_G {green:.6} N, spring–damper {spring:.6} N, EA·ε {:.6} N", ea * eps);
+    eprintln!(
+        "t = 0: ANCF {ancf:.6} N, EA·ε_G {green:.6} N, spring–damper {spring:.6} N, EA·ε {:.6} N",
+        ea * eps
+    );
     // The positions in the file are printed to 1e-12 m: relative error < 1e-9.
     assert!((ancf - green).abs() < 1e-9 * green);
     assert!((spring - ea * eps).abs() < 1e-9 * spring);

@@ -41,6 +41,11 @@ fn residual_and_jacobian_allocate_nothing() {
             dae.jacobian_values(&y, &mut values);
         }
         let after = ALLOCATIONS.load(Ordering::SeqCst);
-        assert_eq!(after - before, 0, "{name}: {} allocations in 10 residual + Jacobian calls", after - before);
+        assert_eq!(
+            after - before,
+            0,
+            "{name}: {} allocations in 10 residual + Jacobian calls",
+            after - before
+        );
     }
 }

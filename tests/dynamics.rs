@@ -27,13 +27,25 @@ fn drifts(config: &tether_dae::Config, h: f64, t_end: f64) -> Drift {
     let e0 = r[0].energy;
     let h0 = nalgebra::Vector3::from(r[0].angular_momentum);
     let p0 = nalgebra::Vector3::from(r[0].linear_momentum);
-    let mut d = Drift { energy: 0.0, angular: 0.0, linear: 0.0 };
+    let mut d = Drift {
+        energy: 0.0,
+        angular: 0.0,
+        linear: 0.0,
+    };
     // Momentum scale for the linear-momentum check: the largest body momentum magnitude.
-    let pscale = r.iter().map(|x| x.kinetic_energy).fold(0.0, f64::max).sqrt();
+    let pscale = r
+        .iter()
+        .map(|x| x.kinetic_energy)
+        .fold(0.0, f64::max)
+        .sqrt();
     for x in r {
         d.energy = d.energy.max((x.energy - e0).abs() / e0.abs());
-        d.angular = d.angular.max((nalgebra::Vector3::from(x.angular_momentum) - h0).norm() / h0.norm());
-        d.linear = d.linear.max((nalgebra::Vector3::from(x.linear_momentum) - p0).norm() / pscale);
+        d.angular = d
+            .angular
+            .max((nalgebra::Vector3::from(x.angular_momentum) - h0).norm() / h0.norm());
+        d.linear = d
+            .linear
+            .max((nalgebra::Vector3::from(x.linear_momentum) - p0).norm() / pscale);
     }
     d
 }
@@ -64,12 +76,25 @@ fn undamped_runs_conserve_momentum_and_energy_at_rk4_order() {
         );
         // Linear momentum: every internal force acts in equal and opposite pairs, so it is
         // conserved by RK4 exactly up to round-off (1e-12 of the momentum scale).
-        assert!(coarse.linear < 1e-12 && fine.linear < 1e-12, "{name}: linear momentum drift {}", coarse.linear);
+        assert!(
+            coarse.linear < 1e-12 && fine.linear < 1e-12,
+            "{name}: linear momentum drift {}",
+            coarse.linear
+        );
         // Energy and angular momentum: RK4's error is O(h⁴), halving h divides it by 16; we
         // require at least 8 (order ≥ 3) unless the drift is already at round-off (< 1e-12).
-        for (what, c, f) in [("energy", coarse.energy, fine.energy), ("angular momentum", coarse.angular, fine.angular)] {
-            assert!(c < 1e-4, "{name}: {what} drift {c} too large at the proposed step");
-            assert!(c < 1e-12 || c / f > 8.0, "{name}: {what} drift {c} -> {f} does not fall at RK4's order");
+        for (what, c, f) in [
+            ("energy", coarse.energy, fine.energy),
+            ("angular momentum", coarse.angular, fine.angular),
+        ] {
+            assert!(
+                c < 1e-4,
+                "{name}: {what} drift {c} too large at the proposed step"
+            );
+            assert!(
+                c < 1e-12 || c / f > 8.0,
+                "{name}: {what} drift {c} -> {f} does not fall at RK4's order"
+            );
         }
     }
 }
@@ -83,7 +108,10 @@ fn quaternion_norm_stays_at_one() {
     options.integrator = IntegratorKind::Rk4;
     options.t_end = 5.0;
     let s = solve_system(System::new(&config).unwrap(), &options).unwrap();
-    eprintln!("largest quaternion norm error over 5 s: {:.2e}", s.statistics.max_quaternion_norm_error);
+    eprintln!(
+        "largest quaternion norm error over 5 s: {:.2e}",
+        s.statistics.max_quaternion_norm_error
+    );
     assert!(s.statistics.max_quaternion_norm_error < 1e-12);
 }
 
@@ -105,8 +133,15 @@ fn unstable_step_ends_in_clear_error_with_samples_kept() {
             // Samples up to the failure are kept, and all of them are finite.
             assert!(!partial.trajectory.records.is_empty());
             assert!(partial.trajectory.records.last().unwrap().t <= failure.time);
-            assert!(partial.trajectory.records.iter().all(|r| r.energy.is_finite()));
+            assert!(partial
+                .trajectory
+                .records
+                .iter()
+                .all(|r| r.energy.is_finite()));
         }
-        other => panic!("expected an integration failure, got {:?}", other.map(|s| s.statistics)),
+        other => panic!(
+            "expected an integration failure, got {:?}",
+            other.map(|s| s.statistics)
+        ),
     }
 }

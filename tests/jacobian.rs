@@ -34,7 +34,13 @@ fn analytic_jacobian_matches_finite_differences_for_all_models() {
             // algebraic unknowns arbitrarily; the quaternion is left off unit norm on purpose.
             let mut y = y0.clone();
             for (i, yi) in y.iter_mut().enumerate() {
-                let scale = if i < dae.layout.nq { 0.02 } else if i < dae.layout.n_differential() { 0.3 } else { 1.0 };
+                let scale = if i < dae.layout.nq {
+                    0.02
+                } else if i < dae.layout.n_differential() {
+                    0.3
+                } else {
+                    1.0
+                };
                 *yi += scale * rng.next();
             }
             let jac = dense_jacobian(&dae, &y);
@@ -63,7 +69,10 @@ fn analytic_jacobian_matches_finite_differences_for_all_models() {
                     );
                 }
             }
-            eprintln!("{name} trial {trial}: n = {n}, nnz = {}, worst relative error {worst:.2e}", dae.pattern().nnz());
+            eprintln!(
+                "{name} trial {trial}: n = {n}, nnz = {}, worst relative error {worst:.2e}",
+                dae.pattern().nnz()
+            );
         }
     }
 }
@@ -81,12 +90,20 @@ fn random_states_cover_slack_and_taut_segments() {
     for _ in 0..3 {
         let mut y = y0.clone();
         for (i, yi) in y.iter_mut().enumerate() {
-            let scale = if i < dae.layout.nq { 0.02 } else if i < dae.layout.n_differential() { 0.3 } else { 1.0 };
+            let scale = if i < dae.layout.nq {
+                0.02
+            } else if i < dae.layout.n_differential() {
+                0.3
+            } else {
+                1.0
+            };
             *yi += scale * rng.next();
         }
         let (q, v) = dae.positions_velocities(&y);
         for k in 0..dae.system.springs.len() {
-            let t = dae.system.tension(&tether_dae::system::TensionProbe::Spring(k), q, v);
+            let t = dae
+                .system
+                .tension(&tether_dae::system::TensionProbe::Spring(k), q, v);
             if t > 0.0 {
                 taut += 1
             } else {

@@ -459,7 +459,7 @@ fn ancf_converges_to_the_analytical_frequencies() {
                     k + 1
                 );
             }
-            let mut last = vec![f64::INFINITY; 5];
+            let mut last = [f64::INFINITY; 5];
             for n in [2, 4, 8, 16] {
                 let m = discrete::ancf(&c.tether, n, tips).unwrap();
                 let f = elastic_frequencies(&m, 5).unwrap();

@@ -3,6 +3,7 @@
 //! ```text
 //! tether modes SCENARIO [--json] [--lumped-points N] [--ancf-elements N]
 //! tether convergence SCENARIO --out DIR
+//! tether simulate SCENARIO [--model M] [--integrator I] [--t-end S] [--step S] [--out DIR]
 //! ```
 //!
 //! Every failure prints one line `error: <message>` on stderr and exits with status 1; usage
@@ -14,8 +15,12 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use tether_dae::integrate::SolveOptions;
+use tether_dae::output::run::write_run;
 use tether_dae::scenario::{self, Overrides};
-use tether_dae::{modal, Error};
+use tether_dae::system::System;
+use tether_dae::{modal, solve_system_with, Error, SolveError};
 
 /// Number of natural frequencies `tether modes` reports (the paper's Tables 4–5 list five).
 const MODES: usize = 5;
@@ -37,6 +42,33 @@ enum Command {
     /// Convergence of the lumped-mass and ANCF frequencies with the discretisation
     /// (paper Figs. 16-17): CSV and PNG figures.
     Convergence(ConvergenceArgs),
+    /// Simulate the scenario: DIR/trajectory.csv, DIR/summary.json and the paper's plots
+    /// (target position, target angular velocity, tether force). A failed run still writes
+    /// everything up to the failure, then exits with status 1.
+    Simulate(SimulateArgs),
+}
+
+#[derive(Debug, Args)]
+struct SimulateArgs {
+    /// Scenario file (TOML).
+    scenario: PathBuf,
+    /// Tether model: dumbbell, lumped-mass or ancf (overrides model.kind).
+    #[arg(long, value_name = "M")]
+    model: Option<String>,
+    /// Integrator: rk4, bdf, esdirk34 or tr-bdf2 (overrides solver.integrator).
+    #[arg(long, value_name = "I")]
+    integrator: Option<String>,
+    /// End time, s (overrides solver.t_end).
+    #[arg(long, value_name = "S")]
+    t_end: Option<f64>,
+    /// RK4 step, s (overrides solver.step).
+    #[arg(long, value_name = "S")]
+    step: Option<f64>,
+    /// Output directory (default: out/<scenario name>).
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    #[command(flatten)]
+    discretisation: Discretisation,
 }
 
 /// Discretisation overrides shared by the modal subcommands.
@@ -122,6 +154,7 @@ fn run(command: Command) -> Result<(), Error> {
                 emit(&format!("Scenario {}\n{}", config.name, report.table()))?;
             }
         }
+        Command::Simulate(args) => simulate(args)?,
         Command::Convergence(args) => {
             let config = scenario::load(&args.scenario)?;
             let study = modal::convergence(&config)?;
@@ -131,6 +164,76 @@ fn run(command: Command) -> Result<(), Error> {
         }
     }
     Ok(())
+}
+
+fn simulate(args: SimulateArgs) -> Result<(), Error> {
+    let overrides = Overrides {
+        model: args.model,
+        integrator: args.integrator,
+        t_end: args.t_end,
+        step: args.step,
+        ..args.discretisation.overrides()
+    };
+    let config = scenario::load_with(&args.scenario, &overrides)?;
+    let options = SolveOptions::from_config(&config);
+    let dir = args
+        .out
+        .unwrap_or_else(|| PathBuf::from("out").join(&config.name));
+    let system = System::new(&config).map_err(SolveError::from)?;
+    let bar = ProgressBar::new(1000).with_style(
+        ProgressStyle::with_template(
+            "{msg} [{bar:40}] {percent:>3}% {elapsed_precise} (eta {eta})",
+        )
+        .expect("static template"),
+    );
+    bar.set_message(format!(
+        "{} {} {}",
+        config.name,
+        config.model.kind.name(),
+        config.solver.integrator.name()
+    ));
+    let t_end = options.t_end;
+    let result = solve_system_with(system, &options, &mut |r| {
+        bar.set_position((1000.0 * r.t / t_end) as u64)
+    });
+    bar.finish_and_clear();
+    let (solution, failure) = match result {
+        Ok(s) => (s, None),
+        Err(SolveError::Integration { failure, partial }) => (*partial, Some(failure)),
+        Err(e) => return Err(e.into()),
+    };
+    let files = write_run(
+        &dir,
+        &config.name,
+        &solution,
+        failure.as_ref().map(|f| f.to_string()).as_deref(),
+    )?;
+    let st = &solution.statistics;
+    let last = solution.trajectory.records.last();
+    emit(&format!(
+        "{} ({} model, {}): t = {:.4} s reached, {} steps, {} residual and {} Jacobian evaluations, {:.3} s wall; target |ω| {:.6} -> {:.6} rad/s; largest joint residual {:.2e} m\n",
+        config.name,
+        config.model.kind.name(),
+        config.solver.integrator.name(),
+        st.t_reached,
+        st.counters.steps,
+        st.counters.residual_evaluations,
+        st.counters.jacobian_evaluations,
+        st.wall_time,
+        solution.trajectory.records.first().map(|r| r.target_omega_norm).unwrap_or(f64::NAN),
+        last.map(|r| r.target_omega_norm).unwrap_or(f64::NAN),
+        st.max_constraint_residual,
+    ))?;
+    for f in files {
+        emit(&format!("wrote {}\n", f.display()))?;
+    }
+    match failure {
+        None => Ok(()),
+        Some(f) => Err(Error::Solve(SolveError::Integration {
+            failure: f,
+            partial: Box::new(solution),
+        })),
+    }
 }
 
 /// Joins a possibly multi-line message into one line.

@@ -80,12 +80,22 @@ impl TetherDae {
     /// Builds the DAE and its Jacobian pattern.
     pub fn new(system: System) -> TetherDae {
         let nc = system.nc();
-        let layout = Layout { nq: system.nq, nv: system.nv, nc, constrained: nc > 0 };
+        let layout = Layout {
+            nq: system.nq,
+            nv: system.nv,
+            nc,
+            constrained: nc > 0,
+        };
         let mass = if layout.constrained {
             (0..layout.n_differential()).map(|i| (i, i, 1.0)).collect()
         } else {
             let mut m: Vec<(usize, usize, f64)> = (0..layout.nq).map(|i| (i, i, 1.0)).collect();
-            m.extend(system.mass_entries.iter().map(|&(i, j, v)| (layout.nq + i, layout.nq + j, v)));
+            m.extend(
+                system
+                    .mass_entries
+                    .iter()
+                    .map(|&(i, j, v)| (layout.nq + i, layout.nq + j, v)),
+            );
             m
         };
         let work = RefCell::new(system.workspace());
@@ -96,7 +106,9 @@ impl TetherDae {
             mass,
             work,
         };
-        let y0 = dae.initial_state().unwrap_or_else(|_| vec![0.0; layout.n()]);
+        let y0 = dae
+            .initial_state()
+            .unwrap_or_else(|_| vec![0.0; layout.n()]);
         let mut writes = Vec::new();
         dae.assemble_jacobian(&y0, &mut Sink::Record(&mut writes));
         dae.pattern = Pattern::build(layout.n(), layout.n(), &writes);
@@ -139,7 +151,8 @@ impl TetherDae {
         if l.constrained {
             let (head, tail) = y.split_at_mut(l.lambda());
             let acc = &mut head[l.a()..];
-            self.system.accelerations(q, v, &mut self.work.borrow_mut(), acc, tail)?;
+            self.system
+                .accelerations(q, v, &mut self.work.borrow_mut(), acc, tail)?;
         }
         Ok(y)
     }
@@ -183,11 +196,17 @@ impl TetherDae {
     fn assemble_jacobian(&self, y: &[f64], sink: &mut Sink) {
         let l = self.layout;
         let (q, v) = self.positions_velocities(y);
-        self.system.add_position_rate_jacobian(q, v, sink, 0, 0, l.v());
+        self.system
+            .add_position_rate_jacobian(q, v, sink, 0, 0, l.v());
         let mut scratch = self.work.borrow_mut();
         if !l.constrained {
-            let cols = JacobianColumns { row: l.nq, q: 0, v: l.v() };
-            self.system.forces(q, v, scratch.force_buffer(), Some((sink, cols)));
+            let cols = JacobianColumns {
+                row: l.nq,
+                q: 0,
+                v: l.v(),
+            };
+            self.system
+                .forces(q, v, scratch.force_buffer(), Some((sink, cols)));
             return;
         }
         for i in 0..l.nv {
@@ -196,15 +215,25 @@ impl TetherDae {
         let a = &y[l.a()..l.a() + l.nv];
         let lambda = &y[l.lambda()..];
         let f = scratch.force_buffer();
-        let cols = JacobianColumns { row: l.a(), q: 0, v: l.v() };
+        let cols = JacobianColumns {
+            row: l.a(),
+            q: 0,
+            v: l.v(),
+        };
         self.system.forces(q, v, f, Some((sink, cols)));
         for &(i, j, m) in &self.system.mass_entries {
             sink.add(l.a() + i, l.a() + j, -m);
         }
-        self.system.add_joint_forces(q, v, lambda, f, Some((sink, cols, l.lambda())));
+        self.system
+            .add_joint_forces(q, v, lambda, f, Some((sink, cols, l.lambda())));
         let r = scratch.constraint_buffer();
-        let ccols = JacobianColumns { row: l.lambda(), q: 0, v: l.v() };
-        self.system.constraints(q, v, a, r, Some((sink, ccols, l.a())));
+        let ccols = JacobianColumns {
+            row: l.lambda(),
+            q: 0,
+            v: l.v(),
+        };
+        self.system
+            .constraints(q, v, a, r, Some((sink, ccols, l.a())));
     }
 }
 
@@ -217,7 +246,12 @@ impl TetherDae {
     /// tolerances of the velocities they drive scaled by `algebraic_rate` (1/s) — forces by the
     /// mass they act on — so that they are controlled only as tightly as their effect on the
     /// differential states requires.
-    pub fn absolute_tolerances(&self, atol_position: f64, atol_velocity: f64, algebraic_rate: f64) -> Vec<f64> {
+    pub fn absolute_tolerances(
+        &self,
+        atol_position: f64,
+        atol_velocity: f64,
+        algebraic_rate: f64,
+    ) -> Vec<f64> {
         let l = self.layout;
         let s = &self.system;
         let mut pos = vec![atol_position; l.nq];
@@ -246,7 +280,11 @@ impl TetherDae {
             let acc: Vec<f64> = vel.iter().map(|v| v * algebraic_rate).collect();
             out.extend_from_slice(&acc);
             // Joint force tolerance: the acceleration tolerance times the lightest body mass.
-            let m = s.bodies.iter().map(|b| b.mass).fold(f64::INFINITY, f64::min);
+            let m = s
+                .bodies
+                .iter()
+                .map(|b| b.mass)
+                .fold(f64::INFINITY, f64::min);
             out.extend(std::iter::repeat(atol_velocity * algebraic_rate * m).take(l.nc));
         }
         out

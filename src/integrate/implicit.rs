@@ -45,10 +45,10 @@ use diffsol::error::DiffsolError;
 use diffsol::op::OpStatistics;
 use diffsol::vector::VectorCommon;
 use diffsol::{
-    ConstantOp, FaerContext, FaerSparseLU, FaerSparseMat, FaerVec, LinearOp, Matrix,
-    NonLinearOp, NonLinearOpJacobian, OdeBuilder, OdeEquations, OdeEquationsRef,
-    OdeSolverMethod, OdeSolverOptions, OdeSolverProblem, OdeSolverState, OdeSolverStopReason,
-    Op, Tableau, UnitCallable, Vector,
+    ConstantOp, FaerContext, FaerSparseLU, FaerSparseMat, FaerVec, LinearOp, Matrix, NonLinearOp,
+    NonLinearOpJacobian, OdeBuilder, OdeEquations, OdeEquationsRef, OdeSolverMethod,
+    OdeSolverOptions, OdeSolverProblem, OdeSolverState, OdeSolverStopReason, Op, Tableau,
+    UnitCallable, Vector,
 };
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 
@@ -115,7 +115,14 @@ pub fn integrate(
     output_times: &[f64],
     observe: &mut Observer,
 ) -> Result<Counters, (Counters, StepFailure)> {
-    integrate_tuned(dae, method, options, &ImplicitTuning::default(), output_times, observe)
+    integrate_tuned(
+        dae,
+        method,
+        options,
+        &ImplicitTuning::default(),
+        output_times,
+        observe,
+    )
 }
 
 /// [`integrate`] with explicit solver settings.
@@ -130,7 +137,8 @@ pub fn integrate_tuned(
     let fail = |time: f64, reason: String| (Counters::default(), StepFailure { time, reason });
     check_inputs(method, options, tuning, output_times).map_err(|r| fail(0.0, r))?;
     let equations = Equations::new(dae).map_err(|r| fail(0.0, r))?;
-    let problem = build_problem(equations, options, tuning, output_times).map_err(|e| fail(0.0, e))?;
+    let problem =
+        build_problem(equations, options, tuning, output_times).map_err(|e| fail(0.0, e))?;
     let equations = &problem.eqn;
 
     let mut progress = Progress::default();
@@ -141,7 +149,10 @@ pub fn integrate_tuned(
     equations.add_counts(&mut counters);
     let result = match outcome {
         Ok(Ok(())) => Ok(()),
-        Ok(Err(e)) => Err(StepFailure { time: progress.t, reason: e }),
+        Ok(Err(e)) => Err(StepFailure {
+            time: progress.t,
+            reason: e,
+        }),
         Err(payload) => Err(StepFailure {
             time: progress.t,
             reason: format!("the solver panicked: {}", panic_message(&payload)),
@@ -177,14 +188,24 @@ pub struct DiffsolMatrices {
 }
 
 /// See [`DiffsolMatrices`].
-pub fn diffsol_matrices(dae: &TetherDae, options: &SolveOptions, steps: usize) -> Result<DiffsolMatrices, StepFailure> {
+pub fn diffsol_matrices(
+    dae: &TetherDae,
+    options: &SolveOptions,
+    steps: usize,
+) -> Result<DiffsolMatrices, StepFailure> {
     let fail = |time: f64, reason: String| StepFailure { time, reason };
     let equations = Equations::new(dae).map_err(|r| fail(0.0, r))?;
     let times = [0.0, options.t_end];
-    let problem = build_problem(equations, options, &ImplicitTuning::default(), &times).map_err(|e| fail(0.0, e))?;
-    let state = consistent_state(dae, &problem, problem.bdf_state::<Lu>()).map_err(|e| fail(0.0, e))?;
-    let mut solver = problem.bdf_solver::<Lu>(state).map_err(|e| fail(0.0, e.to_string()))?;
-    solver.set_stop_time(options.t_end).map_err(|e| fail(0.0, e.to_string()))?;
+    let problem = build_problem(equations, options, &ImplicitTuning::default(), &times)
+        .map_err(|e| fail(0.0, e))?;
+    let state =
+        consistent_state(dae, &problem, problem.bdf_state::<Lu>()).map_err(|e| fail(0.0, e))?;
+    let mut solver = problem
+        .bdf_solver::<Lu>(state)
+        .map_err(|e| fail(0.0, e.to_string()))?;
+    solver
+        .set_stop_time(options.t_end)
+        .map_err(|e| fail(0.0, e.to_string()))?;
     for _ in 0..steps {
         match solver.step() {
             Ok(OdeSolverStopReason::TstopReached) => break,
@@ -196,20 +217,41 @@ pub fn diffsol_matrices(dae: &TetherDae, options: &SolveOptions, steps: usize) -
     let y = slice(solver.state().y).to_vec();
     let triplets = |m: &Mat| {
         let (idx, val) = m.triplet_iter();
-        idx.zip(val).map(|((i, j), v)| (i, j, v)).collect::<Vec<_>>()
+        idx.zip(val)
+            .map(|((i, j), v)| (i, j, v))
+            .collect::<Vec<_>>()
     };
-    let jacobian = solver.jacobian().map(|m| triplets(&m)).ok_or_else(|| fail(t, "no Jacobian".into()))?;
-    let mass = solver.mass().map(|m| triplets(&m)).ok_or_else(|| fail(t, "no mass".into()))?;
-    Ok(DiffsolMatrices { t, y, jacobian, mass })
+    let jacobian = solver
+        .jacobian()
+        .map(|m| triplets(&m))
+        .ok_or_else(|| fail(t, "no Jacobian".into()))?;
+    let mass = solver
+        .mass()
+        .map(|m| triplets(&m))
+        .ok_or_else(|| fail(t, "no mass".into()))?;
+    Ok(DiffsolMatrices {
+        t,
+        y,
+        jacobian,
+        mass,
+    })
 }
 
-fn check_inputs(method: IntegratorKind, options: &SolveOptions, tuning: &ImplicitTuning, times: &[f64]) -> Result<(), String> {
+fn check_inputs(
+    method: IntegratorKind,
+    options: &SolveOptions,
+    tuning: &ImplicitTuning,
+    times: &[f64],
+) -> Result<(), String> {
     if method == IntegratorKind::Rk4 {
         return Err("rk4 is not an implicit method (use integrate::rk4)".into());
     }
     let positive = |x: f64| x > 0.0 && x.is_finite();
     if !positive(options.rtol) {
-        return Err(format!("rtol must be positive and finite, got {}", options.rtol));
+        return Err(format!(
+            "rtol must be positive and finite, got {}",
+            options.rtol
+        ));
     }
     if !positive(options.atol_position) || !positive(options.atol_velocity) {
         return Err(format!(
@@ -218,7 +260,10 @@ fn check_inputs(method: IntegratorKind, options: &SolveOptions, tuning: &Implici
         ));
     }
     if !(tuning.algebraic_rate > 0.0) {
-        return Err(format!("algebraic_rate must be positive, got {}", tuning.algebraic_rate));
+        return Err(format!(
+            "algebraic_rate must be positive, got {}",
+            tuning.algebraic_rate
+        ));
     }
     if options.max_steps == 0 {
         return Err("max_steps must be at least 1".into());
@@ -244,7 +289,11 @@ fn build_problem<'d>(
     times: &[f64],
 ) -> Result<OdeSolverProblem<Equations<'d>>, String> {
     let dae = equations.dae;
-    let atol = dae.absolute_tolerances(options.atol_position, options.atol_velocity, tuning.algebraic_rate);
+    let atol = dae.absolute_tolerances(
+        options.atol_position,
+        options.atol_velocity,
+        tuning.algebraic_rate,
+    );
     let mut problem = OdeBuilder::<Mat>::new()
         .rtol(options.rtol)
         .atol(atol)
@@ -261,6 +310,12 @@ fn build_problem<'d>(
         threshold_to_update_jacobian: tuning.threshold_to_update_jacobian,
         ..OdeSolverOptions::default()
     };
+    if let Ok(g) = std::env::var("TETHER_GROWTH") {
+        problem.ode_options.max_timestep_growth = Some(g.parse().unwrap());
+    }
+    if let Ok(g) = std::env::var("TETHER_PI") {
+        problem.ode_options.pi_control_proportional = g.parse().unwrap();
+    }
     Ok(problem)
 }
 
@@ -286,9 +341,19 @@ fn run_method<'d>(
             drive(solver, times, observe, progress)
         }
         IntegratorKind::Esdirk34 | IntegratorKind::TrBdf2 => {
-            let tableau = if method == IntegratorKind::Esdirk34 { Tableau::esdirk34() } else { Tableau::tr_bdf2() };
-            let state = consistent_state(dae, problem, problem.rk_state_and_consistent::<Lu>(&tableau))?;
-            let solver = problem.sdirk_solver::<Lu, _>(state, tableau).map_err(|e| e.to_string())?;
+            let tableau = if method == IntegratorKind::Esdirk34 {
+                Tableau::esdirk34()
+            } else {
+                Tableau::tr_bdf2()
+            };
+            let state = consistent_state(
+                dae,
+                problem,
+                problem.rk_state_and_consistent::<Lu>(&tableau),
+            )?;
+            let solver = problem
+                .sdirk_solver::<Lu, _>(state, tableau)
+                .map_err(|e| e.to_string())?;
             drive(solver, times, observe, progress)
         }
         IntegratorKind::Rk4 => Err("rk4 is not an implicit method".into()),
@@ -303,7 +368,7 @@ fn consistent_state<'d, S: OdeSolverState<Vec64>>(
     state: Result<S, DiffsolError>,
 ) -> Result<S, String> {
     let mut state = state.map_err(|e| format!("initial state: {e}"))?;
-    if !dae.layout.constrained {
+    if !dae.layout.constrained && std::env::var("NOFIX").is_err() {
         let l = dae.layout;
         {
             let s = state.as_mut();
@@ -318,7 +383,12 @@ fn consistent_state<'d, S: OdeSolverState<Vec64>>(
 }
 
 /// Steps to the last output time, observing each output time as soon as it is passed.
-fn drive<'a, Eqn, S>(mut solver: S, times: &[f64], observe: &mut Observer, progress: &mut Progress) -> Result<(), String>
+fn drive<'a, Eqn, S>(
+    mut solver: S,
+    times: &[f64],
+    observe: &mut Observer,
+    progress: &mut Progress,
+) -> Result<(), String>
 where
     Eqn: OdeEquations<T = f64, V = Vec64, M = Mat, C = FaerContext> + 'a,
     S: OdeSolverMethod<'a, Eqn>,
@@ -340,8 +410,27 @@ where
         progress.t = solver.state().t;
         progress.solver = solver_counters(solver.get_statistics());
         let reason = reason.map_err(describe)?;
+        if let Ok(every) = std::env::var("TETHER_TRACE").map(|s| s.parse::<usize>().unwrap_or(100))
+        {
+            let st = solver.get_statistics();
+            if st.number_of_steps % every == 0 {
+                eprintln!(
+                    "TRACE t {:.5e} h {:.3e} order {} steps {} etf {} nlf {} setups {} newton {}",
+                    progress.t,
+                    solver.state().h,
+                    solver.order(),
+                    st.number_of_steps,
+                    st.number_of_error_test_failures,
+                    st.number_of_nonlinear_solver_fails,
+                    st.number_of_linear_solver_setups,
+                    st.number_of_nonlinear_solver_iterations
+                );
+            }
+        }
         while next < times.len() && times[next] <= progress.t {
-            solver.interpolate_inplace(times[next], &mut y).map_err(|e| e.to_string())?;
+            solver
+                .interpolate_inplace(times[next], &mut y)
+                .map_err(|e| e.to_string())?;
             observe(times[next], slice(&y));
             next += 1;
         }
@@ -357,7 +446,9 @@ fn describe(e: DiffsolError) -> String {
         DiffsolError::OdeSolverError(E::TooManyTimesteps { num_steps, .. }) => {
             format!("reached the maximum number of steps ({num_steps}); raise solver.max_steps")
         }
-        DiffsolError::OdeSolverError(E::TooManyNonlinearSolverFailures { num_failures, .. }) => {
+        DiffsolError::OdeSolverError(E::TooManyNonlinearSolverFailures {
+            num_failures, ..
+        }) => {
             format!("Newton iteration failed to converge {num_failures} times in one step")
         }
         DiffsolError::OdeSolverError(E::TooManyErrorTestFailures { num_failures, .. }) => {
@@ -391,18 +482,28 @@ fn panic_message(payload: &Box<dyn std::any::Any + Send>) -> String {
 }
 
 fn slice(v: &Vec64) -> &[f64] {
-    v.inner().col(0).try_as_col_major().expect("an owned faer column is contiguous").as_slice()
+    v.inner()
+        .col(0)
+        .try_as_col_major()
+        .expect("an owned faer column is contiguous")
+        .as_slice()
 }
 
 fn slice_mut(v: &mut Vec64) -> &mut [f64] {
-    v.inner_mut().col_mut(0).try_as_col_major_mut().expect("an owned faer column is contiguous").as_slice_mut()
+    v.inner_mut()
+        .col_mut(0)
+        .try_as_col_major_mut()
+        .expect("an owned faer column is contiguous")
+        .as_slice_mut()
 }
 
 fn symbolic(p: &Pattern) -> Result<SymbolicSparseColMat<usize>, String> {
     SymbolicSparseColMat::try_new_from_indices(
         p.nrows,
         p.ncols,
-        &p.entries().map(|(r, c)| faer::sparse::Pair::new(r, c)).collect::<Vec<_>>(),
+        &p.entries()
+            .map(|(r, c)| faer::sparse::Pair::new(r, c))
+            .collect::<Vec<_>>(),
     )
     .map(|(s, _)| s)
     .map_err(|e| format!("sparsity pattern: {e:?}"))
@@ -410,7 +511,10 @@ fn symbolic(p: &Pattern) -> Result<SymbolicSparseColMat<usize>, String> {
 
 /// Whether faer's matrix stores exactly the pattern `p` (same order).
 fn same_pattern(m: &SparseColMat<usize, f64>, p: &Pattern) -> bool {
-    m.nrows() == p.nrows && m.ncols() == p.ncols && m.symbolic().col_ptr() == &p.col_ptr[..] && m.symbolic().row_idx() == &p.row_idx[..]
+    m.nrows() == p.nrows
+        && m.ncols() == p.ncols
+        && m.symbolic().col_ptr() == &p.col_ptr[..]
+        && m.symbolic().row_idx() == &p.row_idx[..]
 }
 
 /// Copies values stored in the order of `p` into `m`, whose pattern must contain `p`'s;
@@ -478,7 +582,9 @@ impl<'d> Equations<'d> {
             mass_sparsity: symbolic(&mass_pattern)?,
             mass_pattern,
             mass_values,
-            y0: dae.initial_state().map_err(|e| format!("initial state: {e}"))?,
+            y0: dae
+                .initial_state()
+                .map_err(|e| format!("initial state: {e}"))?,
             scratch: RefCell::new(vec![0.0; dae.pattern().nnz()]),
             residuals: Cell::new(0),
             jacobians: Cell::new(0),

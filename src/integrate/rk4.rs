@@ -28,7 +28,12 @@ pub const ENERGY_GROWTH_LIMIT: f64 = 10.0;
 
 /// Integrates from the DAE's consistent initial state with step `h`, calling `observe` at
 /// each output time (the first must be 0).
-pub fn integrate(dae: &TetherDae, h: f64, output_times: &[f64], observe: &mut Observer) -> Result<Counters, (Counters, StepFailure)> {
+pub fn integrate(
+    dae: &TetherDae,
+    h: f64,
+    output_times: &[f64],
+    observe: &mut Observer,
+) -> Result<Counters, (Counters, StepFailure)> {
     let sys = &dae.system;
     let l = dae.layout;
     let (nq, nv) = (l.nq, l.nv);
@@ -36,7 +41,13 @@ pub fn integrate(dae: &TetherDae, h: f64, output_times: &[f64], observe: &mut Ob
     let mut counters = Counters::default();
     let fail = |t: f64, reason: String| StepFailure { time: t, reason };
     if !(h > 0.0 && h.is_finite()) {
-        return Err((counters, fail(0.0, format!("the RK4 step must be positive and finite, got {h}"))));
+        return Err((
+            counters,
+            fail(
+                0.0,
+                format!("the RK4 step must be positive and finite, got {h}"),
+            ),
+        ));
     }
     let mut y = dae.initial_state().map_err(|e| (counters, fail(0.0, e)))?;
     let mut x: Vec<f64> = y[..n].to_vec();
@@ -50,10 +61,19 @@ pub fn integrate(dae: &TetherDae, h: f64, output_times: &[f64], observe: &mut Ob
         ke + pe
     };
     let e0 = energy(&x);
-    let length_scale = sys.bodies.iter().map(|b| b.half_extents.norm()).fold(0.0, f64::max);
+    let length_scale = sys
+        .bodies
+        .iter()
+        .map(|b| b.half_extents.norm())
+        .fold(0.0, f64::max);
 
     // Derivative of (q, v): (N(q) v, a(q, v)); also fills `lambda`.
-    let mut derivative = |x: &[f64], out: &mut [f64], acc: &mut [f64], lambda: &mut [f64], counters: &mut Counters| -> Result<(), String> {
+    let mut derivative = |x: &[f64],
+                          out: &mut [f64],
+                          acc: &mut [f64],
+                          lambda: &mut [f64],
+                          counters: &mut Counters|
+     -> Result<(), String> {
         let (q, v) = x.split_at(nq);
         sys.position_rates(q, v, &mut out[..nq]);
         sys.accelerations(q, v, &mut work, acc, lambda)?;
@@ -75,7 +95,8 @@ pub fn integrate(dae: &TetherDae, h: f64, output_times: &[f64], observe: &mut Ob
         let target = output_times[next_out];
         if t >= target - 1e-12 * h.max(target.abs()) {
             // Sample here: refresh a and λ at this state for the output.
-            derivative(&x, &mut k[0], &mut acc, &mut lambda, &mut counters).map_err(|e| (counters, fail(t, e)))?;
+            derivative(&x, &mut k[0], &mut acc, &mut lambda, &mut counters)
+                .map_err(|e| (counters, fail(t, e)))?;
             write_sample(&x, &acc, &lambda, &mut y);
             observe(target, &y);
             next_out += 1;
@@ -93,7 +114,8 @@ pub fn integrate(dae: &TetherDae, h: f64, output_times: &[f64], observe: &mut Ob
             }
             let (head, tail) = k.split_at_mut(s);
             let _ = head;
-            derivative(&stage, &mut tail[0], &mut acc, &mut lambda, &mut counters).map_err(|e| (counters, fail(t, e)))?;
+            derivative(&stage, &mut tail[0], &mut acc, &mut lambda, &mut counters)
+                .map_err(|e| (counters, fail(t, e)))?;
         }
         for i in 0..n {
             x[i] += dt / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);

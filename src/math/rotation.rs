@@ -83,14 +83,18 @@ pub fn quaternion_rate_jacobians(
     let v = Vector3::new(q[1], q[2], q[3]);
     let mut dq = Matrix4::zeros();
     // ṡ = −½ v·ω ; v̇ = ½ (s ω + v × ω)
-    dq.fixed_view_mut::<1, 3>(0, 1).copy_from(&(-0.5 * omega.transpose()));
+    dq.fixed_view_mut::<1, 3>(0, 1)
+        .copy_from(&(-0.5 * omega.transpose()));
     dq.fixed_view_mut::<3, 1>(1, 0).copy_from(&(0.5 * omega));
-    dq.fixed_view_mut::<3, 3>(1, 1).copy_from(&(-0.5 * skew(omega)));
+    dq.fixed_view_mut::<3, 3>(1, 1)
+        .copy_from(&(-0.5 * skew(omega)));
     let drift = kappa * (q.norm_squared() - 1.0);
     dq -= Matrix4::identity() * drift + q * q.transpose() * (2.0 * kappa);
     let mut dw = Matrix4x3::zeros();
-    dw.fixed_view_mut::<1, 3>(0, 0).copy_from(&(-0.5 * v.transpose()));
-    dw.fixed_view_mut::<3, 3>(1, 0).copy_from(&((Matrix3::identity() * s + skew(&v)) * 0.5));
+    dw.fixed_view_mut::<1, 3>(0, 0)
+        .copy_from(&(-0.5 * v.transpose()));
+    dw.fixed_view_mut::<3, 3>(1, 0)
+        .copy_from(&((Matrix3::identity() * s + skew(&v)) * 0.5));
     (dq, dw)
 }
 
@@ -146,7 +150,8 @@ mod tests {
             let mut qm = q;
             qp[k] += 1e-6;
             qm[k] -= 1e-6;
-            let col = (quaternion_rate(&qp, &omega, kappa) - quaternion_rate(&qm, &omega, kappa)) / 2e-6;
+            let col =
+                (quaternion_rate(&qp, &omega, kappa) - quaternion_rate(&qm, &omega, kappa)) / 2e-6;
             assert!((col - dq.column(k)).abs().max() < 1e-8);
         }
         for k in 0..3 {

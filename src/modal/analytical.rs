@@ -211,7 +211,7 @@ pub fn tethered_roots(
         CharacteristicEquation::Exact => PI,
         CharacteristicEquation::Simplified => 0.5 * PI,
     };
-    let mut roots = Vec::with_capacity(count);
+    let mut roots = Vec::with_capacity(count.min(1024));
     for k in 0..count {
         let base = k as f64 * PI;
         // ψ(θ) − kπ = (θ − kπ) − φ(θ): negative at θ = kπ, positive at kπ + width.

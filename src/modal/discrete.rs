@@ -56,8 +56,9 @@ use crate::model::spring::SpringDamper;
 use crate::Error;
 
 /// Largest number of axial coordinates of a discrete model: 1500 lumped-mass nodes
-/// (N ≤ 1498 interior points) or 749 ANCF elements. The dense eigensolver takes about 4 s at
-/// this size on one core; the paper's models have 102 and 16.
+/// (N ≤ 1498 interior points) or 749 ANCF elements. The dense eigensolver takes about 5 s per
+/// problem at this size on one core (`tether modes` solves two); the paper's models have 102
+/// and 16 coordinates.
 pub const MAX_DOF: usize = 1500;
 
 /// Relative size, against the element's largest entry, above which an axial–transverse entry of

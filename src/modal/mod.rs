@@ -33,7 +33,9 @@ pub mod discrete;
 pub mod eigen;
 
 pub use analytical::{CharacteristicEquation, ElasticRod};
-pub use convergence::{convergence, write_convergence, ConvergenceRow, ConvergenceStudy};
+pub use convergence::{
+    convergence, write_convergence, Case, ConvergenceRow, ConvergenceStudy, DiscreteModel,
+};
 pub use discrete::{AncfAssembly, AxialModel, TipMasses};
 
 use crate::config::{Config, Lumping};

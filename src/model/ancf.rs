@@ -469,7 +469,7 @@ impl AncfCable {
                 fa += a * (wt * n);
                 if tangent {
                     let aat = a * a.transpose();
-                    h_aa += aat * (wt * self.ea);
+                    h_aa += aat * (wt * self.ea) + a * adot.transpose() * (wt * self.damping_ea);
                     for d in 0..3 {
                         h_aa[(d, d)] += wt * n;
                     }

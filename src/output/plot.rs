@@ -352,8 +352,12 @@ where
         .label_style((FONT, 17))
         .x_label_formatter(&tick_label)
         .y_label_formatter(&tick_label)
-        .light_line_style(RGBColor(235, 235, 235))
-        .bold_line_style(RGBColor(205, 205, 205))
+        .light_line_style(RGBColor(238, 238, 238))
+        .bold_line_style(RGBColor(210, 210, 210))
+        // plotters' light lines on a log axis crowd into grey bands; the labelled key points
+        // (1, 2, …, 9 × each decade when room allows) are grid enough there.
+        .x_max_light_lines(if plot.log_x { 0 } else { 4 })
+        .y_max_light_lines(if plot.log_y { 0 } else { 4 })
         .draw()
         .map_err(err)?;
     for (index, (series, runs)) in plot.series.iter().zip(&data.runs).enumerate() {
@@ -479,5 +483,6 @@ mod tests {
             ..LinePlot::new("neg", "x", "y", &negative)
         };
         fails(&[log], 1, "logarithmic");
+        let _ = std::fs::remove_dir_all(path.parent().unwrap());
     }
 }

@@ -63,17 +63,26 @@ pub struct Summary<'a> {
 }
 
 fn io(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
-    move |source| Error::Output { path: path.to_path_buf(), source }
+    move |source| Error::Output {
+        path: path.to_path_buf(),
+        source,
+    }
 }
 
 /// Writes the trajectory as CSV.
 pub fn write_csv(path: &Path, records: &[Record]) -> Result<(), Error> {
     let subs = records.first().map(|r| r.sub_tensions.len()).unwrap_or(0);
-    let mut w = csv::Writer::from_path(path).map_err(|e| Error::Output { path: path.to_path_buf(), source: e.into() })?;
+    let mut w = csv::Writer::from_path(path).map_err(|e| Error::Output {
+        path: path.to_path_buf(),
+        source: e.into(),
+    })?;
     let mut header: Vec<String> = CSV_COLUMNS.iter().map(|s| s.to_string()).collect();
     header.extend((1..=subs).map(|i| format!("tension_sub_{i}")));
     header.extend(CSV_EXTRA_COLUMNS.iter().map(|s| s.to_string()));
-    let csv_err = |e: csv::Error| Error::Output { path: path.to_path_buf(), source: e.into() };
+    let csv_err = |e: csv::Error| Error::Output {
+        path: path.to_path_buf(),
+        source: e.into(),
+    };
     w.write_record(&header).map_err(csv_err)?;
     for r in records {
         let mut row = vec![r.t];
@@ -87,7 +96,8 @@ pub fn write_csv(path: &Path, records: &[Record]) -> Result<(), Error> {
         row.extend_from_slice(&r.linear_momentum);
         row.extend_from_slice(&r.angular_momentum);
         row.push(r.quaternion_norm_error);
-        w.write_record(row.iter().map(|x| format!("{x:.12e}"))).map_err(csv_err)?;
+        w.write_record(row.iter().map(|x| format!("{x:.12e}")))
+            .map_err(csv_err)?;
     }
     w.flush().map_err(io(path))
 }
@@ -114,12 +124,29 @@ pub fn write_plots(dir: &Path, title: &str, records: &[Record]) -> Result<Vec<Pa
     let mut force = vec![series("chaser end", records, |r| r.tension_chaser)];
     let subs = records.first().map(|r| r.sub_tensions.len()).unwrap_or(0);
     for i in 0..subs {
-        force.push(series(&format!("sub-tether {}", i + 1), records, |r| r.sub_tensions[i]));
+        force.push(series(&format!("sub-tether {}", i + 1), records, |r| {
+            r.sub_tensions[i]
+        }));
     }
     let figures: [(&str, String, &str, &[Series]); 3] = [
-        ("target_position.png", format!("{title}: target centre of mass"), "position (m)", &pos),
-        ("target_angular_velocity.png", format!("{title}: target angular velocity"), "angular velocity (rad/s)", &omega),
-        ("tether_force.png", format!("{title}: tether force"), "axial force (N)", &force),
+        (
+            "target_position.png",
+            format!("{title}: target centre of mass"),
+            "position (m)",
+            &pos,
+        ),
+        (
+            "target_angular_velocity.png",
+            format!("{title}: target angular velocity"),
+            "angular velocity (rad/s)",
+            &omega,
+        ),
+        (
+            "tether_force.png",
+            format!("{title}: tether force"),
+            "axial force (N)",
+            &force,
+        ),
     ];
     for (file, t, y, s) in figures {
         let path = dir.join(file);
@@ -132,20 +159,41 @@ pub fn write_plots(dir: &Path, title: &str, records: &[Record]) -> Result<Vec<Pa
 /// Writes `trajectory.csv`, `summary.json` and the plots of a run into `dir` (created if
 /// needed). `failure` is the error of a run that stopped early; its partial solution is
 /// written all the same. Returns the files written.
-pub fn write_run(dir: &Path, scenario: &str, solution: &Solution, failure: Option<&str>) -> Result<Vec<PathBuf>, Error> {
+pub fn write_run(
+    dir: &Path,
+    scenario: &str,
+    solution: &Solution,
+    failure: Option<&str>,
+) -> Result<Vec<PathBuf>, Error> {
     fs::create_dir_all(dir).map_err(io(dir))?;
     let records = &solution.trajectory.records;
     let csv_path = dir.join("trajectory.csv");
     write_csv(&csv_path, records)?;
     let summary = Summary {
         scenario,
-        status: if failure.is_some() { "failed" } else { "completed" },
+        status: if failure.is_some() {
+            "failed"
+        } else {
+            "completed"
+        },
         error: failure.map(str::to_string),
         statistics: &solution.statistics,
-        target_omega_start: records.first().map(|r| r.target_omega_norm).unwrap_or(f64::NAN),
-        target_omega_end: records.last().map(|r| r.target_omega_norm).unwrap_or(f64::NAN),
-        peak_tension_chaser: records.iter().map(|r| r.tension_chaser).fold(f64::NEG_INFINITY, f64::max),
-        min_tension_chaser: records.iter().map(|r| r.tension_chaser).fold(f64::INFINITY, f64::min),
+        target_omega_start: records
+            .first()
+            .map(|r| r.target_omega_norm)
+            .unwrap_or(f64::NAN),
+        target_omega_end: records
+            .last()
+            .map(|r| r.target_omega_norm)
+            .unwrap_or(f64::NAN),
+        peak_tension_chaser: records
+            .iter()
+            .map(|r| r.tension_chaser)
+            .fold(f64::NEG_INFINITY, f64::max),
+        min_tension_chaser: records
+            .iter()
+            .map(|r| r.tension_chaser)
+            .fold(f64::INFINITY, f64::min),
     };
     let json_path = dir.join("summary.json");
     let text = serde_json::to_string_pretty(&summary).expect("summary serialises");

@@ -97,7 +97,10 @@ pub struct AncfTether {
 impl AncfTether {
     /// The Point of node k's position.
     pub fn node(&self, k: usize) -> Point {
-        Point::Node { q: self.q + 6 * k, v: self.v + 6 * k }
+        Point::Node {
+            q: self.q + 6 * k,
+            v: self.v + 6 * k,
+        }
     }
 }
 
@@ -202,14 +205,22 @@ impl Builder {
 }
 
 /// Initial position and velocity of a point.
-fn point_state(p: &Point, frames: &[BodyFrame], q: &[f64], v: &[f64]) -> (Vector3<f64>, Vector3<f64>) {
+fn point_state(
+    p: &Point,
+    frames: &[BodyFrame],
+    q: &[f64],
+    v: &[f64],
+) -> (Vector3<f64>, Vector3<f64>) {
     (p.position(frames, q), p.velocity(frames, v))
 }
 
 impl System {
     /// Assembles the system of `config` with its tether model `config.model.kind`.
     pub fn new(config: &Config) -> Result<System, AssemblyError> {
-        let fail = |reason: String| AssemblyError { scenario: config.name.clone(), reason };
+        let fail = |reason: String| AssemblyError {
+            scenario: config.name.clone(),
+            reason,
+        };
         let mat = &config.tether.material;
         let mut b = Builder { nq: 0, nv: 0 };
         let mut bodies = Vec::new();
@@ -233,7 +244,15 @@ impl System {
         let mut v = vec![0.0; 12];
         for (k, body) in [&config.chaser, &config.target].into_iter().enumerate() {
             let uq = body.orientation.quaternion();
-            let qs = [body.position.x, body.position.y, body.position.z, uq.w, uq.i, uq.j, uq.k];
+            let qs = [
+                body.position.x,
+                body.position.y,
+                body.position.z,
+                uq.w,
+                uq.i,
+                uq.j,
+                uq.k,
+            ];
             q[7 * k..7 * k + 7].copy_from_slice(&qs);
             for i in 0..3 {
                 v[6 * k + i] = body.velocity[i];
@@ -241,15 +260,24 @@ impl System {
             }
         }
         let frames0 = [BodyFrame::new(0, 0, &q, &v), BodyFrame::new(7, 6, &q, &v)];
-        let chaser_point = Point::Body { body: 0, local: config.chaser.attachment };
+        let chaser_point = Point::Body {
+            body: 0,
+            local: config.chaser.attachment,
+        };
         // Tether runs: (start, end, natural length). Junction P (if any) is placed from the target.
         let sub = match &config.configuration {
             Configuration::Single => None,
             Configuration::SubTether(g) => Some(g.clone()),
         };
         let target_end = match &sub {
-            None => Point::Body { body: 1, local: config.target.attachment },
-            Some(g) => Point::Body { body: 1, local: g.junction },
+            None => Point::Body {
+                body: 1,
+                local: config.target.attachment,
+            },
+            Some(g) => Point::Body {
+                body: 1,
+                local: g.junction,
+            },
         };
         let (p_start, v_start) = point_state(&chaser_point, &frames0, &q, &v);
         let (p_end, v_end) = point_state(&target_end, &frames0, &q, &v);
@@ -291,10 +319,11 @@ impl System {
         let mut joints = Vec::new();
         let mut sub_tensions = Vec::new();
         // Node states are appended to q, v as nodes are allocated.
-        let push_node = |q: &mut Vec<f64>, v: &mut Vec<f64>, x: &Vector3<f64>, xd: &Vector3<f64>| {
-            q.extend_from_slice(x.as_slice());
-            v.extend_from_slice(xd.as_slice());
-        };
+        let push_node =
+            |q: &mut Vec<f64>, v: &mut Vec<f64>, x: &Vector3<f64>, xd: &Vector3<f64>| {
+                q.extend_from_slice(x.as_slice());
+                v.extend_from_slice(xd.as_slice());
+            };
         let chaser_tension;
         match config.model.kind {
             ModelKind::Dumbbell => {
@@ -318,7 +347,11 @@ impl System {
                 if let Some(g) = &sub {
                     for (anchor, _, _) in &anchors {
                         sub_tensions.push(TensionProbe::Spring(springs.len()));
-                        springs.push(SpringLink { element: SpringDamper::from_material(mat, g.length), a: end, b: *anchor });
+                        springs.push(SpringLink {
+                            element: SpringDamper::from_material(mat, g.length),
+                            a: end,
+                            b: *anchor,
+                        });
                     }
                 }
             }
@@ -328,14 +361,14 @@ impl System {
                 // End-node masses of chains ending on a body are not represented (the body's mass
                 // is the scenario's); at the junction they are summed into P.
                 let chain = |q: &mut Vec<f64>,
-                                 v: &mut Vec<f64>,
-                                 b: &mut Builder,
-                                 point_masses: &mut Vec<PointMass>,
-                                 springs: &mut Vec<SpringLink>,
-                                 (a, xa, va): (Point, Vector3<f64>, Vector3<f64>),
-                                 (bp, xb, vb): (Point, Vector3<f64>, Vector3<f64>),
-                                 n: usize,
-                                 length: f64|
+                             v: &mut Vec<f64>,
+                             b: &mut Builder,
+                             point_masses: &mut Vec<PointMass>,
+                             springs: &mut Vec<SpringLink>,
+                             (a, xa, va): (Point, Vector3<f64>, Vector3<f64>),
+                             (bp, xb, vb): (Point, Vector3<f64>, Vector3<f64>),
+                             n: usize,
+                             length: f64|
                  -> (usize, [f64; 2]) {
                     let segs = n + 1;
                     let masses = node_masses(mat.mass_per_length() * length, segs, lumping);
@@ -346,18 +379,34 @@ impl System {
                         let s = k as f64 / segs as f64;
                         let (nq, nv) = b.alloc(3, 3);
                         push_node(q, v, &(xa + (xb - xa) * s), &(va + (vb - va) * s));
-                        point_masses.push(PointMass { mass: masses[k], q: nq, v: nv });
+                        point_masses.push(PointMass {
+                            mass: masses[k],
+                            q: nq,
+                            v: nv,
+                        });
                         let node = Point::Node { q: nq, v: nv };
-                        springs.push(SpringLink { element, a: prev, b: node });
+                        springs.push(SpringLink {
+                            element,
+                            a: prev,
+                            b: node,
+                        });
                         prev = node;
                     }
-                    springs.push(SpringLink { element, a: prev, b: bp });
+                    springs.push(SpringLink {
+                        element,
+                        a: prev,
+                        b: bp,
+                    });
                     (first, [masses[0], masses[segs]])
                 };
                 match &sub {
                     None => {
                         let (first, _) = chain(
-                            &mut q, &mut v, &mut b, &mut point_masses, &mut springs,
+                            &mut q,
+                            &mut v,
+                            &mut b,
+                            &mut point_masses,
+                            &mut springs,
                             (chaser_point, p_start, v_start),
                             (target_end, p_end, v_end),
                             config.model.lumped_points,
@@ -369,10 +418,18 @@ impl System {
                         let (pq, pv) = b.alloc(3, 3);
                         push_node(&mut q, &mut v, &p_end, &v_end);
                         let pidx = point_masses.len();
-                        point_masses.push(PointMass { mass: 0.0, q: pq, v: pv });
+                        point_masses.push(PointMass {
+                            mass: 0.0,
+                            q: pq,
+                            v: pv,
+                        });
                         let junction = Point::Node { q: pq, v: pv };
                         let (first, ends) = chain(
-                            &mut q, &mut v, &mut b, &mut point_masses, &mut springs,
+                            &mut q,
+                            &mut v,
+                            &mut b,
+                            &mut point_masses,
+                            &mut springs,
                             (chaser_point, p_start, v_start),
                             (junction, p_end, v_end),
                             config.model.lumped_points,
@@ -382,7 +439,11 @@ impl System {
                         let mut junction_mass = ends[1];
                         for (anchor, x, xd) in &anchors {
                             let (_, ends) = chain(
-                                &mut q, &mut v, &mut b, &mut point_masses, &mut springs,
+                                &mut q,
+                                &mut v,
+                                &mut b,
+                                &mut point_masses,
+                                &mut springs,
                                 (junction, p_end, v_end),
                                 (*anchor, *x, *xd),
                                 config.model.sub_lumped_points,
@@ -396,7 +457,13 @@ impl System {
                 }
             }
             ModelKind::Ancf => {
-                let tether = |q: &mut Vec<f64>, v: &mut Vec<f64>, b: &mut Builder, (xa, va): (Vector3<f64>, Vector3<f64>), (xb, vb): (Vector3<f64>, Vector3<f64>), n: usize, length: f64| {
+                let tether = |q: &mut Vec<f64>,
+                              v: &mut Vec<f64>,
+                              b: &mut Builder,
+                              (xa, va): (Vector3<f64>, Vector3<f64>),
+                              (xb, vb): (Vector3<f64>, Vector3<f64>),
+                              n: usize,
+                              length: f64| {
                     let (tq, tv) = b.alloc(6 * (n + 1), 6 * (n + 1));
                     let slope = (xb - xa) / length;
                     let slope_rate = (vb - va) / length;
@@ -405,20 +472,61 @@ impl System {
                         push_node(q, v, &(xa + (xb - xa) * s), &(va + (vb - va) * s));
                         push_node(q, v, &slope, &slope_rate);
                     }
-                    AncfTether { element: AncfCable::from_material(mat, length / n as f64), elements: n, q: tq, v: tv }
+                    AncfTether {
+                        element: AncfCable::from_material(mat, length / n as f64),
+                        elements: n,
+                        q: tq,
+                        v: tv,
+                    }
                 };
-                let main = tether(&mut q, &mut v, &mut b, (p_start, v_start), (p_end, v_end), config.model.ancf_elements, config.tether.length);
-                joints.push(SphereJoint { a: chaser_point, b: main.node(0) });
-                chaser_tension = TensionProbe::Ancf { tether: 0, element: 0, xi: 0.0 };
+                let main = tether(
+                    &mut q,
+                    &mut v,
+                    &mut b,
+                    (p_start, v_start),
+                    (p_end, v_end),
+                    config.model.ancf_elements,
+                    config.tether.length,
+                );
+                joints.push(SphereJoint {
+                    a: chaser_point,
+                    b: main.node(0),
+                });
+                chaser_tension = TensionProbe::Ancf {
+                    tether: 0,
+                    element: 0,
+                    xi: 0.0,
+                };
                 ancf.push(main);
                 match &sub {
-                    None => joints.push(SphereJoint { a: target_end, b: main.node(main.elements) }),
+                    None => joints.push(SphereJoint {
+                        a: target_end,
+                        b: main.node(main.elements),
+                    }),
                     Some(g) => {
                         for (anchor, x, xd) in &anchors {
-                            let t = tether(&mut q, &mut v, &mut b, (p_end, v_end), (*x, *xd), config.model.sub_ancf_elements, g.length);
-                            joints.push(SphereJoint { a: main.node(main.elements), b: t.node(0) });
-                            joints.push(SphereJoint { a: t.node(t.elements), b: *anchor });
-                            sub_tensions.push(TensionProbe::Ancf { tether: ancf.len(), element: t.elements - 1, xi: 1.0 });
+                            let t = tether(
+                                &mut q,
+                                &mut v,
+                                &mut b,
+                                (p_end, v_end),
+                                (*x, *xd),
+                                config.model.sub_ancf_elements,
+                                g.length,
+                            );
+                            joints.push(SphereJoint {
+                                a: main.node(main.elements),
+                                b: t.node(0),
+                            });
+                            joints.push(SphereJoint {
+                                a: t.node(t.elements),
+                                b: *anchor,
+                            });
+                            sub_tensions.push(TensionProbe::Ancf {
+                                tether: ancf.len(),
+                                element: t.elements - 1,
+                                xi: 1.0,
+                            });
                             ancf.push(t);
                         }
                     }
@@ -478,7 +586,8 @@ impl System {
     }
 
     fn find_translational_blocks(&self) -> Vec<(usize, usize, usize)> {
-        let mut out: Vec<(usize, usize, usize)> = self.bodies.iter().map(|b| (b.qoff, b.voff, 3)).collect();
+        let mut out: Vec<(usize, usize, usize)> =
+            self.bodies.iter().map(|b| (b.qoff, b.voff, 3)).collect();
         out.extend(self.point_masses.iter().map(|p| (p.q, p.v, 3)));
         out.extend(self.ancf.iter().map(|t| (t.q, t.v, 6 * (t.elements + 1))));
         out
@@ -539,7 +648,13 @@ impl System {
 
     /// Generalised applied force f(q, v) (length nv): tether forces and gyroscopic torques.
     /// With `jac`, also adds ∂f/∂q and ∂f/∂v at the given offsets.
-    pub fn forces(&self, q: &[f64], v: &[f64], f: &mut [f64], mut jac: Option<(&mut Sink, JacobianColumns)>) {
+    pub fn forces(
+        &self,
+        q: &[f64],
+        v: &[f64],
+        f: &mut [f64],
+        mut jac: Option<(&mut Sink, JacobianColumns)>,
+    ) {
         let frames = self.frames(q, v);
         f.iter_mut().for_each(|x| *x = 0.0);
         // Gyroscopic torque −ω × Jω (Eq. 3).
@@ -568,9 +683,27 @@ impl System {
                     for (cp, cs) in ends {
                         // d and w depend on b with +, on a with −: sign −cs.
                         let sign = -rs * cs;
-                        brow.add_transposed_product(sink, c.row, &(st.dforce_dd * sign), &cp.position_jacobian(&frames), c.q);
-                        brow.add_transposed_product(sink, c.row, &(st.dforce_dw * sign), &cp.velocity_jacobian_q(&frames), c.q);
-                        brow.add_transposed_product(sink, c.row, &(st.dforce_dw * sign), &cp.velocity_jacobian_v(&frames), c.v);
+                        brow.add_transposed_product(
+                            sink,
+                            c.row,
+                            &(st.dforce_dd * sign),
+                            &cp.position_jacobian(&frames),
+                            c.q,
+                        );
+                        brow.add_transposed_product(
+                            sink,
+                            c.row,
+                            &(st.dforce_dw * sign),
+                            &cp.velocity_jacobian_q(&frames),
+                            c.q,
+                        );
+                        brow.add_transposed_product(
+                            sink,
+                            c.row,
+                            &(st.dforce_dw * sign),
+                            &cp.velocity_jacobian_v(&frames),
+                            c.v,
+                        );
                     }
                     rp.add_force_map_derivative(&frames, &(st.force * rs), sink, c.row, c.q);
                 }
@@ -605,7 +738,14 @@ impl System {
 
     /// Adds −Gᵀλ to `f` (the joint forces: −λ_j at joint j's point a, +λ_j at its point b).
     /// With `jac`, adds ∂(−Gᵀλ)/∂q at the offsets and −Gᵀ at the columns starting at `lcol`.
-    pub fn add_joint_forces(&self, q: &[f64], v: &[f64], lambda: &[f64], f: &mut [f64], mut jac: Option<(&mut Sink, JacobianColumns, usize)>) {
+    pub fn add_joint_forces(
+        &self,
+        q: &[f64],
+        v: &[f64],
+        lambda: &[f64],
+        f: &mut [f64],
+        mut jac: Option<(&mut Sink, JacobianColumns, usize)>,
+    ) {
         let frames = self.frames(q, v);
         for (j, joint) in self.joints.iter().enumerate() {
             let l = Vector3::new(lambda[3 * j], lambda[3 * j + 1], lambda[3 * j + 2]);
@@ -614,7 +754,12 @@ impl System {
             if let Some((sink, c, lcol)) = jac.as_mut() {
                 for (p, s) in [(&joint.a, -1.0), (&joint.b, 1.0)] {
                     p.add_force_map_derivative(&frames, &(l * s), sink, c.row, c.q);
-                    p.velocity_jacobian_v(&frames).add_transposed(sink, c.row, &(Matrix3::identity() * s), *lcol + 3 * j);
+                    p.velocity_jacobian_v(&frames).add_transposed(
+                        sink,
+                        c.row,
+                        &(Matrix3::identity() * s),
+                        *lcol + 3 * j,
+                    );
                 }
             }
         }
@@ -623,7 +768,14 @@ impl System {
     /// Stabilised acceleration-level constraints (Eq. 20 with Baumgarte terms), length nc:
     /// r_j = p̈_a − p̈_b + 2ω_b(ṗ_a − ṗ_b) + ω_b²(p_a − p_b), with p̈ = B·acc + c.
     /// With `jac`, adds its derivatives with respect to q, v and acc (columns from `acol`).
-    pub fn constraints(&self, q: &[f64], v: &[f64], acc: &[f64], out: &mut [f64], mut jac: Option<(&mut Sink, JacobianColumns, usize)>) {
+    pub fn constraints(
+        &self,
+        q: &[f64],
+        v: &[f64],
+        acc: &[f64],
+        out: &mut [f64],
+        mut jac: Option<(&mut Sink, JacobianColumns, usize)>,
+    ) {
         let frames = self.frames(q, v);
         let wb = self.baumgarte;
         for (j, joint) in self.joints.iter().enumerate() {
@@ -635,7 +787,15 @@ impl System {
                     + p.position(&frames, q) * (wb * wb);
                 r += term * s;
                 if let Some((sink, c, acol)) = jac.as_mut() {
-                    p.add_constraint_jacobian(&frames, acc, wb, s, sink, c.row + 3 * j, (c.q, c.v, *acol));
+                    p.add_constraint_jacobian(
+                        &frames,
+                        acc,
+                        wb,
+                        s,
+                        sink,
+                        c.row + 3 * j,
+                        (c.q, c.v, *acol),
+                    );
                 }
             }
             out[3 * j..3 * j + 3].copy_from_slice(r.as_slice());
@@ -670,7 +830,15 @@ impl System {
     }
 
     /// Adds ∂q̇/∂q (columns from `qcol`) and ∂q̇/∂v (columns from `vcol`) at rows from `row`.
-    pub fn add_position_rate_jacobian(&self, q: &[f64], v: &[f64], sink: &mut Sink, row: usize, qcol: usize, vcol: usize) {
+    pub fn add_position_rate_jacobian(
+        &self,
+        q: &[f64],
+        v: &[f64],
+        sink: &mut Sink,
+        row: usize,
+        qcol: usize,
+        vcol: usize,
+    ) {
         for &(oq, ov, n) in self.translational_blocks() {
             for i in 0..n {
                 sink.add(row + oq + i, vcol + ov + i, 1.0);
@@ -679,7 +847,8 @@ impl System {
         for b in &self.bodies {
             let quat = Vector4::new(q[b.qoff + 3], q[b.qoff + 4], q[b.qoff + 5], q[b.qoff + 6]);
             let w = Vector3::new(v[b.voff + 3], v[b.voff + 4], v[b.voff + 5]);
-            let (dq, dw) = crate::math::rotation::quaternion_rate_jacobians(&quat, &w, QUATERNION_NORM_RATE);
+            let (dq, dw) =
+                crate::math::rotation::quaternion_rate_jacobians(&quat, &w, QUATERNION_NORM_RATE);
             for i in 0..4 {
                 for j in 0..4 {
                     sink.add(row + b.qoff + 3 + i, qcol + b.qoff + 3 + j, dq[(i, j)]);
@@ -694,7 +863,14 @@ impl System {
     /// Generalised accelerations and joint forces at (q, v), from the acceleration-level system
     /// [M Gᵀ; G 0][a; λ] = [f; γ] (Eq. 15 with Eq. 20 stabilised), by the Schur complement
     /// on the (few) joint forces: λ = (G M⁻¹ Gᵀ)⁻¹ (G M⁻¹ f + c + 2ω_bΦ̇ + ω_b²Φ), a = M⁻¹(f − Gᵀλ).
-    pub fn accelerations(&self, q: &[f64], v: &[f64], work: &mut Workspace, acc: &mut [f64], lambda: &mut [f64]) -> Result<(), String> {
+    pub fn accelerations(
+        &self,
+        q: &[f64],
+        v: &[f64],
+        work: &mut Workspace,
+        acc: &mut [f64],
+        lambda: &mut [f64],
+    ) -> Result<(), String> {
         let nc = self.nc();
         self.forces(q, v, &mut work.f, None);
         acc.copy_from_slice(&work.f);
@@ -719,12 +895,15 @@ impl System {
             for i in 0..nc {
                 work.schur[(i, k)] = work.r0[i] - work.r2[i];
             }
-            work.minv_gt.set_column(k, &DVector::from_column_slice(&work.col));
+            work.minv_gt
+                .set_column(k, &DVector::from_column_slice(&work.col));
         }
         // S λ = r1 (the stabilised constraint at a = M⁻¹f); then a = M⁻¹f + (−M⁻¹Gᵀ)λ.
         let rhs = DVector::from_column_slice(&work.r1);
         let lu = work.schur.clone().lu();
-        let sol = lu.solve(&rhs).ok_or_else(|| "the joint constraints are singular (G M⁻¹ Gᵀ cannot be factored)".to_string())?;
+        let sol = lu.solve(&rhs).ok_or_else(|| {
+            "the joint constraints are singular (G M⁻¹ Gᵀ cannot be factored)".to_string()
+        })?;
         lambda.copy_from_slice(sol.as_slice());
         for k in 0..nc {
             for i in 0..self.nv {
@@ -792,7 +971,9 @@ impl System {
         for t in &self.ancf {
             let m = t.element.mass_matrix_scalar();
             for k in 0..t.elements {
-                let vec3 = |x: &[f64], o: usize, i: usize| Vector3::new(x[o + 3 * i], x[o + 3 * i + 1], x[o + 3 * i + 2]);
+                let vec3 = |x: &[f64], o: usize, i: usize| {
+                    Vector3::new(x[o + 3 * i], x[o + 3 * i + 1], x[o + 3 * i + 2])
+                };
                 for a in 0..4 {
                     let ea = vec3(q, t.q + 6 * k, a);
                     for bb in 0..4 {
@@ -818,7 +999,11 @@ impl System {
                 let w = s.b.velocity(&frames, v) - s.a.velocity(&frames, v);
                 s.element.evaluate(&d, &w).tension
             }
-            TensionProbe::Ancf { tether, element, xi } => {
+            TensionProbe::Ancf {
+                tether,
+                element,
+                xi,
+            } => {
                 let t = &self.ancf[tether];
                 let (oq, ov) = (t.q + 6 * element, t.v + 6 * element);
                 let e = ElementVector::from_column_slice(&q[oq..oq + 12]);
@@ -838,7 +1023,9 @@ impl System {
             let m = [s.a, s.b]
                 .iter()
                 .filter_map(|p| match p {
-                    Point::Node { v, .. } => self.point_masses.iter().find(|m| m.v == *v).map(|m| m.mass),
+                    Point::Node { v, .. } => {
+                        self.point_masses.iter().find(|m| m.v == *v).map(|m| m.mass)
+                    }
                     Point::Body { body, .. } => Some(self.bodies[*body].mass),
                 })
                 .fold(f64::INFINITY, f64::min);
@@ -912,7 +1099,8 @@ impl MassSolver {
                     }
                 }
             }
-            band.factor().map_err(|e| format!("ANCF mass matrix: {e}"))?;
+            band.factor()
+                .map_err(|e| format!("ANCF mass matrix: {e}"))?;
             ancf.push(band);
         }
         Ok(MassSolver { ancf })
@@ -952,7 +1140,11 @@ struct BandedCholesky {
 
 impl BandedCholesky {
     fn zeros(n: usize, p: usize) -> BandedCholesky {
-        BandedCholesky { n, p, l: vec![0.0; n * (p + 1)] }
+        BandedCholesky {
+            n,
+            p,
+            l: vec![0.0; n * (p + 1)],
+        }
     }
     fn add(&mut self, i: usize, j: usize, v: f64) {
         debug_assert!(j <= i && i - j <= self.p);

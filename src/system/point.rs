@@ -91,21 +91,48 @@ fn m3(m: Matrix3<f64>) -> Matrix3x4<f64> {
 }
 
 impl Jac3 {
-    const EMPTY: Jac3 = Jac3 { n: 0, off: [0; 2], width: [0; 2], block: [Matrix3x4::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); 2] };
+    const EMPTY: Jac3 = Jac3 {
+        n: 0,
+        off: [0; 2],
+        width: [0; 2],
+        block: [Matrix3x4::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); 2],
+    };
 
     fn one(off: usize, width: usize, block: Matrix3x4<f64>) -> Jac3 {
-        Jac3 { n: 1, off: [off, 0], width: [width, 0], block: [block, Matrix3x4::zeros()] }
+        Jac3 {
+            n: 1,
+            off: [off, 0],
+            width: [width, 0],
+            block: [block, Matrix3x4::zeros()],
+        }
     }
 
-    fn two(o0: usize, w0: usize, b0: Matrix3x4<f64>, o1: usize, w1: usize, b1: Matrix3x4<f64>) -> Jac3 {
-        Jac3 { n: 2, off: [o0, o1], width: [w0, w1], block: [b0, b1] }
+    fn two(
+        o0: usize,
+        w0: usize,
+        b0: Matrix3x4<f64>,
+        o1: usize,
+        w1: usize,
+        b1: Matrix3x4<f64>,
+    ) -> Jac3 {
+        Jac3 {
+            n: 2,
+            off: [o0, o1],
+            width: [w0, w1],
+            block: [b0, b1],
+        }
     }
 
     /// Adds `left · J` (3 rows) at rows `row`, columns `col_base + off`.
     #[inline]
     pub fn add_left(&self, sink: &mut Sink, row: usize, left: &Matrix3<f64>, col_base: usize) {
         for k in 0..self.n {
-            sink.add3xw(row, col_base + self.off[k], &(left * self.block[k]), self.width[k]);
+            sink.add3xw(
+                row,
+                col_base + self.off[k],
+                &(left * self.block[k]),
+                self.width[k],
+            );
         }
     }
 
@@ -124,7 +151,12 @@ impl Jac3 {
             debug_assert_eq!(self.width[i], 3);
             let bt = self.block[i].fixed_view::<3, 3>(0, 0).transpose() * mid;
             for j in 0..cols.n {
-                sink.add3xw(row_base + self.off[i], col_base + cols.off[j], &(bt * cols.block[j]), cols.width[j]);
+                sink.add3xw(
+                    row_base + self.off[i],
+                    col_base + cols.off[j],
+                    &(bt * cols.block[j]),
+                    cols.width[j],
+                );
             }
         }
     }
@@ -214,7 +246,14 @@ impl Point {
         match *self {
             Point::Body { body, local } => {
                 let f = &frames[body];
-                Jac3::two(f.qoff, 3, m3(Matrix3::identity()), f.qoff + 3, 4, d_rotate(&f.quat, &local))
+                Jac3::two(
+                    f.qoff,
+                    3,
+                    m3(Matrix3::identity()),
+                    f.qoff + 3,
+                    4,
+                    d_rotate(&f.quat, &local),
+                )
             }
             Point::Node { q, .. } => Jac3::one(q, 3, m3(Matrix3::identity())),
         }
@@ -236,7 +275,14 @@ impl Point {
         match *self {
             Point::Body { body, local } => {
                 let f = &frames[body];
-                Jac3::two(f.voff, 3, m3(Matrix3::identity()), f.voff + 3, 3, m3(-f.rot * skew(&local)))
+                Jac3::two(
+                    f.voff,
+                    3,
+                    m3(Matrix3::identity()),
+                    f.voff + 3,
+                    3,
+                    m3(-f.rot * skew(&local)),
+                )
             }
             Point::Node { v, .. } => Jac3::one(v, 3, m3(Matrix3::identity())),
         }
@@ -245,7 +291,14 @@ impl Point {
     /// Adds ∂(Bᵀ F)/∂q for fixed F (nonzero only for a body point: torque u × AᵀF depends on
     /// the orientation) at rows `row_base + v-offset`, columns `col_base + q-offset`.
     #[inline]
-    pub fn add_force_map_derivative(&self, frames: &[BodyFrame], force: &Vector3<f64>, sink: &mut Sink, row_base: usize, col_base: usize) {
+    pub fn add_force_map_derivative(
+        &self,
+        frames: &[BodyFrame],
+        force: &Vector3<f64>,
+        sink: &mut Sink,
+        row_base: usize,
+        col_base: usize,
+    ) {
         if let Point::Body { body, local } = *self {
             let f = &frames[body];
             let block = skew(&local) * d_rotate_transpose(&f.quat, force);
@@ -279,12 +332,26 @@ impl Point {
                     + w.cross(&w.cross(&local))
                     + w.cross(&local) * (2.0 * wb)
                     + local * (wb * wb);
-                sink.add3(row, qcol + f.qoff, &(Matrix3::identity() * (sign * wb * wb)));
-                sink.add3xw(row, qcol + f.qoff + 3, &(d_rotate(&f.quat, &rotated) * sign), 4);
+                sink.add3(
+                    row,
+                    qcol + f.qoff,
+                    &(Matrix3::identity() * (sign * wb * wb)),
+                );
+                sink.add3xw(
+                    row,
+                    qcol + f.qoff + 3,
+                    &(d_rotate(&f.quat, &rotated) * sign),
+                    4,
+                );
                 sink.add3(row, vcol + o, &(Matrix3::identity() * (sign * 2.0 * wb)));
                 let dc_dw = f.rot
-                    * (Matrix3::identity() * w.dot(&local) + w * local.transpose() - local * w.transpose() * 2.0);
-                sink.add3(row, vcol + o + 3, &((dc_dw - f.rot * skew(&local) * (2.0 * wb)) * sign));
+                    * (Matrix3::identity() * w.dot(&local) + w * local.transpose()
+                        - local * w.transpose() * 2.0);
+                sink.add3(
+                    row,
+                    vcol + o + 3,
+                    &((dc_dw - f.rot * skew(&local) * (2.0 * wb)) * sign),
+                );
                 sink.add3(row, acol + o, &(Matrix3::identity() * sign));
                 sink.add3(row, acol + o + 3, &(-f.rot * skew(&local) * sign));
             }

@@ -32,7 +32,10 @@ impl Pattern {
         entries.dedup();
         let mut col_ptr = vec![0usize; ncols + 1];
         for &(c, r) in &entries {
-            assert!(r < nrows && c < ncols, "entry ({r}, {c}) outside {nrows}×{ncols}");
+            assert!(
+                r < nrows && c < ncols,
+                "entry ({r}, {c}) outside {nrows}×{ncols}"
+            );
             col_ptr[c + 1] += 1;
         }
         for c in 0..ncols {
@@ -43,10 +46,19 @@ impl Pattern {
             .iter()
             .map(|&(r, c)| {
                 let rows = &row_idx[col_ptr[c]..col_ptr[c + 1]];
-                col_ptr[c] + rows.binary_search(&r).expect("recorded entry is in the pattern")
+                col_ptr[c]
+                    + rows
+                        .binary_search(&r)
+                        .expect("recorded entry is in the pattern")
             })
             .collect();
-        Pattern { nrows, ncols, col_ptr, row_idx, slots }
+        Pattern {
+            nrows,
+            ncols,
+            col_ptr,
+            row_idx,
+            slots,
+        }
     }
 
     /// Number of stored entries.
@@ -57,7 +69,9 @@ impl Pattern {
     /// The stored entries as (row, column) pairs in storage order.
     pub fn entries(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
         (0..self.ncols).flat_map(move |c| {
-            self.row_idx[self.col_ptr[c]..self.col_ptr[c + 1]].iter().map(move |&r| (r, c))
+            self.row_idx[self.col_ptr[c]..self.col_ptr[c + 1]]
+                .iter()
+                .map(move |&r| (r, c))
         })
     }
 }
@@ -81,7 +95,11 @@ impl<'a> Sink<'a> {
     /// A filling sink over zeroed `values`.
     pub fn fill(values: &'a mut [f64], pattern: &'a Pattern) -> Sink<'a> {
         values.iter_mut().for_each(|v| *v = 0.0);
-        Sink::Fill { values, slots: &pattern.slots, k: 0 }
+        Sink::Fill {
+            values,
+            slots: &pattern.slots,
+            k: 0,
+        }
     }
 
     /// Adds `value` at (row, col).

@@ -9,7 +9,9 @@ use tether_dae::Config;
 
 /// Path of a file in models/.
 pub fn model_path(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("models").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("models")
+        .join(name)
 }
 
 /// A scenario from models/ with the given model and discretisation.
@@ -28,7 +30,10 @@ pub fn six_combinations(lumped_points: usize, ancf_elements: usize) -> Vec<(Stri
     let mut out = Vec::new();
     for file in ["paper-single-tether.toml", "paper-sub-tether.toml"] {
         for model in ["dumbbell", "lumped-mass", "ancf"] {
-            out.push((format!("{file}/{model}"), scenario(file, model, lumped_points, ancf_elements)));
+            out.push((
+                format!("{file}/{model}"),
+                scenario(file, model, lumped_points, ancf_elements),
+            ));
         }
     }
     out
@@ -39,7 +44,10 @@ pub struct Lcg(pub u64);
 
 impl Lcg {
     pub fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
     }
 }

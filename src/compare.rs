@@ -1,0 +1,369 @@
+//! Work–precision comparison of the integrators on one scenario (`compare-integrators`).
+//!
+//! For each method and setting — BDF, ESDIRK34 and TR-BDF2 at several relative tolerances,
+//! RK4 at its largest stable step and its halvings — one run is made and compared with a
+//! reference run (BDF at a tight tolerance, itself checked against the finest RK4 run in the
+//! report). Errors, all from the output samples:
+//! - position: max_t |r_T − r_T,ref| / max_t |r_T,ref(t) − r_T,ref(0)| (relative to the target's
+//!   displacement, not to its distance from the origin);
+//! - angular velocity: max_t |ω_T − ω_T,ref| / max_t |ω_T,ref|;
+//! - peak tension: |max_t T − max_t T_ref| / max_t T_ref (chaser end).
+
+use std::path::{Path, PathBuf};
+
+use crate::config::{Config, IntegratorKind};
+use crate::error::Error;
+use crate::integrate::{rk4, SolveOptions};
+use crate::output::plot::{self, LinePlot, Series};
+use crate::solve::{Record, Solution};
+use crate::system::System;
+use crate::{solve_system, SolveError};
+
+/// One run of the comparison.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Row {
+    /// Scenario label.
+    pub case: String,
+    /// Method name.
+    pub method: String,
+    /// Relative tolerance (implicit) — None for RK4.
+    pub rtol: Option<f64>,
+    /// Step (RK4) — None for the implicit methods.
+    pub step: Option<f64>,
+    /// Wall time, s.
+    pub wall_time: f64,
+    /// Accepted steps.
+    pub steps: usize,
+    /// Residual evaluations.
+    pub residual_evaluations: usize,
+    /// Jacobian evaluations.
+    pub jacobian_evaluations: usize,
+    /// Factorisations.
+    pub factorisations: usize,
+    /// Relative target-position error.
+    pub position_error: f64,
+    /// Relative angular-velocity error.
+    pub omega_error: f64,
+    /// Relative peak-tension error.
+    pub peak_tension_error: f64,
+    /// Peak chaser-end tension, N.
+    pub peak_tension: f64,
+    /// Largest joint residual, m.
+    pub max_constraint_residual: f64,
+    /// Largest relative energy change.
+    pub energy_drift: f64,
+    /// Wall time of the RK4 run at the largest stable step divided by this run's.
+    pub speedup_vs_rk4: f64,
+    /// "ok", or the failure.
+    pub status: String,
+}
+
+/// A case to compare.
+#[derive(Debug, Clone)]
+pub struct Case {
+    /// Label.
+    pub label: String,
+    /// Scenario.
+    pub config: Config,
+}
+
+/// Settings of a comparison.
+#[derive(Debug, Clone)]
+pub struct Settings {
+    /// Simulated time, s.
+    pub t_end: f64,
+    /// Relative tolerances tried for each implicit method.
+    pub tolerances: Vec<f64>,
+    /// Number of RK4 runs: the largest stable step and `rk4_halvings − 1` halvings.
+    pub rk4_runs: usize,
+    /// Relative tolerance of the reference BDF run.
+    pub reference_rtol: f64,
+    /// Output interval, s.
+    pub output_interval: f64,
+}
+
+fn errors(run: &[Record], reference: &[Record]) -> (f64, f64, f64) {
+    let r0 = reference[0].target_position;
+    let disp = reference
+        .iter()
+        .map(|r| {
+            (0..3)
+                .map(|k| (r.target_position[k] - r0[k]).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        })
+        .fold(0.0, f64::max)
+        .max(f64::MIN_POSITIVE);
+    let wmax = reference
+        .iter()
+        .map(|r| r.target_omega_norm)
+        .fold(0.0, f64::max)
+        .max(f64::MIN_POSITIVE);
+    let (mut ep, mut ew) = (0.0f64, 0.0f64);
+    for (a, b) in run.iter().zip(reference) {
+        let dp = (0..3)
+            .map(|k| (a.target_position[k] - b.target_position[k]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        let dw = (0..3)
+            .map(|k| (a.target_omega[k] - b.target_omega[k]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        ep = ep.max(dp / disp);
+        ew = ew.max(dw / wmax);
+    }
+    if run.len() < reference.len() {
+        return (f64::INFINITY, f64::INFINITY, f64::INFINITY);
+    }
+    let peak = |r: &[Record]| {
+        r.iter()
+            .map(|x| x.tension_chaser)
+            .fold(f64::NEG_INFINITY, f64::max)
+    };
+    let pref = peak(reference);
+    (
+        ep,
+        ew,
+        (peak(run) - pref).abs() / pref.abs().max(f64::MIN_POSITIVE),
+    )
+}
+
+fn options(config: &Config, settings: &Settings, method: IntegratorKind) -> SolveOptions {
+    let mut o = SolveOptions::from_config(config);
+    o.integrator = method;
+    o.t_end = settings.t_end;
+    o.output_interval = settings.output_interval;
+    o
+}
+
+fn run(config: &Config, o: &SolveOptions) -> (Solution, String) {
+    match System::new(config)
+        .map_err(SolveError::from)
+        .and_then(|s| solve_system(s, o))
+    {
+        Ok(s) => (s, "ok".to_string()),
+        Err(SolveError::Integration { failure, partial }) => (*partial, failure.to_string()),
+        Err(e @ SolveError::Assembly(_)) => {
+            panic!("comparison cases are assembled before running: {e}")
+        }
+    }
+}
+
+/// The largest RK4 step (from the proposed one, doubling while stable, halving while not)
+/// that stays stable over `probe` seconds.
+pub fn largest_stable_rk4_step(config: &Config, probe: f64) -> f64 {
+    let dae = crate::dae::TetherDae::new(System::new(config).expect("case assembles"));
+    let mut h = rk4::proposed_step(&dae);
+    let stable = |h: f64| {
+        let mut o = SolveOptions::from_config(config);
+        o.integrator = IntegratorKind::Rk4;
+        o.step = Some(h);
+        o.t_end = probe;
+        o.output_interval = probe;
+        solve_system(System::new(config).unwrap(), &o).is_ok()
+    };
+    if stable(h) {
+        while h < 1e-3 && stable(h * 1.25) {
+            h *= 1.25;
+        }
+    } else {
+        while h > 1e-9 && !stable(h) {
+            h *= 0.8;
+        }
+    }
+    h
+}
+
+/// Runs the comparison of one case; `progress` is told each run's label before it starts.
+pub fn compare_case(
+    case: &Case,
+    settings: &Settings,
+    progress: &mut dyn FnMut(&str),
+) -> Result<Vec<Row>, Error> {
+    System::new(&case.config).map_err(SolveError::from)?;
+    progress(&format!(
+        "{}: reference BDF rtol {:e}",
+        case.label, settings.reference_rtol
+    ));
+    let mut ro = options(&case.config, settings, IntegratorKind::Bdf);
+    ro.rtol = settings.reference_rtol;
+    ro.atol_position *= settings.reference_rtol / case.config.solver.rtol;
+    ro.atol_velocity *= settings.reference_rtol / case.config.solver.rtol;
+    let (reference, status) = run(&case.config, &ro);
+    if status != "ok" {
+        return Err(Error::Solve(SolveError::Integration {
+            failure: crate::integrate::StepFailure {
+                time: reference.statistics.t_reached,
+                reason: format!("reference run failed: {status}"),
+            },
+            partial: Box::new(reference),
+        }));
+    }
+    let refr = &reference.trajectory.records;
+    let mut rows = Vec::new();
+    let mut push = |method: IntegratorKind,
+                    rtol: Option<f64>,
+                    step: Option<f64>,
+                    sol: &Solution,
+                    status: String| {
+        let r = &sol.trajectory.records;
+        let (ep, ew, et) = errors(r, refr);
+        let st = &sol.statistics;
+        rows.push(Row {
+            case: case.label.clone(),
+            method: method.name().to_string(),
+            rtol,
+            step,
+            wall_time: st.wall_time,
+            steps: st.counters.steps,
+            residual_evaluations: st.counters.residual_evaluations,
+            jacobian_evaluations: st.counters.jacobian_evaluations,
+            factorisations: st.counters.factorisations,
+            position_error: ep,
+            omega_error: ew,
+            peak_tension_error: et,
+            peak_tension: r
+                .iter()
+                .map(|x| x.tension_chaser)
+                .fold(f64::NEG_INFINITY, f64::max),
+            max_constraint_residual: st.max_constraint_residual,
+            energy_drift: st.energy_drift,
+            speedup_vs_rk4: f64::NAN,
+            status,
+        });
+    };
+    progress(&format!("{}: largest stable RK4 step", case.label));
+    let h = largest_stable_rk4_step(&case.config, (settings.t_end / 20.0).min(0.2));
+    for k in 0..settings.rk4_runs {
+        let step = h / f64::from(1u32 << k);
+        progress(&format!("{}: rk4 h = {step:.3e} s", case.label));
+        let mut o = options(&case.config, settings, IntegratorKind::Rk4);
+        o.step = Some(step);
+        let (sol, status) = run(&case.config, &o);
+        push(IntegratorKind::Rk4, None, Some(step), &sol, status);
+    }
+    for method in [
+        IntegratorKind::Bdf,
+        IntegratorKind::Esdirk34,
+        IntegratorKind::TrBdf2,
+    ] {
+        for &rtol in &settings.tolerances {
+            progress(&format!("{}: {} rtol {rtol:e}", case.label, method.name()));
+            let mut o = options(&case.config, settings, method);
+            let scale = rtol / case.config.solver.rtol;
+            o.rtol = rtol;
+            o.atol_position *= scale;
+            o.atol_velocity *= scale;
+            let (sol, status) = run(&case.config, &o);
+            push(method, Some(rtol), None, &sol, status);
+        }
+    }
+    let rk4_time = rows.first().map(|r| r.wall_time).unwrap_or(f64::NAN);
+    for r in &mut rows {
+        r.speedup_vs_rk4 = rk4_time / r.wall_time;
+    }
+    Ok(rows)
+}
+
+/// A readable table of the rows.
+pub fn table(rows: &[Row]) -> String {
+    let mut s = String::new();
+    let mut case = "";
+    for r in rows {
+        if r.case != case {
+            case = &r.case;
+            s += &format!("\n{case}\n");
+            s += &format!(
+                "{:<9} {:>9} {:>10} {:>9} {:>8} {:>8} {:>7} {:>7} {:>9} {:>9} {:>9} {:>10} {:>9} {:>9}  {}\n",
+                "method", "rtol", "step (s)", "wall (s)", "steps", "f evals", "J evals", "LU", "pos err", "ω err", "peak err", "peak T (N)", "max |Φ|", "vs RK4", "status"
+            );
+        }
+        let opt = |x: Option<f64>, w: usize| {
+            x.map(|v| format!("{v:>w$.1e}"))
+                .unwrap_or_else(|| format!("{:>w$}", "-"))
+        };
+        s += &format!(
+            "{:<9} {} {} {:>9.3} {:>8} {:>8} {:>7} {:>7} {:>9.2e} {:>9.2e} {:>9.2e} {:>10.4} {:>9.1e} {:>8.1}x  {}\n",
+            r.method,
+            opt(r.rtol, 9),
+            opt(r.step, 10),
+            r.wall_time,
+            r.steps,
+            r.residual_evaluations,
+            r.jacobian_evaluations,
+            r.factorisations,
+            r.position_error,
+            r.omega_error,
+            r.peak_tension_error,
+            r.peak_tension,
+            r.max_constraint_residual,
+            r.speedup_vs_rk4,
+            r.status
+        );
+    }
+    s
+}
+
+/// Writes `comparison.csv` and one work–precision plot per case (error against wall time, one
+/// line per method) into `dir`.
+pub fn write(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>, Error> {
+    std::fs::create_dir_all(dir).map_err(|source| Error::Output {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let path = dir.join("comparison.csv");
+    let err = |e: csv::Error| Error::Output {
+        path: path.clone(),
+        source: e.into(),
+    };
+    let mut w = csv::Writer::from_path(&path).map_err(err)?;
+    for r in rows {
+        w.serialize(r).map_err(err)?;
+    }
+    w.flush().map_err(|source| Error::Output {
+        path: path.clone(),
+        source,
+    })?;
+    let mut files = vec![path.clone()];
+    let mut cases: Vec<&str> = rows.iter().map(|r| r.case.as_str()).collect();
+    cases.dedup();
+    for (i, case) in cases.iter().enumerate() {
+        let mut panels_series: Vec<Vec<Series>> = Vec::new();
+        for pick in [
+            |r: &Row| r.position_error,
+            |r: &Row| r.omega_error,
+            |r: &Row| r.peak_tension_error,
+        ] {
+            let mut series = Vec::new();
+            for m in ["rk4", "bdf", "esdirk34", "tr-bdf2"] {
+                let pts: Vec<(f64, f64)> = rows
+                    .iter()
+                    .filter(|r| {
+                        r.case == *case && r.method == m && r.status == "ok" && pick(r) > 0.0
+                    })
+                    .map(|r| (r.wall_time, pick(r)))
+                    .collect();
+                if !pts.is_empty() {
+                    series.push(Series::new(m, pts));
+                }
+            }
+            panels_series.push(series);
+        }
+        let titles = ["target position", "target angular velocity", "peak tension"];
+        let panels: Vec<LinePlot> = panels_series
+            .iter()
+            .zip(titles)
+            .map(|(s, t)| {
+                let mut p = LinePlot::new(t, "wall time (s)", "relative error (-)", s);
+                p.log_x = true;
+                p.log_y = true;
+                p.markers = true;
+                p
+            })
+            .collect();
+        let file = dir.join(format!("work_precision_{}.png", i + 1));
+        plot::draw_panels(&file, &panels, 3)?;
+        files.push(file);
+    }
+    Ok(files)
+}
