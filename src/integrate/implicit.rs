@@ -39,7 +39,7 @@
 //!   [`StepFailure`] with the time reached and everything observed so far kept.
 
 use std::cell::{Cell, RefCell};
-use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
 
 use diffsol::error::DiffsolError;
 use diffsol::op::OpStatistics;
@@ -142,22 +142,15 @@ pub fn integrate_tuned(
     let equations = &problem.eqn;
 
     let mut progress = Progress::default();
-    let outcome = catch_unwind(AssertUnwindSafe(|| {
-        run_method(&problem, dae, method, output_times, observe, &mut progress)
-    }));
+    let result = guarded(&mut progress, |progress| {
+        run_method(&problem, dae, method, output_times, observe, progress)
+    });
     let mut counters = progress.solver;
     equations.add_counts(&mut counters);
-    let result = match outcome {
-        Ok(Ok(())) => Ok(()),
-        Ok(Err(e)) => Err(StepFailure {
-            time: progress.t,
-            reason: e,
-        }),
-        Err(payload) => Err(StepFailure {
-            time: progress.t,
-            reason: format!("the solver panicked: {}", panic_message(&payload)),
-        }),
-    };
+    let result = result.map_err(|reason| StepFailure {
+        time: progress.t,
+        reason,
+    });
     match result {
         Ok(()) if equations.pattern_mismatch.get() => Err((
             counters,
@@ -181,6 +174,9 @@ pub struct DiffsolMatrices {
     pub t: f64,
     /// The state.
     pub y: Vec<f64>,
+    /// The solver's time derivative of the state (at step 0: the initial derivative the methods
+    /// start from, M_y·ẏ = F(y) on the differential rows).
+    pub dy: Vec<f64>,
     /// ∂F/∂y as assembled by diffsol through the adapter.
     pub jacobian: Vec<(usize, usize, f64)>,
     /// The mass matrix as assembled by diffsol through the adapter.
@@ -215,6 +211,7 @@ pub fn diffsol_matrices(
     }
     let t = solver.state().t;
     let y = slice(solver.state().y).to_vec();
+    let dy = slice(solver.state().dy).to_vec();
     let triplets = |m: &Mat| {
         let (idx, val) = m.triplet_iter();
         idx.zip(val)
@@ -232,6 +229,7 @@ pub fn diffsol_matrices(
     Ok(DiffsolMatrices {
         t,
         y,
+        dy,
         jacobian,
         mass,
     })
@@ -310,12 +308,6 @@ fn build_problem<'d>(
         threshold_to_update_jacobian: tuning.threshold_to_update_jacobian,
         ..OdeSolverOptions::default()
     };
-    if let Ok(g) = std::env::var("TETHER_GROWTH") {
-        problem.ode_options.max_timestep_growth = Some(g.parse().unwrap());
-    }
-    if let Ok(g) = std::env::var("TETHER_PI") {
-        problem.ode_options.pi_control_proportional = g.parse().unwrap();
-    }
     Ok(problem)
 }
 
@@ -324,6 +316,29 @@ fn build_problem<'d>(
 struct Progress {
     solver: Counters,
     t: f64,
+    /// Whether control is in the caller's observer (whose panics are the caller's own and are
+    /// passed on unchanged).
+    in_observer: bool,
+}
+
+impl Progress {
+    fn observe(&mut self, observe: &mut Observer, t: f64, y: &[f64]) {
+        self.in_observer = true;
+        observe(t, y);
+        self.in_observer = false;
+    }
+}
+
+/// Runs `f`, turning a panic raised outside the caller's observer into an error message.
+fn guarded(
+    progress: &mut Progress,
+    f: impl FnOnce(&mut Progress) -> Result<(), String>,
+) -> Result<(), String> {
+    match catch_unwind(AssertUnwindSafe(|| f(progress))) {
+        Ok(result) => result,
+        Err(payload) if progress.in_observer => resume_unwind(payload),
+        Err(payload) => Err(format!("the solver panicked: {}", panic_message(&payload))),
+    }
 }
 
 fn run_method<'d>(
@@ -368,7 +383,7 @@ fn consistent_state<'d, S: OdeSolverState<Vec64>>(
     state: Result<S, DiffsolError>,
 ) -> Result<S, String> {
     let mut state = state.map_err(|e| format!("initial state: {e}"))?;
-    if !dae.layout.constrained && std::env::var("NOFIX").is_err() {
+    if !dae.layout.constrained {
         let l = dae.layout;
         {
             let s = state.as_mut();
@@ -397,7 +412,7 @@ where
     let mut next = 0;
     let y0 = slice(solver.state().y).to_vec();
     while next < times.len() && times[next] <= 0.0 {
-        observe(times[next], &y0);
+        progress.observe(observe, times[next], &y0);
         next += 1;
     }
     if next == times.len() {
@@ -410,28 +425,11 @@ where
         progress.t = solver.state().t;
         progress.solver = solver_counters(solver.get_statistics());
         let reason = reason.map_err(describe)?;
-        if let Ok(every) = std::env::var("TETHER_TRACE").map(|s| s.parse::<usize>().unwrap_or(100))
-        {
-            let st = solver.get_statistics();
-            if st.number_of_steps % every == 0 {
-                eprintln!(
-                    "TRACE t {:.5e} h {:.3e} order {} steps {} etf {} nlf {} setups {} newton {}",
-                    progress.t,
-                    solver.state().h,
-                    solver.order(),
-                    st.number_of_steps,
-                    st.number_of_error_test_failures,
-                    st.number_of_nonlinear_solver_fails,
-                    st.number_of_linear_solver_setups,
-                    st.number_of_nonlinear_solver_iterations
-                );
-            }
-        }
         while next < times.len() && times[next] <= progress.t {
             solver
                 .interpolate_inplace(times[next], &mut y)
                 .map_err(|e| e.to_string())?;
-            observe(times[next], slice(&y));
+            progress.observe(observe, times[next], slice(&y));
             next += 1;
         }
         if matches!(reason, OdeSolverStopReason::TstopReached) || next == times.len() {
@@ -770,4 +768,140 @@ impl<'d> OdeEquations for Equations<'d> {
     }
     fn set_params(&mut self, _p: &Vec64) {}
     fn get_params(&self, _p: &mut Vec64) {}
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use diffsol::LinearSolver;
+
+    fn lumped_and_ancf() -> Vec<TetherDae> {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("models/paper-single-tether.toml");
+        ["ancf", "lumped-mass"]
+            .iter()
+            .map(|model| {
+                let ov = crate::scenario::Overrides {
+                    model: Some(model.to_string()),
+                    ancf_elements: Some(2),
+                    lumped_points: Some(3),
+                    ..Default::default()
+                };
+                let config = crate::scenario::load_with(&path, &ov).unwrap();
+                TetherDae::new(crate::system::System::new(&config).unwrap())
+            })
+            .collect()
+    }
+
+    /// F(y) = M_y·y: a right-hand side whose Jacobian is the (singular, with joints) mass.
+    struct MassAsRhs<'a, 'd>(Mass<'a, 'd>);
+
+    impl Op for MassAsRhs<'_, '_> {
+        type T = f64;
+        type V = Vec64;
+        type M = Mat;
+        type C = FaerContext;
+        fn context(&self) -> &FaerContext {
+            self.0.context()
+        }
+        fn nstates(&self) -> usize {
+            self.0.nstates()
+        }
+        fn nout(&self) -> usize {
+            self.0.nout()
+        }
+        fn nparams(&self) -> usize {
+            0
+        }
+    }
+    impl NonLinearOp for MassAsRhs<'_, '_> {
+        fn call_inplace(&self, x: &Vec64, t: f64, y: &mut Vec64) {
+            self.0.gemv_inplace(x, t, 0.0, y);
+        }
+    }
+    impl NonLinearOpJacobian for MassAsRhs<'_, '_> {
+        fn jac_mul_inplace(&self, _x: &Vec64, t: f64, v: &Vec64, y: &mut Vec64) {
+            self.0.gemv_inplace(v, t, 0.0, y);
+        }
+        fn jacobian_inplace(&self, _x: &Vec64, t: f64, y: &mut Mat) {
+            self.0.matrix_inplace(t, y);
+        }
+        fn jacobian_sparsity(&self) -> Option<SymbolicSparseColMat<usize>> {
+            self.0.sparsity()
+        }
+    }
+
+    #[test]
+    fn faer_sparse_lu_panics_on_a_structurally_singular_matrix_and_the_guard_reports_it() {
+        // The constrained DAE's mass has empty rows for a and λ: structurally singular. faer's
+        // sparse LU returns SymbolicSingular, which FaerSparseLU turns into a panic.
+        let dae = &lumped_and_ancf()[0];
+        assert!(dae.layout.constrained);
+        let eq = Equations::new(dae).unwrap();
+        let op = MassAsRhs(Mass { eq: &eq });
+        let y = Vec64::from_slice(&eq.y0, FaerContext::default());
+        let mut progress = Progress::default();
+        let result = guarded(&mut progress, |_| {
+            let mut lu = Lu::default();
+            lu.set_problem(&op);
+            lu.set_linearisation(&op, &y, 0.0);
+            Ok(())
+        });
+        let message = result.expect_err("the factorisation of a singular matrix must not succeed");
+        assert!(
+            message.contains("panicked") && message.contains("factorise"),
+            "{message}"
+        );
+    }
+
+    #[test]
+    fn a_panic_in_the_callers_observer_is_passed_on() {
+        let dae = &lumped_and_ancf()[1];
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("models/paper-single-tether.toml");
+        let config = crate::scenario::load_with(&path, &Default::default()).unwrap();
+        let mut options = SolveOptions::from_config(&config);
+        options.t_end = 0.01;
+        options.output_interval = 0.005;
+        let times = options.output_times();
+        let outcome = catch_unwind(AssertUnwindSafe(|| {
+            integrate(dae, IntegratorKind::Bdf, &options, &times, &mut |t, _| {
+                if t > 0.0 {
+                    panic!("observer says stop");
+                }
+            })
+        }));
+        let payload = outcome.expect_err("the observer's panic must reach the caller");
+        assert_eq!(panic_message(&payload), "observer says stop");
+    }
+
+    #[test]
+    fn the_initial_derivative_solves_the_mass_system_without_joints() {
+        // diffsol would start the lumped-mass model from ẏ₀ = F(y₀); the adapter gives M⁻¹F.
+        let dae = &lumped_and_ancf()[1];
+        assert!(!dae.layout.constrained);
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("models/paper-single-tether.toml");
+        let config = crate::scenario::load_with(&path, &Default::default()).unwrap();
+        let options = SolveOptions::from_config(&config);
+        let m = diffsol_matrices(dae, &options, 0).unwrap();
+        let mut f = vec![0.0; dae.n()];
+        dae.residual(&m.y, &mut f);
+        let mut mdy = vec![0.0; dae.n()];
+        for &(i, j, v) in dae.mass() {
+            mdy[i] += v * m.dy[j];
+        }
+        let scale = f.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+        assert!(scale > 0.0, "the tether starts stretched: F(y₀) ≠ 0");
+        for i in 0..dae.n() {
+            assert!(
+                (mdy[i] - f[i]).abs() <= 1e-12 * scale,
+                "row {i}: M·ẏ₀ = {} but F = {}",
+                mdy[i],
+                f[i]
+            );
+        }
+        // and it differs from F itself (the masses are not 1 kg), so the check has teeth.
+        assert!((0..dae.n()).any(|i| (m.dy[i] - f[i]).abs() > 1e-6 * scale));
+    }
 }

@@ -76,7 +76,9 @@ pub fn integrate(
      -> Result<(), String> {
         let (q, v) = x.split_at(nq);
         sys.position_rates(q, v, &mut out[..nq]);
-        sys.accelerations(q, v, &mut work, acc, lambda)?;
+        sys.accelerations(q, v, &mut work, acc, lambda).map_err(|e| {
+            format!("{e}: the RK4 step h = {h:.3e} s is probably unstable (proposed stable step {:.3e} s)", proposed_step(dae))
+        })?;
         out[nq..].copy_from_slice(acc);
         counters.residual_evaluations += 1;
         Ok(())
