@@ -1,0 +1,88 @@
+//! Implicit integrators against the explicit RK4 reference, on every model × configuration
+//! combination and on the stiff Kevlar case. Horizons include the first taut→slack transition
+//! of the paper-like start (t ≈ 0.129 s) but stop before the ANCF cable's buckled motion makes
+//! every trajectory sensitive to round-off (after ≈ 0.2 s, FACTS.md).
+
+mod common;
+
+use common::{scenario, six_combinations};
+use tether_dae::config::IntegratorKind;
+use tether_dae::integrate::{rk4, SolveOptions};
+use tether_dae::solve::Record;
+use tether_dae::system::System;
+use tether_dae::{dae::TetherDae, solve_dae, Config};
+
+fn run(config: &Config, method: IntegratorKind, t_end: f64, rtol: f64, step: Option<f64>) -> (Vec<Record>, tether_dae::solve::Statistics) {
+    let mut o = SolveOptions::from_config(config);
+    o.integrator = method;
+    o.t_end = t_end;
+    o.output_interval = t_end / 50.0;
+    o.rtol = rtol;
+    o.atol_position = 1e-2 * rtol;
+    o.atol_velocity = rtol;
+    o.step = step;
+    let s = solve_dae(config, &o).unwrap_or_else(|e| panic!("{} on {}: {e}", method.name(), config.name));
+    (s.trajectory.records, s.statistics)
+}
+
+/// Largest differences: target position (m), target ω (rad/s), chaser tension relative to the
+/// reference's peak tension.
+fn differences(a: &[Record], b: &[Record]) -> (f64, f64, f64) {
+    let peak = b.iter().map(|r| r.tension_chaser.abs()).fold(0.0, f64::max);
+    let mut d = (0.0f64, 0.0f64, 0.0f64);
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(b) {
+        assert!((x.t - y.t).abs() < 1e-12);
+        for k in 0..3 {
+            d.0 = d.0.max((x.target_position[k] - y.target_position[k]).abs());
+            d.1 = d.1.max((x.target_omega[k] - y.target_omega[k]).abs());
+        }
+        d.2 = d.2.max((x.tension_chaser - y.tension_chaser).abs() / peak);
+    }
+    d
+}
+
+#[test]
+fn bdf_and_esdirk34_match_rk4_on_all_six_combinations() {
+    for (name, config) in six_combinations(6, 4) {
+        let dae = TetherDae::new(System::new(&config).unwrap());
+        let h = rk4::proposed_step(&dae) / 4.0;
+        let (reference, _) = run(&config, IntegratorKind::Rk4, 0.3, 1e-6, Some(h));
+        for method in [IntegratorKind::Bdf, IntegratorKind::Esdirk34] {
+            let (records, stats) = run(&config, method, 0.3, 1e-7, None);
+            let (dp, dw, dt) = differences(&records, &reference);
+            eprintln!(
+                "{name} {}: {} steps; vs RK4 h = {h:.2e}: position {dp:.2e} m, ω {dw:.2e} rad/s, tension {dt:.2e} of peak",
+                method.name(),
+                stats.counters.steps
+            );
+            // rtol 1e-7 on states of size ~3 m, ~0.3 rad/s; the taut→slack kink at 0.129 s
+            // costs the implicit methods local accuracy there. Bounds: 1e-5 m (3e-6 relative
+            // to the 2.8 m position), 1e-4 rad/s (3e-4 of |ω|), tension 2 % of its peak (the
+            // tension is a derivative quantity with kinks at every slack transition).
+            assert!(dp < 1e-5 && dw < 1e-4 && dt < 2e-2, "{name} {}: {dp} m, {dw} rad/s, {dt}", method.name());
+        }
+    }
+}
+
+#[test]
+fn implicit_methods_match_rk4_on_the_stiff_kevlar_case() {
+    let config = scenario("kevlar-tumbling-target.toml", "ancf", 10, 10);
+    let dae = TetherDae::new(System::new(&config).unwrap());
+    let h = rk4::proposed_step(&dae);
+    let (reference, rs) = run(&config, IntegratorKind::Rk4, 0.5, 1e-6, Some(h));
+    for method in [IntegratorKind::Bdf, IntegratorKind::Esdirk34, IntegratorKind::TrBdf2] {
+        let (records, stats) = run(&config, method, 0.5, 1e-6, None);
+        let (dp, dw, dt) = differences(&records, &reference);
+        eprintln!(
+            "Kevlar {}: {} steps (RK4 {} steps); position {dp:.2e} m, ω {dw:.2e} rad/s, tension {dt:.2e} of peak",
+            method.name(),
+            stats.counters.steps,
+            rs.counters.steps
+        );
+        // The target (8 t) barely moves in 0.5 s (mm), |ω| = 0.1 rad/s: 1e-5 m and 1e-6 rad/s
+        // bound rtol-level errors; the chaser-end tension rings at the 1–2 kHz axial modes, so
+        // 5 % of its peak.
+        assert!(dp < 1e-5 && dw < 1e-6 && dt < 5e-2, "{}: {dp} m, {dw} rad/s, {dt}", method.name());
+    }
+}
