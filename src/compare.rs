@@ -2,8 +2,8 @@
 //!
 //! For each method and setting — BDF, ESDIRK34 and TR-BDF2 at several relative tolerances,
 //! RK4 at its largest stable step and its halvings — one run is made and compared with a
-//! reference run (BDF at a tight tolerance, itself checked against the finest RK4 run in the
-//! report). Errors, all from the output samples:
+//! reference run: RK4 at one more halving than the finest RK4 run of the table (RK4 resolves
+//! every axial mode, and the table's RK4 rows show how far the reference is converged). Errors, all from the output samples:
 //! - position: max_t |r_T − r_T,ref| / max_t |r_T,ref(t) − r_T,ref(0)| (relative to the target's
 //!   displacement, not to its distance from the origin);
 //! - angular velocity: max_t |ω_T − ω_T,ref| / max_t |ω_T,ref|;
@@ -76,8 +76,6 @@ pub struct Settings {
     pub tolerances: Vec<f64>,
     /// Number of RK4 runs: the largest stable step and `rk4_halvings − 1` halvings.
     pub rk4_runs: usize,
-    /// Relative tolerance of the reference BDF run.
-    pub reference_rtol: f64,
     /// Output interval, s.
     pub output_interval: f64,
 }
@@ -181,14 +179,12 @@ pub fn compare_case(
     progress: &mut dyn FnMut(&str),
 ) -> Result<Vec<Row>, Error> {
     System::new(&case.config).map_err(SolveError::from)?;
-    progress(&format!(
-        "{}: reference BDF rtol {:e}",
-        case.label, settings.reference_rtol
-    ));
-    let mut ro = options(&case.config, settings, IntegratorKind::Bdf);
-    ro.rtol = settings.reference_rtol;
-    ro.atol_position *= settings.reference_rtol / case.config.solver.rtol;
-    ro.atol_velocity *= settings.reference_rtol / case.config.solver.rtol;
+    progress(&format!("{}: largest stable RK4 step", case.label));
+    let h = largest_stable_rk4_step(&case.config, (settings.t_end / 20.0).min(0.2));
+    let h_ref = h / f64::from(1u32 << settings.rk4_runs);
+    progress(&format!("{}: reference RK4 h = {h_ref:.3e} s", case.label));
+    let mut ro = options(&case.config, settings, IntegratorKind::Rk4);
+    ro.step = Some(h_ref);
     let (reference, status) = run(&case.config, &ro);
     if status != "ok" {
         return Err(Error::Solve(SolveError::Integration {
@@ -232,8 +228,6 @@ pub fn compare_case(
             status,
         });
     };
-    progress(&format!("{}: largest stable RK4 step", case.label));
-    let h = largest_stable_rk4_step(&case.config, (settings.t_end / 20.0).min(0.2));
     for k in 0..settings.rk4_runs {
         let step = h / f64::from(1u32 << k);
         progress(&format!("{}: rk4 h = {step:.3e} s", case.label));

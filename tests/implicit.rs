@@ -43,6 +43,12 @@ fn run_implicit(
     (result, samples)
 }
 
+const IMPLICIT: [IntegratorKind; 3] = [
+    IntegratorKind::Bdf,
+    IntegratorKind::Esdirk34,
+    IntegratorKind::TrBdf2,
+];
+
 fn run_rk4(dae: &TetherDae, step: f64, times: &[f64]) -> Samples {
     let mut samples = Vec::new();
     rk4::integrate(dae, step, times, &mut |t, y| samples.push((t, y.to_vec())))
@@ -138,61 +144,139 @@ fn weighted_error(
     (worst, worst_position)
 }
 
+/// Options with tolerances scaled from one relative tolerance: atol_position = 0.01·rtol m,
+/// atol_velocity = rtol m/s (the shipped scenarios use rtol 1e-6, 1e-8 m, 1e-6 m/s).
+fn with_rtol(options: &SolveOptions, rtol: f64) -> SolveOptions {
+    SolveOptions {
+        rtol,
+        atol_position: 0.01 * rtol,
+        atol_velocity: rtol,
+        ..options.clone()
+    }
+}
+
+/// BDF, ESDIRK34 and TR-BDF2 against a small-step RK4 over 0.1 s, before the first slack event
+/// (≈ 0.129 s, FACTS.md), where solutions converge and can be compared component by component.
+///
+/// Tolerance: each accepted step keeps the RMS of the local error estimate over the unknowns
+/// below one tolerance unit (atol_i + rtol·|y_i|). The largest component can exceed the RMS by
+/// up to √n (10–17 here), and the global error is the local errors accumulated over 10²–10³
+/// steps, so global errors of 10–10³ tolerance units are what tolerance control means; the bound
+/// is 10³ at the scenarios' rtol = 1e-6 (measured: 34–481). That the error is *controlled* is checked by
+/// tolerance proportionality: tightening rtol tenfold must cut the absolute error at least in
+/// half (measured factors 0.1–0.25). The RK4 reference runs at a quarter (an eighth for the
+/// sub-tether) of the proposed stable step; halving it changes the result by < 0.4 (12 for the
+/// sub-tether at a quarter) tolerance units, so its own error is below 1/15 of that.
 #[test]
-fn explore_agreement() {
-    for (file, model, n) in [
-        ("paper-single-tether.toml", "ancf", 4),
-        ("paper-single-tether.toml", "lumped-mass", 10),
-        ("paper-sub-tether.toml", "ancf", 3),
-    ] {
+fn implicit_methods_agree_with_rk4_before_the_first_slack_event() {
+    let cases = [
+        ("paper-single-tether.toml", "ancf", 3, 4.0),
+        ("paper-single-tether.toml", "ancf", 4, 4.0),
+        ("paper-single-tether.toml", "lumped-mass", 10, 4.0),
+        ("paper-sub-tether.toml", "ancf", 3, 8.0),
+    ];
+    for (file, model, n, refine) in cases {
         let cfg = config(file, model, n, 0.1);
         let dae = dae_of(&cfg);
         let mut options = SolveOptions::from_config(&cfg);
         options.output_interval = 0.005;
         let times = options.output_times();
-        let h = rk4::proposed_step(&dae);
-        let t0 = std::time::Instant::now();
-        let reference = run_rk4(&dae, h / 4.0, &times);
-        let coarse = run_rk4(&dae, h / 2.0, &times);
-        let (rk, rkp) = weighted_error(&dae, &options, &coarse, &reference);
-        eprintln!(
-            "{file}/{model}: n {} RK4 h/4={:.2e} ({:.2}s); h/2 vs h/4 {rk:.2e} ({rkp:.2e} m)",
-            dae.n(),
-            h / 4.0,
-            t0.elapsed().as_secs_f64()
-        );
-        for method in [
-            IntegratorKind::Bdf,
-            IntegratorKind::Esdirk34,
-            IntegratorKind::TrBdf2,
-        ] {
-            for rate in [10.0, 1e2, 1e3, 1e4, f64::INFINITY] {
-                let rtol = 1e-6;
-                let mut o = options.clone();
-                o.rtol = rtol;
-                o.atol_position = rtol * 1e-2;
-                o.atol_velocity = rtol;
-                let t0 = std::time::Instant::now();
-                let tuning = implicit::ImplicitTuning {
-                    algebraic_rate: rate,
-                    ..Default::default()
-                };
-                let times = o.output_times();
-                let mut s = Vec::new();
-                let res =
-                    implicit::integrate_tuned(&dae, method, &o, &tuning, &times, &mut |t, y| {
-                        s.push((t, y.to_vec()))
-                    });
-                eprint!("rate {rate:e} ");
-                let wall = t0.elapsed().as_secs_f64();
-                match res {
-                    Ok(c) => {
-                        let (e, ep) = weighted_error(&dae, &o, &s, &reference);
-                        eprintln!("  {:9} rtol {rtol:.0e}: err {e:8.2} tol-units, {ep:.2e} m; {c:?} {wall:.3}s", method.name());
-                    }
-                    Err((c, f)) => {
-                        eprintln!("  {:9} rtol {rtol:.0e}: FAILED {f} {c:?}", method.name())
-                    }
+        assert_eq!(times.len(), 21);
+        let reference = run_rk4(&dae, rk4::proposed_step(&dae) / refine, &times);
+        for method in IMPLICIT {
+            let mut absolute = Vec::new();
+            for rtol in [1e-6, 1e-7] {
+                let o = with_rtol(&options, rtol);
+                let (result, samples) = run_implicit(&dae, method, &o);
+                let counters =
+                    result.unwrap_or_else(|(_, f)| panic!("{file}/{model}/{}: {f}", method.name()));
+                let (err, err_position) = weighted_error(&dae, &o, &samples, &reference);
+                eprintln!(
+                    "{file}/{model} n={n} {:9} rtol {rtol:.0e}: {err:7.2} tolerance units, positions {err_position:.2e} m; {counters:?}",
+                    method.name()
+                );
+                if rtol == 1e-6 {
+                    assert!(
+                        err < 1e3,
+                        "{file}/{model}/{}: error {err} tolerance units at rtol {rtol}",
+                        method.name()
+                    );
+                }
+                assert!(
+                    err > 0.0,
+                    "identical to RK4: the comparison is not comparing anything"
+                );
+                assert!(counters.steps > 0 && counters.residual_evaluations > counters.steps);
+                assert!(
+                    counters.jacobian_evaluations > 0
+                        && counters.factorisations > 0
+                        && counters.newton_iterations >= counters.steps
+                );
+                absolute.push(err * rtol);
+            }
+            let ratio = absolute[1] / absolute[0];
+            assert!(
+                ratio < 0.5,
+                "{file}/{model}/{}: rtol 1e-7 vs 1e-6 cut the error only by {ratio:.2}",
+                method.name()
+            );
+        }
+    }
+}
+
+/// With max_steps = 3 every method stops with an error saying so, at the time it reached, and
+/// the caller keeps what was observed before (here only t = 0). With a larger budget that runs
+/// out part-way, the samples observed before the failure are exactly those of a complete run.
+#[test]
+fn running_out_of_steps_is_an_error_with_the_samples_before_it() {
+    let cfg = config("paper-single-tether.toml", "ancf", 3, 0.05);
+    let dae = dae_of(&cfg);
+    let mut options = SolveOptions::from_config(&cfg);
+    options.output_interval = 0.001;
+    for method in IMPLICIT {
+        for max_steps in [3, 40] {
+            let o = SolveOptions {
+                max_steps,
+                ..options.clone()
+            };
+            let (result, samples) = run_implicit(&dae, method, &o);
+            let (counters, failure) = result.expect_err("the step budget is too small for 0.05 s");
+            eprintln!(
+                "{} max_steps {max_steps}: {failure}; {} samples; {counters:?}",
+                method.name(),
+                samples.len()
+            );
+            assert!(
+                failure.reason.contains("maximum number of steps"),
+                "{}",
+                failure.reason
+            );
+            assert_eq!(counters.steps, max_steps);
+            assert!(
+                failure.time > 0.0 && failure.time < o.t_end,
+                "time reached {}",
+                failure.time
+            );
+            assert!(
+                !samples.is_empty() && samples[0].0 == 0.0,
+                "the initial state is always observed"
+            );
+            let last = samples.last().unwrap().0;
+            assert!(
+                last <= failure.time && last > failure.time - o.output_interval,
+                "last sample {last} vs failure at {}",
+                failure.time
+            );
+            if max_steps == 40 {
+                assert!(
+                    samples.len() > 1,
+                    "{}: no sample passed in 40 steps",
+                    method.name()
+                );
+                let (full, all) = run_implicit(&dae, method, &options);
+                full.expect("a complete run");
+                for (a, b) in samples.iter().zip(&all) {
+                    assert_eq!(a, b, "a partial run's samples must be the complete run's");
                 }
             }
         }
@@ -200,99 +284,171 @@ fn explore_agreement() {
 }
 
 #[test]
-#[ignore]
-fn explore_kevlar() {
-    let t_end: f64 = std::env::var("T_END")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(2.0);
-    let mut cfg = config("kevlar-tumbling-target.toml", "ancf", 20, t_end);
-    if let Ok(d) = std::env::var("DAMP_EA") {
-        cfg.tether.material.damping_ea = d.parse().unwrap();
+fn invalid_options_are_errors_not_panics() {
+    let cfg = config("paper-single-tether.toml", "lumped-mass", 4, 0.01);
+    let dae = dae_of(&cfg);
+    let options = SolveOptions::from_config(&cfg);
+    let times = options.output_times();
+    let bad = [
+        SolveOptions {
+            rtol: 0.0,
+            ..options.clone()
+        },
+        SolveOptions {
+            rtol: f64::NAN,
+            ..options.clone()
+        },
+        SolveOptions {
+            atol_position: -1e-8,
+            ..options.clone()
+        },
+        SolveOptions {
+            atol_velocity: f64::INFINITY,
+            ..options.clone()
+        },
+        SolveOptions {
+            max_steps: 0,
+            ..options.clone()
+        },
+    ];
+    for o in &bad {
+        let mut seen = 0;
+        let r = implicit::integrate(&dae, IntegratorKind::Bdf, o, &times, &mut |_, _| seen += 1);
+        let (_, f) = r.expect_err("invalid options");
+        assert_eq!((f.time, seen), (0.0, 0), "{f}");
     }
+    for t in [
+        vec![],
+        vec![0.001, 0.002],
+        vec![0.0, 0.002, 0.001],
+        vec![0.0, f64::NAN],
+    ] {
+        let r = implicit::integrate(&dae, IntegratorKind::Esdirk34, &options, &t, &mut |_, _| {});
+        assert!(r.is_err(), "output times {t:?} accepted");
+    }
+    let r = implicit::integrate(&dae, IntegratorKind::Rk4, &options, &times, &mut |_, _| {});
+    assert!(r.is_err(), "rk4 is not an implicit method");
+    let r = implicit::integrate_tuned(
+        &dae,
+        IntegratorKind::TrBdf2,
+        &options,
+        &implicit::ImplicitTuning {
+            algebraic_rate: -1.0,
+            ..Default::default()
+        },
+        &times,
+        &mut |_, _| {},
+    );
+    assert!(r.is_err(), "negative algebraic rate accepted");
+}
+
+/// Largest differences of the two bodies' positions (m) and angular velocities (rad/s).
+fn body_error(dae: &TetherDae, a: &Samples, b: &Samples) -> (f64, f64) {
+    let (mut dx, mut dw) = (0.0f64, 0.0f64);
+    for ((_, ya), (_, yb)) in a.iter().zip(b) {
+        for body in &dae.system.bodies {
+            for k in 0..3 {
+                dx = dx.max((ya[body.qoff + k] - yb[body.qoff + k]).abs());
+                let i = dae.layout.v() + body.voff + 3 + k;
+                dw = dw.max((ya[i] - yb[i]).abs());
+            }
+        }
+    }
+    (dx, dw)
+}
+
+/// The stiff case of the paper (Section 4.4, Kevlar, 20 ANCF elements): the implicit methods
+/// against RK4 at its proposed step over 0.2 s, on the bodies' motion (the axial vibration the
+/// L-stable methods damp is not compared). Bound: 10⁻⁵ m and 10⁻⁵ rad/s, i.e. within
+/// rtol = 10⁻⁶ of the 100 m separation and ten times the velocity tolerance per metre of body
+/// size (measured over 1 s: ≤ 4·10⁻⁶ m, ≤ 1.3·10⁻⁶ rad/s). RK4 at the proposed step and at half
+/// of it agree on these to 2·10⁻¹¹.
+#[test]
+fn kevlar_bodies_follow_rk4() {
+    let cfg = config("kevlar-tumbling-target.toml", "ancf", 20, 0.2);
+    let dae = dae_of(&cfg);
+    let mut options = SolveOptions::from_config(&cfg);
+    options.output_interval = 0.01;
+    let times = options.output_times();
+    let reference = run_rk4(&dae, rk4::proposed_step(&dae), &times);
+    for method in IMPLICIT {
+        let t0 = std::time::Instant::now();
+        let (result, samples) = run_implicit(&dae, method, &options);
+        let counters = result.unwrap_or_else(|(_, f)| panic!("{}: {f}", method.name()));
+        let (dx, dw) = body_error(&dae, &samples, &reference);
+        eprintln!(
+            "kevlar {:9}: bodies |Δx| {dx:.2e} m |Δω| {dw:.2e} rad/s; {counters:?}; {:.3} s",
+            method.name(),
+            t0.elapsed().as_secs_f64()
+        );
+        assert!(
+            dx < 1e-5 && dw < 1e-5,
+            "{}: bodies differ from RK4 by {dx:.2e} m, {dw:.2e} rad/s",
+            method.name()
+        );
+    }
+}
+
+/// Measurement (run with `--ignored --nocapture`): the Kevlar case over 5 s, RK4 at its proposed
+/// step and at 1.2× (close to its stability limit: 1.5× and 2× blow up within 10 ms) against
+/// the implicit methods, with wall times. Checked: every run completes and the bodies agree
+/// with RK4 to 10⁻⁴ m and 10⁻⁴ rad/s (10⁻³ of the spin): ESDIRK34 and TR-BDF2 at rtol 10⁻⁶ damp
+/// the 10⁴ rad/s axial vibration that RK4 resolves, which shifts the slow motion by ~10⁻⁵ rad/s
+/// over 5 s (measured 8–9·10⁻⁶ rad/s; BDF, which resolves it, 7·10⁻⁷).
+#[test]
+#[ignore]
+fn kevlar_five_seconds_measurement() {
+    let cfg = config("kevlar-tumbling-target.toml", "ancf", 20, 5.0);
     let dae = dae_of(&cfg);
     let mut options = SolveOptions::from_config(&cfg);
     options.output_interval = 0.01;
     let times = options.output_times();
     let h = rk4::proposed_step(&dae);
-    let body_error = |a: &Samples, b: &Samples| {
-        let (mut dx, mut dw) = (0.0f64, 0.0f64);
-        for ((_, ya), (_, yb)) in a.iter().zip(b) {
-            for body in &dae.system.bodies {
-                for k in 0..3 {
-                    dx = dx.max((ya[body.qoff + k] - yb[body.qoff + k]).abs());
-                    let i = dae.layout.v() + body.voff + 3 + k;
-                    dw = dw.max((ya[i] - yb[i]).abs());
-                }
-            }
-        }
-        (dx, dw)
-    };
     let mut reference = None;
-    let factors: Vec<f64> = std::env::var("RK4F")
-        .ok()
-        .map(|s| s.split(',').map(|x| x.parse().unwrap()).collect())
-        .unwrap_or(vec![1.0, 0.5]);
-    for f in factors {
+    for factor in [1.2, 1.0] {
         let t0 = std::time::Instant::now();
-        let mut s = Vec::new();
-        let r = rk4::integrate(&dae, h * f, &times, &mut |t, y| s.push((t, y.to_vec())));
-        eprintln!(
-            "RK4 h={:.3e}: {:?} {:.3}s n={}",
-            h * f,
-            r,
-            t0.elapsed().as_secs_f64(),
-            dae.n()
-        );
-        if r.is_err() {
-            continue;
-        }
+        let mut samples = Vec::new();
+        let counters = rk4::integrate(&dae, h * factor, &times, &mut |t, y| {
+            samples.push((t, y.to_vec()))
+        })
+        .unwrap_or_else(|(_, f)| panic!("RK4 at {factor}× the proposed step: {f}"));
+        let wall = t0.elapsed().as_secs_f64();
         if let Some(r) = &reference {
-            eprintln!(
-                "   vs previous: {:?} bodies {:?}",
-                weighted_error(&dae, &options, &s, r),
-                body_error(&s, r)
-            );
+            let (dx, dw) = body_error(&dae, &samples, r);
+            eprintln!("   RK4 1.2× vs 1×: bodies {dx:.2e} m {dw:.2e} rad/s");
         }
-        reference = Some(s);
+        eprintln!(
+            "kevlar 5 s RK4 h = {:.3e} s: {counters:?}; {wall:.3} s",
+            h * factor
+        );
+        reference = Some(samples);
     }
     let reference = reference.unwrap();
-    if let Ok(r) = std::env::var("RTOL") {
-        options.rtol = r.parse().unwrap();
-    }
-    let rates: Vec<f64> = std::env::var("RATES")
-        .ok()
-        .map(|s| s.split(',').map(|x| x.parse().unwrap()).collect())
-        .unwrap_or(vec![f64::INFINITY]);
-    for method in [
-        IntegratorKind::Bdf,
-        IntegratorKind::Esdirk34,
-        IntegratorKind::TrBdf2,
-    ] {
-        for &rate in &rates {
+    for method in IMPLICIT {
+        for rate in [f64::INFINITY, 10.0] {
             let tuning = implicit::ImplicitTuning {
                 algebraic_rate: rate,
                 ..Default::default()
             };
-            let mut s = Vec::new();
             let t0 = std::time::Instant::now();
-            let r =
+            let mut samples = Vec::new();
+            let result =
                 implicit::integrate_tuned(&dae, method, &options, &tuning, &times, &mut |t, y| {
-                    s.push((t, y.to_vec()))
+                    samples.push((t, y.to_vec()))
                 });
             let wall = t0.elapsed().as_secs_f64();
-            match r {
-                Ok(c) => eprintln!(
-                    "{} rate {rate:e}: {:?} bodies {:?} {c:?} {wall:.3}s",
-                    method.name(),
-                    weighted_error(&dae, &options, &s, &reference),
-                    body_error(&s, &reference)
-                ),
-                Err((c, f)) => eprintln!(
-                    "{} rate {rate:e}: FAILED {f} {c:?} {wall:.3}s",
-                    method.name()
-                ),
-            }
+            let counters = result.unwrap_or_else(|(_, f)| panic!("{}: {f}", method.name()));
+            let (dx, dw) = body_error(&dae, &samples, &reference);
+            let (err, _) = weighted_error(&dae, &options, &samples, &reference);
+            eprintln!(
+                "kevlar 5 s {:9} rate {rate:e}: bodies {dx:.2e} m {dw:.2e} rad/s, all (q, v) {err:.0} tolerance units; {counters:?}; {wall:.3} s",
+                method.name()
+            );
+            assert!(
+                dx < 1e-4 && dw < 1e-4,
+                "{}: bodies differ by {dx:.2e} m, {dw:.2e} rad/s",
+                method.name()
+            );
         }
     }
 }

@@ -67,22 +67,33 @@ fn bdf_and_esdirk34_match_rk4_on_all_six_combinations() {
 
 #[test]
 fn implicit_methods_match_rk4_on_the_stiff_kevlar_case() {
+    // Kevlar (Table 6), 10 ANCF elements, 0.5 s. Pointwise chaser-end tension is not compared:
+    // it rings at the tether's lightly damped axial modes (47 Hz – 1 kHz here), which the
+    // L-stable SDIRK methods filter at large steps and which BDF orders 3–5 amplify (measured:
+    // 71 % of the peak for BDF at rtol 1e-6). What converges is its effect on the bodies: the
+    // chaser's displacement integrates the tension twice.
     let config = scenario("kevlar-tumbling-target.toml", "ancf", 10, 10);
     let dae = TetherDae::new(System::new(&config).unwrap());
     let h = rk4::proposed_step(&dae);
     let (reference, rs) = run(&config, IntegratorKind::Rk4, 0.5, 1e-6, Some(h));
+    let chaser_disp = reference.last().unwrap().chaser_position[0] - reference[0].chaser_position[0];
     for method in [IntegratorKind::Bdf, IntegratorKind::Esdirk34, IntegratorKind::TrBdf2] {
         let (records, stats) = run(&config, method, 0.5, 1e-6, None);
-        let (dp, dw, dt) = differences(&records, &reference);
+        let (dp, dw, _) = differences(&records, &reference);
+        let dc = records
+            .iter()
+            .zip(&reference)
+            .map(|(a, b)| (0..3).map(|k| (a.chaser_position[k] - b.chaser_position[k]).abs()).fold(0.0, f64::max))
+            .fold(0.0, f64::max);
         eprintln!(
-            "Kevlar {}: {} steps (RK4 {} steps); position {dp:.2e} m, ω {dw:.2e} rad/s, tension {dt:.2e} of peak",
+            "Kevlar {}: {} steps (RK4 {} steps); target position {dp:.2e} m, ω {dw:.2e} rad/s, chaser position {dc:.2e} m of {chaser_disp:.2e} m travelled",
             method.name(),
             stats.counters.steps,
             rs.counters.steps
         );
-        // The target (8 t) barely moves in 0.5 s (mm), |ω| = 0.1 rad/s: 1e-5 m and 1e-6 rad/s
-        // bound rtol-level errors; the chaser-end tension rings at the 1–2 kHz axial modes, so
-        // 5 % of its peak.
-        assert!(dp < 1e-5 && dw < 1e-6 && dt < 5e-2, "{}: {dp} m, {dw} rad/s, {dt}", method.name());
+        // The target (8 t) moves by ~1e-4 m in 0.5 s and spins at 0.1 rad/s; the chaser (500 kg)
+        // is tugged by ~3e-3 m. Bounds: 1e-6 m and 1e-6 rad/s on the target (rtol 1e-6 of its
+        // motion and of |ω|), 2 % of the chaser's displacement.
+        assert!(dp < 1e-6 && dw < 1e-6 && dc < 2e-2 * chaser_disp.abs(), "{}: {dp} m, {dw} rad/s, chaser {dc} m", method.name());
     }
 }

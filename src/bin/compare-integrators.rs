@@ -108,7 +108,6 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
             t_end: *t_end,
             tolerances: cli.tolerances.clone(),
             rk4_runs: cli.rk4_runs.max(1),
-            reference_rtol: 1e-9,
             output_interval: (t_end / 200.0).min(0.01),
         };
         rows.extend(compare_case(case, &settings, &mut |what| {

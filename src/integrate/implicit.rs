@@ -5,7 +5,7 @@
 //!
 //! diffsol's equation traits are implemented directly on a thin wrapper around `&TetherDae`
 //! (no closures): the right-hand side F is a `NonLinearOp` whose `jacobian_sparsity()` is the
-//! DAE's recorded [`Pattern`](crate::system::sparse::Pattern) (structural, so entries that are
+//! DAE's recorded [`Pattern`] (structural, so entries that are
 //! zero right now, such as a slack segment, are kept) and whose `jacobian_inplace()` runs the
 //! assembly straight into the value array of diffsol's `FaerSparseMat` — no allocation, no
 //! probing. The mass is a `LinearOp` with its own pattern, `gemv_inplace` (y = M·x + β·y) over
@@ -21,7 +21,30 @@
 //! only be weighted. The per-unknown atol comes from [`TetherDae::absolute_tolerances`]: the
 //! accelerations get `atol_velocity · algebraic_rate` (per unit of the velocity they drive), the
 //! joint forces that times the lightest body mass. [`ImplicitTuning::algebraic_rate`] is that
-//! rate; its default and the evidence for it are documented there.
+//! rate; its default (∞: algebraic unknowns weighted zero) and the evidence for it are
+//! documented there. With weight zero they still count in the mean, so the effective tolerance
+//! on (q, v) is looser by √(n / n_differential) ≈ 1.25 for the ANCF models.
+//!
+//! # Which method
+//!
+//! Measured (one run each, rtol 1e-6, this machine): on the Kevlar case (Section 4.4, ANCF 20
+//! elements, n = 422, 5 s) RK4 at its largest stable step (2.03e-4 s, 1.2× the proposed one;
+//! 1.5× blows up) takes 25,000 steps and 1.77 s; ESDIRK34 216 steps, 1,037 residuals, 15
+//! Jacobians, 14 factorisations, 0.035 s (51× faster); TR-BDF2 517 steps, 0.051 s (35×); BDF
+//! 127,521 steps, 5.4 s (3× *slower* than RK4). BDF runs at order 4–5 with h ≈ 3–4e-5 s,
+//! 1.5 Newton iterations and 0.05 factorisations per step and 3% rejections: it is neither
+//! Newton- nor linear-algebra-bound but stability-bound. The tether's axial modes (10⁴ rad/s)
+//! are almost undamped, so their eigenvalues lie next to the imaginary axis, where BDF3–5 are
+//! unstable for hω of order one; the error test then holds h where these modes are resolved.
+//! Evidence: the step count does not change between rtol 1e-4 and 1e-6 (9.7k steps per 0.5 s),
+//! and raising the tether's Kelvin–Voigt damping from 10 to 10⁴ N·s cuts BDF's steps over 1 s
+//! from 23k to 2.5k while ESDIRK34 stays at 99. diffsol 0.19 offers no maximum order and no
+//! stability-limit detection (CVODE's STALD), and a larger step growth limit (5, 20) or PI
+//! control (kP = 0.4) did not help. ESDIRK34 and TR-BDF2 are L-stable and damp these modes; on
+//! the bodies' motion they stay within 1e-5 m and rad/s of RK4 over 5 s (the damped vibration
+//! shifts the slow motion slightly; BDF, which resolves it, within 1e-6). On the paper's
+//! single-tether case (ANCF 7 elements, 5 s, through slack and buckling) the opposite holds:
+//! BDF 0.23 s, ESDIRK34 0.84 s, TR-BDF2 0.90 s, RK4 0.83 s.
 //!
 //! # diffsol details this adapter works around
 //!
@@ -32,11 +55,18 @@
 //! - `max_number_timesteps` defaults to 5,000; it is set from [`SolveOptions::max_steps`].
 //! - The default minimum step is machine epsilon in absolute terms, which lets a failing run
 //!   grind on steps that no longer advance t; it is raised to the resolution of t.
-//! - `FaerSparseLU` panics (instead of returning an error) when faer's factorisation fails, e.g.
-//!   on a structurally singular matrix. The DAE's joint topology is well-posed by construction
-//!   ([`crate::system::System::new`] validates it), so this cannot be reached from a scenario
-//!   file; the whole solve still runs under `catch_unwind`, and a panic comes back as a
-//!   [`StepFailure`] with the time reached and everything observed so far kept.
+//! - diffsol's consistent-initialisation solve builds the algebraic columns of its Jacobian by
+//!   colouring, through `jac_mul_inplace`; each product here assembles the whole Jacobian, so
+//!   the initialisation costs ~13 Jacobian evaluations (counted in
+//!   [`Counters::jacobian_evaluations`]); the steps themselves use `jacobian_inplace` only.
+//! - `FaerSparseLU` panics (instead of returning an error) when faer's factorisation fails,
+//!   which happens only for a *structurally* singular matrix (a numerically zero pivot gives
+//!   inf/NaN and a Newton failure instead). M − c·J is structurally non-singular for every
+//!   model the scenarios can build (the joint rows couple a and λ through G), so this is not
+//!   reachable from a scenario file; the solve still runs under `catch_unwind`, and such a
+//!   panic comes back as a [`StepFailure`] with the time reached and everything observed so far
+//!   kept (a unit test factors the singular mass to check this). A panic raised by the caller's
+//!   own observer is passed on unchanged.
 
 use std::cell::{Cell, RefCell};
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
@@ -72,19 +102,33 @@ pub struct ImplicitTuning {
     /// Default `f64::INFINITY`. An error e_a in an acceleration moves the velocity by about
     /// h·e_a over a step, and that effect is already measured on v, so for this semi-explicit
     /// index-1 DAE the algebraic unknowns need no error test of their own (the practice of
-    /// IDA's `IDASetSuppressAlg`). Measured on the Kevlar ANCF case (20 elements, rtol 1e-6):
-    /// a finite rate (10–10⁴ 1/s) made BDF resolve the axial vibration in the accelerations,
-    /// which is 10²–10⁴ times larger than in the velocities it produces, and took several times
-    /// more steps for the same error in (q, v) against RK4; see the module report in
-    /// tests/implicit.rs.
+    /// IDA's `IDASetSuppressAlg`); the caller's rtol and atols are then the only accuracy knobs.
+    /// A finite rate acts as a hidden, tighter tolerance. Measured (one run each, rtol 1e-6,
+    /// against small-step RK4):
+    /// - paper single tether, ANCF 4 elements, 0.1 s: rates 10, 10², 10³, ∞ give BDF 262, 205,
+    ///   154, 131 steps for position errors 5.6e-9, 2.5e-8, 1.0e-7, 9.1e-8 m; ESDIRK34 256, 146,
+    ///   94, 73 steps. Tightening rtol to 1e-7 at rate ∞ buys the same accuracy for the same
+    ///   work (BDF 187 steps, 1.2e-8 m), so a finite rate is no better than a tighter rtol.
+    ///   Without joints (lumped-mass) there are no algebraic unknowns and the rate has no effect.
+    /// - Kevlar, ANCF 20 elements, 5 s: ESDIRK34 takes 214 steps at rate ∞ and 3,872 at rate 10
+    ///   (TR-BDF2 517 and 29,305), because a finite rate makes them resolve the 10⁴ rad/s axial
+    ///   vibration in the accelerations instead of damping it. BDF takes ~135,000 steps either
+    ///   way (it is stability-limited there, see the module docs); at rate 10 its error against
+    ///   RK4 is 5 instead of 4,600 tolerance units, so for BDF on that case rate 10 is free
+    ///   accuracy.
     pub algebraic_rate: f64,
-    /// Newton iterations per nonlinear solve (diffsol default 10).
+    /// Newton iterations per nonlinear solve (diffsol default 10, kept: 4 changed nothing
+    /// measurable).
     pub max_newton_iterations: usize,
-    /// Steps between refreshes of the Newton matrix M − c·J with the same J (diffsol default 20).
+    /// Steps between refreshes of the Newton matrix M − c·J with the same J. Default 50
+    /// (diffsol's 20). A Newton convergence failure refreshes it anyway, so a longer interval
+    /// only saves factorisations: on the Kevlar case (BDF, 1 s) 50/100 instead of 20/50 cut
+    /// factorisations 1,949 → 907, Jacobians 477 → 229 and wall time by 28%; on the paper
+    /// single and sub-tether ANCF cases by 2% and 8%; ESDIRK34 and TR-BDF2 were unchanged.
     pub update_jacobian_after_steps: usize,
-    /// Steps between evaluations of J = ∂F/∂y (diffsol default 50).
+    /// Steps between evaluations of J = ∂F/∂y. Default 100 (diffsol's 50), see above.
     pub update_rhs_jacobian_after_steps: usize,
-    /// Relative step change |h/h_J − 1| that refreshes M − c·J (diffsol default 0.3).
+    /// Relative step change |h/h_J − 1| that refreshes M − c·J (diffsol default 0.3, kept).
     pub threshold_to_update_jacobian: f64,
 }
 
@@ -93,8 +137,8 @@ impl Default for ImplicitTuning {
         ImplicitTuning {
             algebraic_rate: f64::INFINITY,
             max_newton_iterations: 10,
-            update_jacobian_after_steps: 20,
-            update_rhs_jacobian_after_steps: 50,
+            update_jacobian_after_steps: 50,
+            update_rhs_jacobian_after_steps: 100,
             threshold_to_update_jacobian: 0.3,
         }
     }
@@ -257,7 +301,7 @@ fn check_inputs(
             options.atol_position, options.atol_velocity
         ));
     }
-    if !(tuning.algebraic_rate > 0.0) {
+    if tuning.algebraic_rate.is_nan() || tuning.algebraic_rate <= 0.0 {
         return Err(format!(
             "algebraic_rate must be positive, got {}",
             tuning.algebraic_rate
@@ -517,6 +561,7 @@ fn same_pattern(m: &SparseColMat<usize, f64>, p: &Pattern) -> bool {
 
 /// Copies values stored in the order of `p` into `m`, whose pattern must contain `p`'s;
 /// entries of `m` outside `p` are zeroed. Returns false if an entry of `p` is missing from `m`.
+#[allow(clippy::needless_range_loop)] // CSC walks read clearest with indices
 fn scatter(p: &Pattern, values: &[f64], m: &mut SparseColMat<usize, f64>) -> bool {
     if m.ncols() != p.ncols || m.nrows() != p.nrows {
         return false;
@@ -675,6 +720,7 @@ impl NonLinearOp for Rhs<'_, '_> {
 }
 
 impl NonLinearOpJacobian for Rhs<'_, '_> {
+    #[allow(clippy::needless_range_loop)] // CSC walk
     fn jac_mul_inplace(&self, x: &Vec64, _t: f64, v: &Vec64, y: &mut Vec64) {
         self.eq.jac_muls.set(self.eq.jac_muls.get() + 1);
         let p = self.eq.dae.pattern();

@@ -1,0 +1,190 @@
+//! Section 4.4: the Kevlar system (Table 6, `models/kevlar-tumbling-target.toml`) swept over
+//! the target's initial angular velocity, for all three models (Figs. 18–19).
+//!
+//! For each rate ω₀ the target's initial angular velocity is set to ω₀ along the file's spin
+//! axis (body z, normal to the tether); everything else is the file's start (bodies at rest,
+//! tether straight at its natural length). Each case records the **impact force** — the
+//! largest chaser-end tether force over the run, sampled at the sweep's output interval — and
+//! the **reduction** of the target's angular velocity, ω₀ − |ω|(t_end).
+//!
+//! The cases run in parallel on all cores (rayon); each is independent, so a case that fails
+//! keeps its own partial result and the others are unaffected.
+
+use std::path::Path;
+use std::time::Instant;
+
+use indicatif::ProgressBar;
+use nalgebra::Vector3;
+use rayon::prelude::*;
+
+use super::simulations::{load, simulate_config, Layout, Run, RunSettings, Variation, KEVLAR};
+use crate::config::{IntegratorKind, ModelKind};
+
+/// Sweep settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepSettings {
+    /// Initial angular velocities ω₀, rad/s.
+    pub rates: Vec<f64>,
+    /// Horizon, s.
+    pub t_end: f64,
+    /// Interior lumped points of the tether.
+    pub lumped_points: usize,
+    /// ANCF elements of the tether.
+    pub ancf_elements: usize,
+    /// Output interval, s: the peak force is the largest sampled value.
+    pub output_interval: f64,
+    /// Integrator.
+    pub integrator: IntegratorKind,
+    /// Models swept.
+    pub models: Vec<ModelKind>,
+}
+
+/// The result of one (model, ω₀) case.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SweepCase {
+    /// Model name.
+    #[serde(serialize_with = "model_name")]
+    pub model: ModelKind,
+    /// Initial angular velocity ω₀, rad/s.
+    pub rate: f64,
+    /// Largest chaser-end force, N.
+    pub peak_force: f64,
+    /// Time of the largest force, s.
+    pub peak_time: f64,
+    /// Smallest chaser-end force, N (negative: compression, ANCF only).
+    pub min_force: f64,
+    /// |ω| at the last sample, rad/s.
+    pub omega_end: f64,
+    /// ω₀ − |ω|(t_end), rad/s.
+    pub reduction: f64,
+    /// Time reached, s.
+    pub t_reached: f64,
+    /// Integrator steps.
+    pub steps: usize,
+    /// Wall time, s.
+    pub wall_time: f64,
+    /// Why the case stopped early, if it did.
+    pub failure: Option<String>,
+}
+
+fn model_name<S: serde::Serializer>(m: &ModelKind, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(m.name())
+}
+
+/// One case (never fails: errors are kept in [`SweepCase::failure`]).
+pub fn sweep_case(root: &Path, settings: &SweepSettings, model: ModelKind, rate: f64) -> SweepCase {
+    let start = Instant::now();
+    let mut run = Run {
+        layout: Layout::Single,
+        model,
+        variation: Variation::Scenario,
+        records: Vec::new(),
+        snapshots: Vec::new(),
+        statistics: None,
+        failure: None,
+        wall_time: 0.0,
+        contact_distance: 0.0,
+    };
+    match load(
+        root,
+        KEVLAR,
+        model,
+        Some(settings.lumped_points),
+        Some(settings.ancf_elements),
+    ) {
+        Ok(mut config) => {
+            let w = config.target.angular_velocity;
+            let axis = if w.norm() > 0.0 {
+                w / w.norm()
+            } else {
+                Vector3::z()
+            };
+            config.target.angular_velocity = axis * rate;
+            let run_settings = RunSettings {
+                t_end: settings.t_end,
+                integrator: settings.integrator,
+                output_interval: settings.output_interval,
+                snapshot_times: Vec::new(),
+            };
+            simulate_config(&config, &run_settings, &mut run);
+        }
+        Err(e) => run.failure = Some(e.to_string()),
+    }
+    let (peak_force, peak_time) = run.peak_force();
+    let omega_end = run.omega_end();
+    SweepCase {
+        model,
+        rate,
+        peak_force,
+        peak_time,
+        min_force: run.min_force(),
+        omega_end,
+        reduction: rate - omega_end,
+        t_reached: run.t_reached(),
+        steps: run
+            .statistics
+            .as_ref()
+            .map_or(0, |s| s.counters.steps),
+        wall_time: start.elapsed().as_secs_f64(),
+        failure: run.failure,
+    }
+}
+
+/// All cases, in parallel; `bar` advances by one per finished case. Results are ordered by
+/// model (as in `settings.models`), then rate.
+pub fn sweep(root: &Path, settings: &SweepSettings, bar: &ProgressBar) -> Vec<SweepCase> {
+    let mut jobs: Vec<(usize, ModelKind, f64)> = Vec::new();
+    for &model in &settings.models {
+        for &rate in &settings.rates {
+            jobs.push((jobs.len(), model, rate));
+        }
+    }
+    // Costliest first (the ANCF cable needs the smallest explicit step), so that the cores
+    // finish together.
+    let cost = |m: ModelKind| match m {
+        ModelKind::Ancf => 0,
+        ModelKind::LumpedMass => 1,
+        ModelKind::Dumbbell => 2,
+    };
+    let mut order = jobs.clone();
+    order.sort_by_key(|&(i, m, _)| (cost(m), i));
+    bar.set_length(order.len() as u64);
+    let mut done: Vec<(usize, SweepCase)> = order
+        .par_iter()
+        .map(|&(i, model, rate)| {
+            let case = sweep_case(root, settings, model, rate);
+            bar.inc(1);
+            (i, case)
+        })
+        .collect();
+    done.sort_by_key(|(i, _)| *i);
+    done.into_iter().map(|(_, c)| c).collect()
+}
+
+/// Least-squares exponent p of F = a ω₀ᵖ over the cases of one model with ω₀ > 0 and F > 0
+/// (log–log fit), with the number of points used; None with fewer than two points.
+pub fn power_law_exponent(cases: &[SweepCase], model: ModelKind, value: impl Fn(&SweepCase) -> f64) -> Option<(f64, f64, usize)> {
+    let pts: Vec<(f64, f64)> = cases
+        .iter()
+        .filter(|c| c.model == model && c.failure.is_none() && c.rate > 0.0)
+        .map(|c| (c.rate, value(c)))
+        .filter(|&(_, f)| f > 0.0 && f.is_finite())
+        .map(|(w, f)| (w.ln(), f.ln()))
+        .collect();
+    if pts.len() < 2 {
+        return None;
+    }
+    let n = pts.len() as f64;
+    let (mx, my) = (
+        pts.iter().map(|p| p.0).sum::<f64>() / n,
+        pts.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    if sxx <= 0.0 {
+        return None;
+    }
+    let p = sxy / sxx;
+    let a = (my - p * mx).exp();
+    Some((p, a, pts.len()))
+}
