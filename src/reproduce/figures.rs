@@ -138,14 +138,19 @@ pub fn tether_force(
         format!("{figure}(d): the same, first {zoom} s"),
     ];
     let y = "axial force (N), tension > 0";
-    let panel = |title: &'a String, s: &'a [Series]| LinePlot {
-        legend: emptiest_corner(s),
-        ..LinePlot::new(title, "time t (s)", y, s)
-    };
-    let mut panels = vec![panel(&titles[0], &main_full), panel(&titles[1], &main_zoom)];
+    fn panel<'a>(title: &'a str, y: &'a str, s: &'a [Series]) -> LinePlot<'a> {
+        LinePlot {
+            legend: emptiest_corner(s),
+            ..LinePlot::new(title, "time t (s)", y, s)
+        }
+    }
+    let mut panels = vec![
+        panel(&titles[0], y, &main_full),
+        panel(&titles[1], y, &main_zoom),
+    ];
     if layout == Layout::SubTether {
-        panels.push(panel(&titles[2], &sub_full));
-        panels.push(panel(&titles[3], &sub_zoom));
+        panels.push(panel(&titles[2], y, &sub_full));
+        panels.push(panel(&titles[3], y, &sub_zoom));
     }
     draw_panels(path, &panels, 2)
 }
