@@ -78,6 +78,8 @@ pub struct Settings {
     pub rk4_runs: usize,
     /// Output interval, s.
     pub output_interval: f64,
+    /// Implicit methods to run (RK4 always runs: it is the reference and the baseline).
+    pub methods: Vec<IntegratorKind>,
 }
 
 fn errors(run: &[Record], reference: &[Record]) -> (f64, f64, f64) {
@@ -236,11 +238,7 @@ pub fn compare_case(
         let (sol, status) = run(&case.config, &o);
         push(IntegratorKind::Rk4, None, Some(step), &sol, status);
     }
-    for method in [
-        IntegratorKind::Bdf,
-        IntegratorKind::Esdirk34,
-        IntegratorKind::TrBdf2,
-    ] {
+    for &method in settings.methods.iter().filter(|m| **m != IntegratorKind::Rk4) {
         for &rtol in &settings.tolerances {
             progress(&format!("{}: {} rtol {rtol:e}", case.label, method.name()));
             let mut o = options(&case.config, settings, method);
@@ -360,4 +358,62 @@ pub fn write(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>, Error> {
         files.push(file);
     }
     Ok(files)
+}
+
+/// Cost of one method against the number of ANCF elements.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ScalingRow {
+    /// Number of ANCF elements of the main tether.
+    pub elements: usize,
+    /// Unknowns of the DAE.
+    pub unknowns: usize,
+    /// Accepted steps.
+    pub steps: usize,
+    /// Wall time per simulated second, s/s.
+    pub wall_per_simulated_second: f64,
+    /// "ok", or the failure.
+    pub status: String,
+}
+
+/// Runs `config` with `method` at `rtol` (RK4: its proposed step, rtol unused) for each
+/// element count, over `t_end`.
+pub fn scaling(config: &Config, method: IntegratorKind, rtol: f64, t_end: f64, elements: &[usize], progress: &mut dyn FnMut(&str)) -> Vec<ScalingRow> {
+    elements
+        .iter()
+        .map(|&n| {
+            progress(&format!("{} with {n} ANCF elements", method.name()));
+            let mut c = config.clone();
+            c.model.ancf_elements = n;
+            let settings = Settings { t_end, tolerances: vec![], rk4_runs: 0, output_interval: t_end / 20.0, methods: vec![] };
+            let mut o = options(&c, &settings, method);
+            let scale = rtol / c.solver.rtol;
+            o.rtol = rtol;
+            o.atol_position *= scale;
+            o.atol_velocity *= scale;
+            let (sol, status) = run(&c, &o);
+            ScalingRow {
+                elements: n,
+                unknowns: sol.statistics.unknowns,
+                steps: sol.statistics.counters.steps,
+                wall_per_simulated_second: sol.statistics.wall_time / t_end,
+                status,
+            }
+        })
+        .collect()
+}
+
+/// Least-squares slope of log(wall per simulated second) against log(elements): the exponent
+/// p of cost ∝ elementsᵖ.
+pub fn fitted_exponent(rows: &[ScalingRow]) -> f64 {
+    let pts: Vec<(f64, f64)> = rows
+        .iter()
+        .filter(|r| r.status == "ok" && r.wall_per_simulated_second > 0.0)
+        .map(|r| ((r.elements as f64).ln(), r.wall_per_simulated_second.ln()))
+        .collect();
+    let n = pts.len() as f64;
+    let (sx, sy) = pts.iter().fold((0.0, 0.0), |a, p| (a.0 + p.0, a.1 + p.1));
+    let (mx, my) = (sx / n, sy / n);
+    let num: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let den: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    num / den
 }

@@ -18,6 +18,12 @@ pub enum Error {
         /// What went wrong.
         reason: String,
     },
+    /// A command-line argument that is not valid.
+    #[error("{reason}")]
+    Usage {
+        /// What is wrong.
+        reason: String,
+    },
     /// A file that cannot be written.
     #[error("cannot write {path}: {source}")]
     Output {

@@ -11,7 +11,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::Parser;
-use tether_dae::compare::{compare_case, table, write, Case, Settings};
+use tether_dae::compare::{compare_case, fitted_exponent, scaling, table, write, Case, Settings};
+use tether_dae::config::IntegratorKind;
 use tether_dae::scenario::{load_with, Overrides};
 
 /// Default number of ANCF elements of the Kevlar case: enough for the axial stiffness to bite
@@ -27,19 +28,30 @@ const DEFAULT_ELEMENTS: usize = 20;
 struct Cli {
     /// Scenario file (default: the built-in Kevlar and paper single-tether ANCF cases).
     scenario: Option<PathBuf>,
-    /// Simulated time, s (default: 2 s for the Kevlar case, 1 s for the paper case, the file's
-    /// t_end for a given scenario).
+    /// Simulated time, s (default: 2 s for the Kevlar case; 0.2 s for the paper case — through
+    /// the first taut→slack transition at 0.129 s, before the buckled ANCF cable's motion stops
+    /// converging (FACTS.md); the file's t_end for a given scenario).
     #[arg(long, value_name = "S")]
     t_end: Option<f64>,
     /// Number of ANCF elements (default: 20 for the Kevlar case, the file's for others).
     #[arg(long, value_name = "N")]
     elements: Option<usize>,
     /// Relative tolerances of the implicit methods.
-    #[arg(long, value_delimiter = ',', default_values_t = vec![1e-3, 1e-4, 1e-5, 1e-6])]
+    #[arg(long, value_delimiter = ',', default_values_t = vec![1e-4, 1e-5, 1e-6, 1e-7, 1e-8])]
     tolerances: Vec<f64>,
     /// Number of RK4 runs (largest stable step, then halvings).
     #[arg(long, default_value_t = 2)]
     rk4_runs: usize,
+    /// Implicit methods to compare (RK4 always runs: reference and baseline).
+    #[arg(long, value_delimiter = ',', default_values_t = vec!["bdf".to_string(), "esdirk34".to_string(), "tr-bdf2".to_string()])]
+    methods: Vec<String>,
+    /// Instead of the comparison: cost per simulated second of --scaling-method at the first
+    /// tolerance against these ANCF element counts, with the fitted exponent.
+    #[arg(long, value_delimiter = ',', value_name = "N,N,..")]
+    scaling: Option<Vec<usize>>,
+    /// Method of the --scaling study.
+    #[arg(long, default_value = "tr-bdf2")]
+    scaling_method: String,
     /// Print JSON instead of the table.
     #[arg(long)]
     json: bool,
@@ -57,6 +69,11 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// A command-line usage error, reported like the other errors.
+fn usage(message: &str) -> tether_dae::Error {
+    tether_dae::Error::Usage { reason: message.to_string() }
 }
 
 fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
@@ -98,10 +115,34 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
                 &models.join("paper-single-tether.toml"),
                 "paper single tether",
                 cli.elements,
-                Some(cli.t_end.unwrap_or(1.0)),
+                Some(cli.t_end.unwrap_or(0.2)),
             )?,
         ],
     };
+    let methods = cli
+        .methods
+        .iter()
+        .map(|m| m.parse::<IntegratorKind>().map_err(|e| e.to_string()))
+        .collect::<Result<Vec<_>, _>>();
+    let methods = methods.map_err(|e: String| usage(&format!("--methods: {e}")))?;
+    if let Some(counts) = &cli.scaling {
+        let method: IntegratorKind = cli.scaling_method.parse().map_err(|e| usage(&format!("--scaling-method: {e}")))?;
+        let (case, t_end) = &cases[0];
+        let rows = scaling(&case.config, method, cli.tolerances[0], *t_end, counts, &mut |what| eprintln!("  running {what}"));
+        let p = fitted_exponent(&rows);
+        if cli.json {
+            let v = serde_json::json!({ "case": case.label, "method": method.name(), "rtol": cli.tolerances[0], "rows": rows, "fitted_exponent": p });
+            println!("{}", serde_json::to_string_pretty(&v).expect("rows serialise"));
+        } else {
+            println!("{} — {} at rtol {:e}, {} s simulated", case.label, method.name(), cli.tolerances[0], t_end);
+            println!("{:>9} {:>9} {:>9} {:>14}  status", "elements", "unknowns", "steps", "wall / sim s");
+            for r in &rows {
+                println!("{:>9} {:>9} {:>9} {:>14.4}  {}", r.elements, r.unknowns, r.steps, r.wall_per_simulated_second, r.status);
+            }
+            println!("fitted exponent: cost per simulated second ∝ elements^{p:.2}");
+        }
+        return Ok(());
+    }
     let mut rows = Vec::new();
     for (case, t_end) in &cases {
         let settings = Settings {
@@ -109,6 +150,7 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
             tolerances: cli.tolerances.clone(),
             rk4_runs: cli.rk4_runs.max(1),
             output_interval: (t_end / 200.0).min(0.01),
+            methods: methods.clone(),
         };
         rows.extend(compare_case(case, &settings, &mut |what| {
             eprintln!("  running {what}")

@@ -132,6 +132,7 @@ fn probe(root: &Path, layout: Layout, variation: Variation, s: &InvestigationSet
         integrator: s.integrator,
         output_interval: s.output_interval,
         snapshot_times: Vec::new(),
+        step: None,
     };
     Probe::of(&simulate(root, layout, s.model, variation, &settings))
 }

@@ -34,7 +34,7 @@ use crate::modal::{self, ConvergenceStudy};
 use crate::Error;
 use frequencies::TableComparison;
 use investigation::{Investigation, InvestigationSettings};
-use simulations::{Layout, Run, RunSettings, Variation};
+use simulations::{Layout, Run, RunSettings, StepCheck, Variation};
 use sweep::{SweepCase, SweepSettings};
 
 /// Everything that differs between the quick and the full mode.
@@ -46,6 +46,8 @@ pub struct Settings {
     pub paper: RunSettings,
     /// Zoom window of the force figures, s.
     pub force_zoom: f64,
+    /// Early horizon of the half-step check, s.
+    pub step_check_horizon: f64,
     /// The investigation of the start.
     pub investigation: InvestigationSettings,
     /// The Kevlar sweep (Section 4.4).
@@ -69,8 +71,10 @@ impl Settings {
                 integrator,
                 output_interval: 0.002,
                 snapshot_times: vec![0.0, 2.5, 5.0],
+                step: None,
             },
             force_zoom: 0.5,
+            step_check_horizon: 0.5,
             investigation: InvestigationSettings {
                 t_end: 5.0,
                 integrator,
@@ -156,6 +160,8 @@ pub struct Results {
     pub matching_runs: Vec<Run>,
     /// The investigation of the start.
     pub investigation: Investigation,
+    /// The ANCF single-tether runs repeated with half the step.
+    pub step_checks: Vec<StepCheck>,
     /// Tables 4 and 5.
     pub tables: [TableComparison; 2],
     /// Figs. 16–17.
@@ -312,6 +318,25 @@ pub fn run_with(options: &Options) -> Result<ReportSummary, Error> {
         .partition(|r| r.variation == Variation::Scenario);
     stage_times.push(("paper simulations (Sections 4.1-4.2)", t0.elapsed().as_secs_f64()));
 
+    // 2b. Step check: the ANCF single-tether runs again with half the RK4 step.
+    let t0 = Instant::now();
+    let bases: Vec<&Run> = paper_runs
+        .iter()
+        .chain(&matching_runs)
+        .filter(|r| r.layout == Layout::Single && r.model == ModelKind::Ancf)
+        .collect();
+    let b = bar(&multi, options.progress, "half-step check", bases.len() as u64);
+    let step_checks: Vec<StepCheck> = bases
+        .par_iter()
+        .filter_map(|run| {
+            let check = simulations::step_check(root, run, &settings.paper, settings.step_check_horizon);
+            b.inc(1);
+            check
+        })
+        .collect();
+    b.finish();
+    stage_times.push(("half-step check (ANCF, single tether)", t0.elapsed().as_secs_f64()));
+
     // 3. Natural frequencies.
     let t0 = Instant::now();
     let tables = frequencies::compare_tables(&single, &paper_tables)?;
@@ -346,6 +371,7 @@ pub fn run_with(options: &Options) -> Result<ReportSummary, Error> {
         paper_runs,
         matching_runs,
         investigation,
+        step_checks,
         tables,
         convergence,
         sweep,

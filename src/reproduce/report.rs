@@ -108,6 +108,39 @@ fn centre_distance(r: &Record) -> f64 {
         .sqrt()
 }
 
+/// What halving the RK4 step did to the ANCF single-tether run from `files_start` or not.
+fn step_sentence(r: &Results, files_start: bool) -> String {
+    let Some(c) = r
+        .step_checks
+        .iter()
+        .find(|c| (c.variation == Variation::Scenario) == files_start)
+    else {
+        return String::new();
+    };
+    if let Some(why) = &c.failure {
+        return format!(" (The half-step repetition failed: {why}.)");
+    }
+    // Converged at plotting resolution: 1e-3 rad/s in |ω| (0.3 % of 0.3 rad/s).
+    let verdict = match (c.early_omega < 1e-3, c.whole_omega < 1e-3) {
+        (true, true) => "the ANCF curves are converged in the step over the whole run at plotting resolution (1e-3 rad/s): their departure from the springs is the model's, not the integration's",
+        (true, false) => "the first part is converged, the buckled motion after it is not — it is sensitive to every perturbation, so the trajectory there is one sample, not a prediction",
+        _ => "not even the first part is converged at plotting resolution",
+    };
+    format!(
+        " Halving the RK4 step (h = {} s → {} s) moves the ANCF run by at most {} rad/s in |ω| and {} N in the force up to t = {} s, and by {} rad/s, {} N and {} m (target x) over the {} s run (|ω|(end) = {} rad/s with half the step): {verdict}.",
+        e(c.step, 2),
+        e(0.5 * c.step, 2),
+        e(c.early_omega, 1),
+        e(c.early_force, 1),
+        c.early,
+        e(c.whole_omega, 1),
+        e(c.whole_force, 1),
+        e(c.whole_x, 1),
+        r.settings.paper.t_end,
+        f(c.omega_end_half, 4)
+    )
+}
+
 /// Per-model table of one layout's runs.
 fn run_table(text: &mut String, runs: &[Run], layout: Layout) {
     let _ = writeln!(
@@ -560,7 +593,7 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         pct(dr),
         f(dr_rate, 2),
         if same_trend {
-            format!("same trend (reduction grows with ω₀ in every model); lumped mass and ANCF within {} %, the dumbbell lower by up to {} %", pct(lr), pct(dr))
+            format!("same trend (reduction grows with ω₀ in every model); lumped mass and ANCF within {} %, the dumbbell differs from ANCF by up to {} %", pct(lr), pct(dr))
         } else {
             "the trend differs between models".to_string()
         }
@@ -605,12 +638,13 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         );
         let _ = writeln!(
             t,
-            "**The ANCF cable's compression.** The dumbbell and lumped-mass tethers are tension-only springs (force clamped at 0, smallest {} N); the ANCF cable has axial stiffness in compression too and, once the bodies rebound, is compressed (smallest chaser-end force {} N) far beyond its Euler load ({} N), so it buckles. From then on its shape, and the tiny force it still passes while crumpled, differ from the springs', and the target's |ω| drifts ({} rad/s at 5 s against the dumbbell's {} rad/s). This motion is chaotic: FACTS.md records that a 1e-6 rad/s change in the initial spin moves |ω| by 4e-3 rad/s at 2–5 s, so the ANCF curves after the buckling are one sample of a sensitive motion, not a converged prediction. The paper's remark that the ANCF tether \"can withstand both\" tension and compression is what we see.\n",
+            "**The ANCF cable's compression.** The dumbbell and lumped-mass tethers are tension-only springs (force clamped at 0, smallest {} N); the ANCF cable has axial stiffness in compression too and, once the bodies rebound, is compressed (smallest chaser-end force {} N) far beyond its Euler load ({} N), so it buckles. From then on its shape, and the tiny force it still passes while crumpled, differ from the springs', and the target's |ω| drifts ({} rad/s at 5 s against the dumbbell's {} rad/s). FACTS.md reports that, for an independent 8-element ANCF code, this buckled motion is so sensitive that a 1e-6 rad/s change in the initial spin moves |ω| by 4e-3 rad/s at 2–5 s.{} The paper's remark that the ANCF tether \"can withstand both\" tension and compression is what we see\n",
             f(single(ModelKind::LumpedMass).map_or(f64::NAN, |x| x.min_force()).min(db.min_force()), 3),
             f(an.min_force(), 3),
             e(std::f64::consts::PI.powi(2) * r.single.tether.material.bending_stiffness / r.single.tether.length.powi(2), 2),
             f(an.omega_end(), 4),
-            f(db.omega_end(), 4)
+            f(db.omega_end(), 4),
+            step_sentence(r, true)
         );
     }
 
@@ -727,10 +761,10 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         if let (Some(a), Some(d)) = (msingle(ModelKind::Ancf), msingle(ModelKind::Dumbbell)) {
             let (wmin, twmin) = a.omega_min();
             let (fmin, tfmin) = a.min_force_at();
-            let _ = writeln!(t, "**The ANCF cable from the separating start.** During the snap it agrees with the springs (table above: within {} rad/s until t = {} s), and its |ω| falls to {} rad/s at t = {} s (the dumbbell ends at {} rad/s). Then the bodies rebound and the still-straight cable is compressed like a rod, down to {} N at t = {} s, before it buckles: that push on the turned target face spins the target up again, and the cable's buckled motion afterwards (chaotic, see 4.1) leaves |ω| = {} rad/s at 5 s. A tension-only tether cannot push; the difference is the compression the ANCF element admits, not an integration error.\n",
+            let _ = writeln!(t, "**The ANCF cable from the separating start.** During the snap it agrees with the springs (table above: within {} rad/s until t = {} s), and its |ω| falls to {} rad/s at t = {} s (the dumbbell ends at {} rad/s). Then the bodies rebound and the still-straight cable is compressed like a rod, down to {} N at t = {} s, before it buckles: that push on the turned target face spins the target up again, and the cable's buckled motion afterwards leaves |ω| = {} rad/s at 5 s. A tension-only tether cannot push: the difference is the compression the ANCF element admits.{}\n",
                 e(max_difference(&a.records, &d.records, (d.first_slack().unwrap_or(t_end) - dt).max(0.0), |x| x.target_omega_norm), 1),
                 f((d.first_slack().unwrap_or(t_end) - dt).max(0.0), 3),
-                f(wmin, 4), f(twmin, 3), f(d.omega_end(), 4), f(fmin, 3), f(tfmin, 3), f(a.omega_end(), 4));
+                f(wmin, 4), f(twmin, 3), f(d.omega_end(), 4), f(fmin, 3), f(tfmin, 3), f(a.omega_end(), 4), step_sentence(r, false));
         }
         let _ = writeln!(t, "We do not claim this is the paper's start: it is the simplest one-parameter start we found that gives its number. A separation velocity is natural after a harpoon or gripper capture (the target keeps drifting), and it makes the tether do what the paper describes — pull, detumble, go slack (\"it is zero when the tether is not at tension\").\n");
     }

@@ -181,6 +181,8 @@ pub struct RunSettings {
     pub output_interval: f64,
     /// Times at which to keep a snapshot of the shape, s.
     pub snapshot_times: Vec<f64>,
+    /// RK4 step, s (`None`: the step proposed from the stiffest element).
+    pub step: Option<f64>,
 }
 
 /// One finished (or failed) simulation.
@@ -346,9 +348,10 @@ pub fn simulate_config(config: &Config, settings: &RunSettings, run: &mut Run) {
     options.integrator = settings.integrator;
     options.t_end = settings.t_end;
     options.output_interval = settings.output_interval;
-    if settings.integrator != IntegratorKind::Rk4 {
-        options.step = None;
-    }
+    options.step = match settings.integrator {
+        IntegratorKind::Rk4 => settings.step.or(options.step),
+        _ => None,
+    };
     let geometry = system.clone();
     let solution = match solve_system(system, &options) {
         Ok(s) => s,
@@ -401,4 +404,60 @@ pub fn record_at(records: &[Record], t: f64) -> Option<&Record> {
     records
         .iter()
         .min_by(|a, b| (a.t - t).abs().total_cmp(&(b.t - t).abs()))
+}
+
+/// A run repeated with half its RK4 step: how far the sampled quantities move.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepCheck {
+    /// Topology.
+    pub layout: Layout,
+    /// Model.
+    pub model: ModelKind,
+    /// Start.
+    pub variation: Variation,
+    /// The step of the original run, s (the check used half of it).
+    pub step: f64,
+    /// The early horizon compared, s.
+    pub early: f64,
+    /// Largest |Δ|ω|| up to `early`, rad/s.
+    pub early_omega: f64,
+    /// Largest |ΔF| (chaser end) up to `early`, N.
+    pub early_force: f64,
+    /// Largest |Δ|ω|| over the whole run, rad/s.
+    pub whole_omega: f64,
+    /// Largest |ΔF| over the whole run, N.
+    pub whole_force: f64,
+    /// Largest |Δx| of the target over the whole run, m.
+    pub whole_x: f64,
+    /// |ω| at the end with half the step, rad/s.
+    pub omega_end_half: f64,
+    /// Failure of the half-step run, if any.
+    pub failure: Option<String>,
+}
+
+/// Repeats `base` with half its RK4 step (None if `base` has no RK4 step).
+pub fn step_check(root: &Path, base: &Run, settings: &RunSettings, early: f64) -> Option<StepCheck> {
+    let step = base.statistics.as_ref()?.step?;
+    let half = RunSettings {
+        step: Some(0.5 * step),
+        snapshot_times: Vec::new(),
+        integrator: IntegratorKind::Rk4,
+        ..settings.clone()
+    };
+    let run = simulate(root, base.layout, base.model, base.variation, &half);
+    let (a, b) = (&base.records, &run.records);
+    Some(StepCheck {
+        layout: base.layout,
+        model: base.model,
+        variation: base.variation,
+        step,
+        early,
+        early_omega: max_difference(a, b, early, |r| r.target_omega_norm),
+        early_force: max_difference(a, b, early, |r| r.tension_chaser),
+        whole_omega: max_difference(a, b, settings.t_end, |r| r.target_omega_norm),
+        whole_force: max_difference(a, b, settings.t_end, |r| r.tension_chaser),
+        whole_x: max_difference(a, b, settings.t_end, |r| r.target_position[0]),
+        omega_end_half: run.omega_end(),
+        failure: run.failure,
+    })
 }

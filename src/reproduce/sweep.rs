@@ -105,6 +105,7 @@ pub fn sweep_case(root: &Path, settings: &SweepSettings, model: ModelKind, rate:
                 integrator: settings.integrator,
                 output_interval: settings.output_interval,
                 snapshot_times: Vec::new(),
+                step: None,
             };
             simulate_config(&config, &run_settings, &mut run);
         }
