@@ -139,13 +139,13 @@ pub fn record(system: &System, t: f64, q: &[f64], v: &[f64]) -> Record {
 
 /// Solves the scenario `config` with `options` (see [`SolveOptions::from_config`]).
 ///
-/// ```no_run
+/// ```
 /// use std::path::Path;
 /// use tether_dae::{scenario, solve_dae, integrate::SolveOptions};
 ///
 /// let config = scenario::load(Path::new("models/paper-single-tether.toml"))?;
 /// let mut options = SolveOptions::from_config(&config);
-/// options.t_end = 1.0;
+/// options.t_end = 0.2;
 /// let solution = solve_dae(&config, &options)?;
 /// let last = solution.trajectory.records.last().unwrap();
 /// println!("|ω| = {:.4} rad/s after {} steps", last.target_omega_norm, solution.statistics.counters.steps);

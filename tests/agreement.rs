@@ -165,3 +165,19 @@ fn ancf_joints_stay_closed_over_the_paper_run() {
         assert!(worst < 1e-10, "{file}: {worst}");
     }
 }
+
+#[test]
+fn spring_models_run_the_paper_sub_tether_case_for_five_seconds() {
+    // The other four of the six combinations run 5 s in the tests above; these two complete
+    // too, with linear momentum conserved to round-off (it is not zero: the junction P starts
+    // moving with the spinning target, 0.033 kg at 0.15 m/s = 4.9e-3 N·s).
+    for model in ["dumbbell", "lumped-mass"] {
+        let r = run(&scenario("paper-sub-tether.toml", model, 10, 7), 5.0);
+        assert!((r.last().unwrap().t - 5.0).abs() < 1e-12);
+        let p0 = r[0].linear_momentum;
+        let p = r.iter().map(|x| (0..3).map(|k| (x.linear_momentum[k] - p0[k]).abs()).fold(0.0, f64::max)).fold(0.0, f64::max);
+        eprintln!("sub-tether {model}: |ω| {:.4} -> {:.4} rad/s, largest |p − p0| {p:.1e} N·s", r[0].target_omega_norm, r.last().unwrap().target_omega_norm);
+        // Round-off on 5e-3 N·s accumulated over ~2e4 steps: 1e-14 N·s would be ε per step.
+        assert!(p < 1e-13, "{model}: {p}");
+    }
+}

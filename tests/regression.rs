@@ -97,3 +97,25 @@ fn implicit_methods_match_rk4_on_the_stiff_kevlar_case() {
         assert!(dp < 1e-6 && dw < 1e-6 && dc < 2e-2 * chaser_disp.abs(), "{}: {dp} m, {dw} rad/s, chaser {dc} m", method.name());
     }
 }
+
+#[test]
+fn every_implicit_method_runs_every_shipped_scenario() {
+    // Each file in models/ with its own model and discretisation, 0.2 s (Kevlar: 0.5 s), each
+    // implicit method at the file's tolerances: completes, and the joints stay closed.
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
+    let mut files: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|x| x == "toml")).collect();
+    files.sort();
+    assert!(files.len() >= 3);
+    for file in files {
+        let config = tether_dae::scenario::load(&file).unwrap();
+        for method in [IntegratorKind::Bdf, IntegratorKind::Esdirk34, IntegratorKind::TrBdf2] {
+            let mut o = SolveOptions::from_config(&config);
+            o.integrator = method;
+            o.t_end = if config.name.contains("kevlar") { 0.5 } else { 0.2 };
+            o.output_interval = o.t_end / 10.0;
+            let s = solve_dae(&config, &o).unwrap_or_else(|e| panic!("{} {}: {e}", file.display(), method.name()));
+            eprintln!("{} {}: {} steps, largest joint residual {:.1e} m", config.name, method.name(), s.statistics.counters.steps, s.statistics.max_constraint_residual);
+            assert!(s.statistics.max_constraint_residual < 1e-6);
+        }
+    }
+}
