@@ -238,7 +238,11 @@ pub fn compare_case(
         let (sol, status) = run(&case.config, &o);
         push(IntegratorKind::Rk4, None, Some(step), &sol, status);
     }
-    for &method in settings.methods.iter().filter(|m| **m != IntegratorKind::Rk4) {
+    for &method in settings
+        .methods
+        .iter()
+        .filter(|m| **m != IntegratorKind::Rk4)
+    {
         for &rtol in &settings.tolerances {
             progress(&format!("{}: {} rtol {rtol:e}", case.label, method.name()));
             let mut o = options(&case.config, settings, method);
@@ -377,14 +381,27 @@ pub struct ScalingRow {
 
 /// Runs `config` with `method` at `rtol` (RK4: its proposed step, rtol unused) for each
 /// element count, over `t_end`.
-pub fn scaling(config: &Config, method: IntegratorKind, rtol: f64, t_end: f64, elements: &[usize], progress: &mut dyn FnMut(&str)) -> Vec<ScalingRow> {
+pub fn scaling(
+    config: &Config,
+    method: IntegratorKind,
+    rtol: f64,
+    t_end: f64,
+    elements: &[usize],
+    progress: &mut dyn FnMut(&str),
+) -> Vec<ScalingRow> {
     elements
         .iter()
         .map(|&n| {
             progress(&format!("{} with {n} ANCF elements", method.name()));
             let mut c = config.clone();
             c.model.ancf_elements = n;
-            let settings = Settings { t_end, tolerances: vec![], rk4_runs: 0, output_interval: t_end / 20.0, methods: vec![] };
+            let settings = Settings {
+                t_end,
+                tolerances: vec![],
+                rk4_runs: 0,
+                output_interval: t_end / 20.0,
+                methods: vec![],
+            };
             let mut o = options(&c, &settings, method);
             let scale = rtol / c.solver.rtol;
             o.rtol = rtol;

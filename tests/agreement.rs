@@ -175,8 +175,19 @@ fn spring_models_run_the_paper_sub_tether_case_for_five_seconds() {
         let r = run(&scenario("paper-sub-tether.toml", model, 10, 7), 5.0);
         assert!((r.last().unwrap().t - 5.0).abs() < 1e-12);
         let p0 = r[0].linear_momentum;
-        let p = r.iter().map(|x| (0..3).map(|k| (x.linear_momentum[k] - p0[k]).abs()).fold(0.0, f64::max)).fold(0.0, f64::max);
-        eprintln!("sub-tether {model}: |ω| {:.4} -> {:.4} rad/s, largest |p − p0| {p:.1e} N·s", r[0].target_omega_norm, r.last().unwrap().target_omega_norm);
+        let p = r
+            .iter()
+            .map(|x| {
+                (0..3)
+                    .map(|k| (x.linear_momentum[k] - p0[k]).abs())
+                    .fold(0.0, f64::max)
+            })
+            .fold(0.0, f64::max);
+        eprintln!(
+            "sub-tether {model}: |ω| {:.4} -> {:.4} rad/s, largest |p − p0| {p:.1e} N·s",
+            r[0].target_omega_norm,
+            r.last().unwrap().target_omega_norm
+        );
         // Round-off on 5e-3 N·s accumulated over ~2e4 steps: 1e-14 N·s would be ε per step.
         assert!(p < 1e-13, "{model}: {p}");
     }

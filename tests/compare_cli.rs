@@ -9,18 +9,44 @@ fn compare(args: &[&str]) -> (i32, String, String) {
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
         .expect("compare-integrators runs");
-    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
 }
 
 #[test]
 fn json_output_parses_and_reports_every_run() {
-    let (code, stdout, stderr) = compare(&["models/paper-single-tether.toml", "--t-end", "0.05", "--elements", "3", "--tolerances", "1e-5,1e-7", "--json"]);
+    let (code, stdout, stderr) = compare(&[
+        "models/paper-single-tether.toml",
+        "--t-end",
+        "0.05",
+        "--elements",
+        "3",
+        "--tolerances",
+        "1e-5,1e-7",
+        "--json",
+    ]);
     assert_eq!(code, 0, "{stderr}");
     let rows: Vec<serde_json::Value> = serde_json::from_str(&stdout).expect("JSON array");
     // 2 RK4 runs + 3 implicit methods × 2 tolerances.
     assert_eq!(rows.len(), 8, "{stdout}");
     for r in &rows {
-        for key in ["method", "wall_time", "steps", "residual_evaluations", "jacobian_evaluations", "factorisations", "position_error", "omega_error", "peak_tension_error", "max_constraint_residual", "energy_drift", "status"] {
+        for key in [
+            "method",
+            "wall_time",
+            "steps",
+            "residual_evaluations",
+            "jacobian_evaluations",
+            "factorisations",
+            "position_error",
+            "omega_error",
+            "peak_tension_error",
+            "max_constraint_residual",
+            "energy_drift",
+            "status",
+        ] {
             assert!(r.get(key).is_some(), "missing {key} in {r}");
         }
         assert_eq!(r["status"], "ok");
@@ -28,13 +54,26 @@ fn json_output_parses_and_reports_every_run() {
     // Before the first slack (0.129 s) every run converges: at rtol 1e-7 the implicit methods'
     // position and ω errors are below 1e-4 of the motion (measured ~1e-6..1e-5).
     for r in rows.iter().filter(|r| r["rtol"].as_f64() == Some(1e-7)) {
-        assert!(r["position_error"].as_f64().unwrap() < 1e-4 && r["omega_error"].as_f64().unwrap() < 1e-4, "{r}");
+        assert!(
+            r["position_error"].as_f64().unwrap() < 1e-4
+                && r["omega_error"].as_f64().unwrap() < 1e-4,
+            "{r}"
+        );
     }
 }
 
 #[test]
 fn scaling_study_fits_an_exponent() {
-    let (code, stdout, stderr) = compare(&["models/kevlar-tumbling-target.toml", "--t-end", "0.02", "--scaling", "4,8", "--tolerances", "1e-5", "--json"]);
+    let (code, stdout, stderr) = compare(&[
+        "models/kevlar-tumbling-target.toml",
+        "--t-end",
+        "0.02",
+        "--scaling",
+        "4,8",
+        "--tolerances",
+        "1e-5",
+        "--json",
+    ]);
     assert_eq!(code, 0, "{stderr}");
     let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
     assert_eq!(v["rows"].as_array().unwrap().len(), 2);
@@ -46,5 +85,8 @@ fn unknown_method_is_a_one_line_error() {
     let (code, _, stderr) = compare(&["--methods", "euler"]);
     assert_eq!(code, 1);
     assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
-    assert!(stderr.contains("--methods") && stderr.contains("euler"), "{stderr}");
+    assert!(
+        stderr.contains("--methods") && stderr.contains("euler"),
+        "{stderr}"
+    );
 }

@@ -12,7 +12,13 @@ use tether_dae::solve::Record;
 use tether_dae::system::System;
 use tether_dae::{dae::TetherDae, solve_dae, Config};
 
-fn run(config: &Config, method: IntegratorKind, t_end: f64, rtol: f64, step: Option<f64>) -> (Vec<Record>, tether_dae::solve::Statistics) {
+fn run(
+    config: &Config,
+    method: IntegratorKind,
+    t_end: f64,
+    rtol: f64,
+    step: Option<f64>,
+) -> (Vec<Record>, tether_dae::solve::Statistics) {
     let mut o = SolveOptions::from_config(config);
     o.integrator = method;
     o.t_end = t_end;
@@ -21,7 +27,8 @@ fn run(config: &Config, method: IntegratorKind, t_end: f64, rtol: f64, step: Opt
     o.atol_position = 1e-2 * rtol;
     o.atol_velocity = rtol;
     o.step = step;
-    let s = solve_dae(config, &o).unwrap_or_else(|e| panic!("{} on {}: {e}", method.name(), config.name));
+    let s = solve_dae(config, &o)
+        .unwrap_or_else(|e| panic!("{} on {}: {e}", method.name(), config.name));
     (s.trajectory.records, s.statistics)
 }
 
@@ -60,7 +67,11 @@ fn bdf_and_esdirk34_match_rk4_on_all_six_combinations() {
             // costs the implicit methods local accuracy there. Bounds: 1e-5 m (3e-6 relative
             // to the 2.8 m position), 1e-4 rad/s (3e-4 of |ω|), tension 2 % of its peak (the
             // tension is a derivative quantity with kinks at every slack transition).
-            assert!(dp < 1e-5 && dw < 1e-4 && dt < 2e-2, "{name} {}: {dp} m, {dw} rad/s, {dt}", method.name());
+            assert!(
+                dp < 1e-5 && dw < 1e-4 && dt < 2e-2,
+                "{name} {}: {dp} m, {dw} rad/s, {dt}",
+                method.name()
+            );
         }
     }
 }
@@ -76,14 +87,23 @@ fn implicit_methods_match_rk4_on_the_stiff_kevlar_case() {
     let dae = TetherDae::new(System::new(&config).unwrap());
     let h = rk4::proposed_step(&dae);
     let (reference, rs) = run(&config, IntegratorKind::Rk4, 0.5, 1e-6, Some(h));
-    let chaser_disp = reference.last().unwrap().chaser_position[0] - reference[0].chaser_position[0];
-    for method in [IntegratorKind::Bdf, IntegratorKind::Esdirk34, IntegratorKind::TrBdf2] {
+    let chaser_disp =
+        reference.last().unwrap().chaser_position[0] - reference[0].chaser_position[0];
+    for method in [
+        IntegratorKind::Bdf,
+        IntegratorKind::Esdirk34,
+        IntegratorKind::TrBdf2,
+    ] {
         let (records, stats) = run(&config, method, 0.5, 1e-6, None);
         let (dp, dw, _) = differences(&records, &reference);
         let dc = records
             .iter()
             .zip(&reference)
-            .map(|(a, b)| (0..3).map(|k| (a.chaser_position[k] - b.chaser_position[k]).abs()).fold(0.0, f64::max))
+            .map(|(a, b)| {
+                (0..3)
+                    .map(|k| (a.chaser_position[k] - b.chaser_position[k]).abs())
+                    .fold(0.0, f64::max)
+            })
             .fold(0.0, f64::max);
         eprintln!(
             "Kevlar {}: {} steps (RK4 {} steps); target position {dp:.2e} m, ω {dw:.2e} rad/s, chaser position {dc:.2e} m of {chaser_disp:.2e} m travelled",
@@ -94,7 +114,11 @@ fn implicit_methods_match_rk4_on_the_stiff_kevlar_case() {
         // The target (8 t) moves by ~1e-4 m in 0.5 s and spins at 0.1 rad/s; the chaser (500 kg)
         // is tugged by ~3e-3 m. Bounds: 1e-6 m and 1e-6 rad/s on the target (rtol 1e-6 of its
         // motion and of |ω|), 2 % of the chaser's displacement.
-        assert!(dp < 1e-6 && dw < 1e-6 && dc < 2e-2 * chaser_disp.abs(), "{}: {dp} m, {dw} rad/s, chaser {dc} m", method.name());
+        assert!(
+            dp < 1e-6 && dw < 1e-6 && dc < 2e-2 * chaser_disp.abs(),
+            "{}: {dp} m, {dw} rad/s, chaser {dc} m",
+            method.name()
+        );
     }
 }
 
@@ -103,18 +127,37 @@ fn every_implicit_method_runs_every_shipped_scenario() {
     // Each file in models/ with its own model and discretisation, 0.2 s (Kevlar: 0.5 s), each
     // implicit method at the file's tolerances: completes, and the joints stay closed.
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
-    let mut files: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|x| x == "toml")).collect();
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
     files.sort();
     assert!(files.len() >= 3);
     for file in files {
         let config = tether_dae::scenario::load(&file).unwrap();
-        for method in [IntegratorKind::Bdf, IntegratorKind::Esdirk34, IntegratorKind::TrBdf2] {
+        for method in [
+            IntegratorKind::Bdf,
+            IntegratorKind::Esdirk34,
+            IntegratorKind::TrBdf2,
+        ] {
             let mut o = SolveOptions::from_config(&config);
             o.integrator = method;
-            o.t_end = if config.name.contains("kevlar") { 0.5 } else { 0.2 };
+            o.t_end = if config.name.contains("kevlar") {
+                0.5
+            } else {
+                0.2
+            };
             o.output_interval = o.t_end / 10.0;
-            let s = solve_dae(&config, &o).unwrap_or_else(|e| panic!("{} {}: {e}", file.display(), method.name()));
-            eprintln!("{} {}: {} steps, largest joint residual {:.1e} m", config.name, method.name(), s.statistics.counters.steps, s.statistics.max_constraint_residual);
+            let s = solve_dae(&config, &o)
+                .unwrap_or_else(|e| panic!("{} {}: {e}", file.display(), method.name()));
+            eprintln!(
+                "{} {}: {} steps, largest joint residual {:.1e} m",
+                config.name,
+                method.name(),
+                s.statistics.counters.steps,
+                s.statistics.max_constraint_residual
+            );
             assert!(s.statistics.max_constraint_residual < 1e-6);
         }
     }

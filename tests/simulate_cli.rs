@@ -10,7 +10,11 @@ fn tether(args: &[&str]) -> (i32, String, String) {
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
         .expect("the tether binary runs");
-    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
 }
 
 fn temp_dir(name: &str) -> std::path::PathBuf {
@@ -22,19 +26,52 @@ fn temp_dir(name: &str) -> std::path::PathBuf {
 #[test]
 fn simulate_writes_csv_summary_and_plots() {
     let dir = temp_dir("ok");
-    let (code, stdout, stderr) = tether(&["simulate", "models/paper-sub-tether.toml", "--model", "lumped-mass", "--integrator", "rk4", "--t-end", "0.5", "--out", dir.to_str().unwrap()]);
+    let (code, stdout, stderr) = tether(&[
+        "simulate",
+        "models/paper-sub-tether.toml",
+        "--model",
+        "lumped-mass",
+        "--integrator",
+        "rk4",
+        "--t-end",
+        "0.5",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
     assert_eq!(code, 0, "{stdout}{stderr}");
     let csv = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
-    for col in ["t", "target_x", "target_y", "target_z", "target_wx", "target_wy", "target_wz", "target_w", "chaser_x", "chaser_y", "chaser_z", "tension_chaser", "energy", "constraint_residual", "tension_sub_1", "tension_sub_4"] {
+    for col in [
+        "t",
+        "target_x",
+        "target_y",
+        "target_z",
+        "target_wx",
+        "target_wy",
+        "target_wz",
+        "target_w",
+        "chaser_x",
+        "chaser_y",
+        "chaser_z",
+        "tension_chaser",
+        "energy",
+        "constraint_residual",
+        "tension_sub_1",
+        "tension_sub_4",
+    ] {
         assert!(header.contains(&col), "missing column {col}: {header:?}");
     }
     // 0, 0.01, …, 0.5: 51 samples (output.interval = 0.01 in the file) plus the header.
     assert_eq!(csv.lines().count(), 52);
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["status"], "completed");
     assert!(summary["statistics"]["steps"].as_u64().unwrap() > 0);
-    for png in ["target_position.png", "target_angular_velocity.png", "tether_force.png"] {
+    for png in [
+        "target_position.png",
+        "target_angular_velocity.png",
+        "tether_force.png",
+    ] {
         let bytes = std::fs::read(dir.join(png)).unwrap();
         assert_eq!(&bytes[1..4], b"PNG", "{png}");
     }
@@ -43,32 +80,71 @@ fn simulate_writes_csv_summary_and_plots() {
 #[test]
 fn unstable_step_fails_in_one_line_and_keeps_the_partial_run() {
     let dir = temp_dir("unstable");
-    let (code, stdout, stderr) = tether(&["simulate", "models/paper-single-tether.toml", "--model", "ancf", "--integrator", "rk4", "--step", "0.01", "--t-end", "2", "--out", dir.to_str().unwrap()]);
+    let (code, stdout, stderr) = tether(&[
+        "simulate",
+        "models/paper-single-tether.toml",
+        "--model",
+        "ancf",
+        "--integrator",
+        "rk4",
+        "--step",
+        "0.01",
+        "--t-end",
+        "2",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
     assert_eq!(code, 1, "{stdout}{stderr}");
     let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
     assert_eq!(lines.len(), 1, "{stderr}");
-    assert!(lines[0].starts_with("error: integration stopped at t = ") && lines[0].contains("unstable"), "{stderr}");
+    assert!(
+        lines[0].starts_with("error: integration stopped at t = ") && lines[0].contains("unstable"),
+        "{stderr}"
+    );
     assert!(!stderr.contains("panicked"));
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["status"], "failed");
     let reached = summary["statistics"]["t_reached"].as_f64().unwrap();
     assert!(reached > 0.0 && reached < 2.0);
-    let rows = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap().lines().count() - 1;
+    let rows = std::fs::read_to_string(dir.join("trajectory.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
     assert!(rows >= 2, "partial trajectory written: {rows} rows");
 }
 
 #[test]
 fn overstretched_start_is_rejected_before_solving() {
     // The target 1 m further away than the 2.25 m tether allows (44.9 % strain).
-    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("models/paper-single-tether.toml")).unwrap();
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("models/paper-single-tether.toml"),
+    )
+    .unwrap();
     let text = text.replace("position = [2.76, 0.0, 0.0]", "position = [3.76, 0.0, 0.0]");
-    assert!(text.contains("[3.76, 0.0, 0.0]"), "the model file's target position line changed; update this test");
+    assert!(
+        text.contains("[3.76, 0.0, 0.0]"),
+        "the model file's target position line changed; update this test"
+    );
     let dir = temp_dir("stretch");
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("overstretched.toml");
     std::fs::write(&file, text).unwrap();
-    let (code, stdout, stderr) = tether(&["simulate", file.to_str().unwrap(), "--out", dir.join("out").to_str().unwrap()]);
+    let (code, stdout, stderr) = tether(&[
+        "simulate",
+        file.to_str().unwrap(),
+        "--out",
+        dir.join("out").to_str().unwrap(),
+    ]);
     assert_eq!(code, 1, "{stdout}{stderr}");
-    assert!(stderr.contains("the main tether of natural length 2.25 m") && stderr.contains("strain of 44.9 %"), "{stderr}");
-    assert!(!dir.join("out").exists(), "nothing is solved or written for a rejected scenario");
+    assert!(
+        stderr.contains("the main tether of natural length 2.25 m")
+            && stderr.contains("strain of 44.9 %"),
+        "{stderr}"
+    );
+    assert!(
+        !dir.join("out").exists(),
+        "nothing is solved or written for a rejected scenario"
+    );
 }

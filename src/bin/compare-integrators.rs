@@ -73,7 +73,9 @@ fn main() -> ExitCode {
 
 /// A command-line usage error, reported like the other errors.
 fn usage(message: &str) -> tether_dae::Error {
-    tether_dae::Error::Usage { reason: message.to_string() }
+    tether_dae::Error::Usage {
+        reason: message.to_string(),
+    }
 }
 
 fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
@@ -126,18 +128,43 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
         .collect::<Result<Vec<_>, _>>();
     let methods = methods.map_err(|e: String| usage(&format!("--methods: {e}")))?;
     if let Some(counts) = &cli.scaling {
-        let method: IntegratorKind = cli.scaling_method.parse().map_err(|e| usage(&format!("--scaling-method: {e}")))?;
+        let method: IntegratorKind = cli
+            .scaling_method
+            .parse()
+            .map_err(|e| usage(&format!("--scaling-method: {e}")))?;
         let (case, t_end) = &cases[0];
-        let rows = scaling(&case.config, method, cli.tolerances[0], *t_end, counts, &mut |what| eprintln!("  running {what}"));
+        let rows = scaling(
+            &case.config,
+            method,
+            cli.tolerances[0],
+            *t_end,
+            counts,
+            &mut |what| eprintln!("  running {what}"),
+        );
         let p = fitted_exponent(&rows);
         if cli.json {
             let v = serde_json::json!({ "case": case.label, "method": method.name(), "rtol": cli.tolerances[0], "rows": rows, "fitted_exponent": p });
-            println!("{}", serde_json::to_string_pretty(&v).expect("rows serialise"));
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&v).expect("rows serialise")
+            );
         } else {
-            println!("{} — {} at rtol {:e}, {} s simulated", case.label, method.name(), cli.tolerances[0], t_end);
-            println!("{:>9} {:>9} {:>9} {:>14}  status", "elements", "unknowns", "steps", "wall / sim s");
+            println!(
+                "{} — {} at rtol {:e}, {} s simulated",
+                case.label,
+                method.name(),
+                cli.tolerances[0],
+                t_end
+            );
+            println!(
+                "{:>9} {:>9} {:>9} {:>14}  status",
+                "elements", "unknowns", "steps", "wall / sim s"
+            );
             for r in &rows {
-                println!("{:>9} {:>9} {:>9} {:>14.4}  {}", r.elements, r.unknowns, r.steps, r.wall_per_simulated_second, r.status);
+                println!(
+                    "{:>9} {:>9} {:>9} {:>14.4}  {}",
+                    r.elements, r.unknowns, r.steps, r.wall_per_simulated_second, r.status
+                );
             }
             println!("fitted exponent: cost per simulated second ∝ elements^{p:.2}");
         }

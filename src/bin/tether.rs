@@ -16,6 +16,7 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
+use tether_dae::error::one_line;
 use tether_dae::integrate::SolveOptions;
 use tether_dae::output::run::write_run;
 use tether_dae::scenario::{self, Overrides};
@@ -234,14 +235,4 @@ fn simulate(args: SimulateArgs) -> Result<(), Error> {
             partial: Box::new(solution),
         })),
     }
-}
-
-/// Joins a possibly multi-line message into one line.
-fn one_line(message: &str) -> String {
-    message
-        .lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty())
-        .collect::<Vec<_>>()
-        .join(" ")
 }

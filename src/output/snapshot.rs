@@ -421,10 +421,7 @@ pub fn draw_grid(
             let (du, dv) = (axis.dot(&right), axis.dot(&up));
             let tip = (base.0 + 22.0 * du, base.1 - 22.0 * dv);
             root.draw(&PathElement::new(
-                vec![
-                    (base.0 as i32, base.1 as i32),
-                    (tip.0 as i32, tip.1 as i32),
-                ],
+                vec![(base.0 as i32, base.1 as i32), (tip.0 as i32, tip.1 as i32)],
                 RGBColor(90, 90, 90).stroke_width(1),
             ))
             .map_err(err)?;

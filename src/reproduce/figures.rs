@@ -16,7 +16,11 @@ use crate::Error;
 fn label(run: &Run) -> String {
     match &run.failure {
         None => model_label(run.model).to_string(),
-        Some(_) => format!("{} (stopped at t = {:.3} s)", model_label(run.model), run.t_reached()),
+        Some(_) => format!(
+            "{} (stopped at t = {:.3} s)",
+            model_label(run.model),
+            run.t_reached()
+        ),
     }
 }
 
@@ -50,7 +54,12 @@ fn emptiest_corner(series: &[Series]) -> Legend {
     if pts.is_empty() {
         return Legend::UpperRight;
     }
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     for &(x, y) in &pts {
         x0 = x0.min(x);
         x1 = x1.max(x);
@@ -61,8 +70,16 @@ fn emptiest_corner(series: &[Series]) -> Legend {
     let count = |right: bool, upper: bool| {
         pts.iter()
             .filter(|&&(x, y)| {
-                let inx = if right { x >= x1 - 0.35 * w } else { x <= x0 + 0.35 * w };
-                let iny = if upper { y >= y1 - 0.3 * h } else { y <= y0 + 0.3 * h };
+                let inx = if right {
+                    x >= x1 - 0.35 * w
+                } else {
+                    x <= x0 + 0.35 * w
+                };
+                let iny = if upper {
+                    y >= y1 - 0.3 * h
+                } else {
+                    y <= y0 + 0.3 * h
+                };
                 inx && iny
             })
             .count()
@@ -86,7 +103,13 @@ fn suffix(variation: Variation) -> &'static str {
 }
 
 /// Figs. 10/13: x of the target's centre of mass.
-pub fn target_position(path: &Path, runs: &[&Run], layout: Layout, figure: &str, t_end: f64) -> Result<(), Error> {
+pub fn target_position(
+    path: &Path,
+    runs: &[&Run],
+    layout: Layout,
+    figure: &str,
+    t_end: f64,
+) -> Result<(), Error> {
     let s = series(runs, t_end, |r| r.target_position[0]);
     let title = format!(
         "{figure}: target centre of mass x, {}{}",
@@ -101,7 +124,13 @@ pub fn target_position(path: &Path, runs: &[&Run], layout: Layout, figure: &str,
 }
 
 /// Figs. 11/14: |ω| of the target.
-pub fn target_omega(path: &Path, runs: &[&Run], layout: Layout, figure: &str, t_end: f64) -> Result<(), Error> {
+pub fn target_omega(
+    path: &Path,
+    runs: &[&Run],
+    layout: Layout,
+    figure: &str,
+    t_end: f64,
+) -> Result<(), Error> {
     let s = series(runs, t_end, |r| r.target_omega_norm);
     let title = format!(
         "{figure}: target angular velocity |ω|, {}{}",
@@ -132,7 +161,10 @@ pub fn tether_force(
     let sub_zoom = series(runs, zoom, sub);
     let tail = suffix(runs[0].variation);
     let titles = [
-        format!("{figure}(a): main tether force at the chaser, {}{tail}", layout.name()),
+        format!(
+            "{figure}(a): main tether force at the chaser, {}{tail}",
+            layout.name()
+        ),
         format!("{figure}(b): the same, first {zoom} s"),
         format!("{figure}(c): sub-tether 1 force at its anchor"),
         format!("{figure}(d): the same, first {zoom} s"),
@@ -156,8 +188,17 @@ pub fn tether_force(
 }
 
 /// Tables 2–3: rows = models, columns = snapshot times.
-pub fn snapshots(path: &Path, runs: &[&Run], layout: Layout, table: &str, times: &[f64]) -> Result<(), Error> {
-    let rows: Vec<String> = runs.iter().map(|r| model_label(r.model).to_string()).collect();
+pub fn snapshots(
+    path: &Path,
+    runs: &[&Run],
+    layout: Layout,
+    table: &str,
+    times: &[f64],
+) -> Result<(), Error> {
+    let rows: Vec<String> = runs
+        .iter()
+        .map(|r| model_label(r.model).to_string())
+        .collect();
     let columns: Vec<String> = times.iter().map(|t| format!("t = {t} s")).collect();
     let mut cells: Vec<Option<Shape>> = Vec::new();
     for run in runs {
@@ -208,7 +249,10 @@ pub fn investigation(path: &Path, inv: &Investigation) -> Result<(), Error> {
         vec![(lo, target), (hi, target)]
     };
     let mut a = vec![
-        Series::new(format!("{} (no contact)", model_label(inv.settings.model)), stretch_pts.clone()),
+        Series::new(
+            format!("{} (no contact)", model_label(inv.settings.model)),
+            stretch_pts.clone(),
+        ),
         Series::new(format!("paper: {target} rad/s"), span(&stretch_pts)),
     ];
     if !contact_pts.is_empty() {
@@ -229,9 +273,15 @@ pub fn investigation(path: &Path, inv: &Investigation) -> Result<(), Error> {
     };
     let single = sep(Layout::Single);
     let mut b = vec![
-        Series::new(format!("{}, single tether", model_label(inv.settings.model)), single.clone()),
+        Series::new(
+            format!("{}, single tether", model_label(inv.settings.model)),
+            single.clone(),
+        ),
         Series::new(format!("paper: {target} rad/s"), span(&single)),
-        Series::new(format!("{}, sub-tether", model_label(inv.settings.model)), sep(Layout::SubTether)),
+        Series::new(
+            format!("{}, sub-tether", model_label(inv.settings.model)),
+            sep(Layout::SubTether),
+        ),
     ];
     if let Some(v) = inv.matching_velocity {
         b.push(Series::new(format!("v* = {v:.4} m/s"), vec![(v, target)]));
@@ -255,7 +305,11 @@ pub fn investigation(path: &Path, inv: &Investigation) -> Result<(), Error> {
     draw_panels(path, &panels, 2)
 }
 
-fn sweep_series(cases: &[SweepCase], models: &[ModelKind], f: impl Fn(&SweepCase) -> f64) -> Vec<Series> {
+fn sweep_series(
+    cases: &[SweepCase],
+    models: &[ModelKind],
+    f: impl Fn(&SweepCase) -> f64,
+) -> Vec<Series> {
     models
         .iter()
         .map(|&m| {
@@ -273,7 +327,12 @@ fn sweep_series(cases: &[SweepCase], models: &[ModelKind], f: impl Fn(&SweepCase
 }
 
 /// Fig. 18: impact (largest chaser-end) force against ω₀, linear and log–log.
-pub fn impact_force(path: &Path, cases: &[SweepCase], models: &[ModelKind], t_end: f64) -> Result<(), Error> {
+pub fn impact_force(
+    path: &Path,
+    cases: &[SweepCase],
+    models: &[ModelKind],
+    t_end: f64,
+) -> Result<(), Error> {
     let s = sweep_series(cases, models, |c| c.peak_force);
     let ta = format!("Fig. 18(a): impact force on the chaser over {t_end} s");
     let tb = "Fig. 18(b): the same, log–log".to_string();
@@ -297,7 +356,12 @@ pub fn impact_force(path: &Path, cases: &[SweepCase], models: &[ModelKind], t_en
 }
 
 /// Fig. 19: reduction of the target's angular velocity over the run against ω₀.
-pub fn omega_reduction(path: &Path, cases: &[SweepCase], models: &[ModelKind], t_end: f64) -> Result<(), Error> {
+pub fn omega_reduction(
+    path: &Path,
+    cases: &[SweepCase],
+    models: &[ModelKind],
+    t_end: f64,
+) -> Result<(), Error> {
     let s = sweep_series(cases, models, |c| c.reduction);
     let title = format!("Fig. 19: reduction of the target's angular velocity over {t_end} s");
     let plot = LinePlot {

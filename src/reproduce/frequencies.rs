@@ -84,7 +84,11 @@ impl TableComparison {
         let columns: [(&'static str, &[f64], &[f64]); 4] = [
             ("analytical", &self.paper.analytical, self.our_analytical()),
             ("dumbbell", &self.paper.dumbbell, &self.ours.dumbbell),
-            ("lumped mass", &self.paper.lumped_mass, &self.ours.lumped_mass),
+            (
+                "lumped mass",
+                &self.paper.lumped_mass,
+                &self.ours.lumped_mass,
+            ),
             ("ANCF", &self.paper.ancf, &self.ours.ancf),
         ];
         for (name, paper, ours) in columns {
@@ -111,7 +115,10 @@ impl TableComparison {
 ///
 /// # Errors
 /// [`Error::Modal`] from the eigenproblems or root searches.
-pub fn compare_tables(config: &Config, tables: &PaperTables) -> Result<[TableComparison; 2], Error> {
+pub fn compare_tables(
+    config: &Config,
+    tables: &PaperTables,
+) -> Result<[TableComparison; 2], Error> {
     let lumping = config.model.lumping;
     let t4 = &tables.table4;
     let t5 = &tables.table5;

@@ -209,9 +209,7 @@ pub fn investigate(root: &Path, settings: &InvestigationSettings) -> Investigati
             if !p.valid() || !f.is_finite() {
                 break;
             }
-            let closer = best
-                .as_ref()
-                .is_none_or(|(bf, _)| f.abs() < bf.abs());
+            let closer = best.as_ref().is_none_or(|(bf, _)| f.abs() < bf.abs());
             if closer {
                 best = Some((f, p.clone()));
             }

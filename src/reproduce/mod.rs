@@ -303,7 +303,12 @@ pub fn run_with(options: &Options) -> Result<ReportSummary, Error> {
             }
         }
     }
-    let b = bar(&multi, options.progress, "paper simulations", jobs.len() as u64);
+    let b = bar(
+        &multi,
+        options.progress,
+        "paper simulations",
+        jobs.len() as u64,
+    );
     let runs: Vec<Run> = jobs
         .par_iter()
         .map(|&(layout, model, variation)| {
@@ -316,7 +321,10 @@ pub fn run_with(options: &Options) -> Result<ReportSummary, Error> {
     let (paper_runs, matching_runs): (Vec<Run>, Vec<Run>) = runs
         .into_iter()
         .partition(|r| r.variation == Variation::Scenario);
-    stage_times.push(("paper simulations (Sections 4.1-4.2)", t0.elapsed().as_secs_f64()));
+    stage_times.push((
+        "paper simulations (Sections 4.1-4.2)",
+        t0.elapsed().as_secs_f64(),
+    ));
 
     // 2b. Step check: the ANCF single-tether runs again with half the RK4 step.
     let t0 = Instant::now();
@@ -325,17 +333,26 @@ pub fn run_with(options: &Options) -> Result<ReportSummary, Error> {
         .chain(&matching_runs)
         .filter(|r| r.layout == Layout::Single && r.model == ModelKind::Ancf)
         .collect();
-    let b = bar(&multi, options.progress, "half-step check", bases.len() as u64);
+    let b = bar(
+        &multi,
+        options.progress,
+        "half-step check",
+        bases.len() as u64,
+    );
     let step_checks: Vec<StepCheck> = bases
         .par_iter()
         .filter_map(|run| {
-            let check = simulations::step_check(root, run, &settings.paper, settings.step_check_horizon);
+            let check =
+                simulations::step_check(root, run, &settings.paper, settings.step_check_horizon);
             b.inc(1);
             check
         })
         .collect();
     b.finish();
-    stage_times.push(("half-step check (ANCF, single tether)", t0.elapsed().as_secs_f64()));
+    stage_times.push((
+        "half-step check (ANCF, single tether)",
+        t0.elapsed().as_secs_f64(),
+    ));
 
     // 3. Natural frequencies.
     let t0 = Instant::now();
@@ -452,10 +469,23 @@ fn draw_figures(
             };
             figures::target_position(&dir.join(&x), &of_layout, layout, fx, t_end)?;
             figures::target_omega(&dir.join(&w), &of_layout, layout, fw, t_end)?;
-            figures::tether_force(&dir.join(&f), &of_layout, layout, ff, t_end, settings.force_zoom)?;
+            figures::tether_force(
+                &dir.join(&f),
+                &of_layout,
+                layout,
+                ff,
+                t_end,
+                settings.force_zoom,
+            )?;
             written.extend([dir.join(x), dir.join(w), dir.join(f)]);
             if of_layout.iter().any(|r| !r.snapshots.is_empty()) {
-                figures::snapshots(&dir.join(&t), &of_layout, layout, tt, &settings.paper.snapshot_times)?;
+                figures::snapshots(
+                    &dir.join(&t),
+                    &of_layout,
+                    layout,
+                    tt,
+                    &settings.paper.snapshot_times,
+                )?;
                 written.push(dir.join(t));
             }
         }

@@ -181,7 +181,8 @@ fn difference_rows(runs: &[Run], layout: Layout, until: f64) -> Vec<(String, f64
     let models = ModelKind::ALL;
     for i in 0..3 {
         for j in i + 1..3 {
-            let (Some(a), Some(b)) = (find(runs, layout, models[i]), find(runs, layout, models[j])) else {
+            let (Some(a), Some(b)) = (find(runs, layout, models[i]), find(runs, layout, models[j]))
+            else {
                 continue;
             };
             out.push((
@@ -195,7 +196,17 @@ fn difference_rows(runs: &[Run], layout: Layout, until: f64) -> Vec<(String, f64
     out
 }
 
-fn difference_table(text: &mut String, runs: &[Run], layout: Layout, t_end: f64, dt: f64) -> (f64, Vec<(String, f64, f64, f64)>, Vec<(String, f64, f64, f64)>) {
+fn difference_table(
+    text: &mut String,
+    runs: &[Run],
+    layout: Layout,
+    t_end: f64,
+    dt: f64,
+) -> (
+    f64,
+    Vec<(String, f64, f64, f64)>,
+    Vec<(String, f64, f64, f64)>,
+) {
     let slack = find(runs, layout, ModelKind::Dumbbell)
         .and_then(|r| r.first_slack())
         .unwrap_or(t_end + dt);
@@ -293,8 +304,12 @@ fn count_for(r: &Results, model: DiscreteModel, case: Case, tol: f64) -> Option<
     let mut counts: Vec<usize> = study.rows_of(model, case).map(|row| row.count).collect();
     counts.dedup();
     counts.into_iter().find(|&n| {
-        let rows: Vec<_> = study.rows_of(model, case).filter(|row| row.count == n).collect();
-        rows.len() == crate::modal::convergence::CONVERGENCE_MODES && rows.iter().all(|row| row.relative_error < tol)
+        let rows: Vec<_> = study
+            .rows_of(model, case)
+            .filter(|row| row.count == n)
+            .collect();
+        rows.len() == crate::modal::convergence::CONVERGENCE_MODES
+            && rows.iter().all(|row| row.relative_error < tol)
     })
 }
 
@@ -336,9 +351,17 @@ fn sweep_value(cases: &[SweepCase], model: ModelKind, rate: f64) -> Option<&Swee
 
 /// Largest relative difference of `value` between two models over the rates > 0 where both
 /// finished, with the rate.
-fn sweep_agreement(cases: &[SweepCase], a: ModelKind, b: ModelKind, value: impl Fn(&SweepCase) -> f64) -> (f64, f64) {
+fn sweep_agreement(
+    cases: &[SweepCase],
+    a: ModelKind,
+    b: ModelKind,
+    value: impl Fn(&SweepCase) -> f64,
+) -> (f64, f64) {
     let mut worst = (0.0, f64::NAN);
-    for ca in cases.iter().filter(|c| c.model == a && c.rate > 0.0 && c.failure.is_none()) {
+    for ca in cases
+        .iter()
+        .filter(|c| c.model == a && c.rate > 0.0 && c.failure.is_none())
+    {
         if let Some(cb) = sweep_value(cases, b, ca.rate).filter(|c| c.failure.is_none()) {
             let (va, vb) = (value(ca), value(cb));
             let scale = va.abs().max(vb.abs());
@@ -437,7 +460,10 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     };
     let _ = writeln!(t, "## The paper's claims beside ours\n");
     let _ = writeln!(t, "Model order in every \"D / L / A\" cell: modified dumbbell / lumped mass / ANCF. \"Files' start\": the scenario files as shipped (bodies at rest, tether stretched 1 cm). \"Separating start\": the same plus the target separating from the chaser at the velocity v* the investigation found to reproduce the paper's {target_w} rad/s with the dumbbell model.\n");
-    let _ = writeln!(t, "| # | paper (section, figure) | paper's statement | ours | agrees? |");
+    let _ = writeln!(
+        t,
+        "| # | paper (section, figure) | paper's statement | ours | agrees? |"
+    );
     let _ = writeln!(t, "|---|---|---|---|---|");
     let _ = writeln!(
         t,
@@ -450,22 +476,23 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         .and_then(|x| x.first_slack())
         .unwrap_or(t_end + dt);
     let rows_single = difference_rows(&r.paper_runs, Layout::Single, t_end);
-    let rows_single_early = difference_rows(&r.paper_runs, Layout::Single, (before_single - dt).max(0.0));
+    let rows_single_early =
+        difference_rows(&r.paper_runs, Layout::Single, (before_single - dt).max(0.0));
     let worst = |rows: &[(String, f64, f64, f64)], k: usize| -> f64 {
-        rows.iter()
-            .map(|x| [x.1, x.2, x.3][k])
-            .fold(0.0, f64::max)
+        rows.iter().map(|x| [x.1, x.2, x.3][k]).fold(0.0, f64::max)
     };
     let dl = rows_single.first().cloned().unwrap_or_default();
     let ancf_rows: Vec<_> = rows_single.iter().skip(1).cloned().collect();
     // "Overlap" at plotting resolution: within 1 % of the quantity's range (x ~ 0.5 m, |ω| ~ 0.3 rad/s).
     let overlap = |dx: f64, dw: f64| dx < 5e-3 && dw < 3e-3;
     let mut verdict2 = Vec::new();
-    verdict2.push(if overlap(worst(&rows_single_early, 0), worst(&rows_single_early, 1)) {
-        "yes before the first slack"
-    } else {
-        "no, not even before the first slack"
-    });
+    verdict2.push(
+        if overlap(worst(&rows_single_early, 0), worst(&rows_single_early, 1)) {
+            "yes before the first slack"
+        } else {
+            "no, not even before the first slack"
+        },
+    );
     verdict2.push(if overlap(dl.1, dl.2) {
         "yes over 5 s for the two tension-only models"
     } else {
@@ -512,7 +539,9 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         .collect();
     let (rlo, rhi) = spring_ratios
         .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| (lo.min(x), hi.max(x)));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| {
+            (lo.min(x), hi.max(x))
+        });
     let verdict4 = if spring_ratios.is_empty() {
         "–".to_string()
     } else if rlo > 1.0 && rhi <= 1.3 && rlo >= 1.1 {
@@ -553,9 +582,16 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         .iter()
         .map(|&m| power_law_exponent(&r.sweep, m, |c| c.peak_force).map(|(p, _, _)| p))
         .collect();
-    let exps: Vec<String> = exponents.iter().map(|p| p.map_or("–".into(), |p| f(p, 2))).collect();
-    let (la, la_rate) = sweep_agreement(&r.sweep, ModelKind::LumpedMass, ModelKind::Ancf, |c| c.peak_force);
-    let (da, da_rate) = sweep_agreement(&r.sweep, ModelKind::Dumbbell, ModelKind::Ancf, |c| c.peak_force);
+    let exps: Vec<String> = exponents
+        .iter()
+        .map(|p| p.map_or("–".into(), |p| f(p, 2)))
+        .collect();
+    let (la, la_rate) = sweep_agreement(&r.sweep, ModelKind::LumpedMass, ModelKind::Ancf, |c| {
+        c.peak_force
+    });
+    let (da, da_rate) = sweep_agreement(&r.sweep, ModelKind::Dumbbell, ModelKind::Ancf, |c| {
+        c.peak_force
+    });
     let nonlinear = exponents.iter().all(|p| p.is_some_and(|p| p > 1.2));
     let verdict7 = format!(
         "{}; {}",
@@ -565,9 +601,17 @@ pub fn render(r: &Results, wall_time: f64) -> String {
             "not clearly non-linear"
         },
         if la < 0.1 && la <= da {
-            format!("lumped mass and ANCF closest ({} %), dumbbell further ({} %), as the paper says", pct(la), pct(da))
+            format!(
+                "lumped mass and ANCF closest ({} %), dumbbell further ({} %), as the paper says",
+                pct(la),
+                pct(da)
+            )
         } else {
-            format!("lumped mass vs ANCF {} %, dumbbell vs ANCF {} %", pct(la), pct(da))
+            format!(
+                "lumped mass vs ANCF {} %, dumbbell vs ANCF {} %",
+                pct(la),
+                pct(da)
+            )
         }
     );
     let _ = writeln!(
@@ -579,10 +623,19 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         pct(da),
         f(da_rate, 2)
     );
-    let (lr, lr_rate) = sweep_agreement(&r.sweep, ModelKind::LumpedMass, ModelKind::Ancf, |c| c.reduction);
-    let (dr, dr_rate) = sweep_agreement(&r.sweep, ModelKind::Dumbbell, ModelKind::Ancf, |c| c.reduction);
+    let (lr, lr_rate) = sweep_agreement(&r.sweep, ModelKind::LumpedMass, ModelKind::Ancf, |c| {
+        c.reduction
+    });
+    let (dr, dr_rate) = sweep_agreement(&r.sweep, ModelKind::Dumbbell, ModelKind::Ancf, |c| {
+        c.reduction
+    });
     let same_trend = s.sweep.models.iter().all(|&m| {
-        let v: Vec<f64> = r.sweep.iter().filter(|c| c.model == m && c.failure.is_none()).map(|c| c.reduction).collect();
+        let v: Vec<f64> = r
+            .sweep
+            .iter()
+            .filter(|c| c.model == m && c.failure.is_none())
+            .map(|c| c.reduction)
+            .collect();
         v.windows(2).all(|w| w[1] >= w[0] - 1e-9)
     });
     let _ = writeln!(
@@ -616,7 +669,9 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         let closing = match (db.first_slack(), db.records.last()) {
             (Some(ts), Some(last)) => {
                 let a = super::simulations::record_at(&db.records, ts + 0.5);
-                a.map_or(f64::NAN, |a| (centre_distance(a) - centre_distance(last)) / (last.t - a.t))
+                a.map_or(f64::NAN, |a| {
+                    (centre_distance(a) - centre_distance(last)) / (last.t - a.t)
+                })
             }
             _ => f64::NAN,
         };
@@ -649,7 +704,10 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     }
 
     // ---------------------------------------------------------------- 4.2
-    let _ = writeln!(t, "## 4.2 Sub-tether configuration (Figs. 13–15, Table 3)\n");
+    let _ = writeln!(
+        t,
+        "## 4.2 Sub-tether configuration (Figs. 13–15, Table 3)\n"
+    );
     run_table(&mut t, &r.paper_runs, Layout::SubTether);
     let [x, w, fo, snap_sub] = names::run_figures("sub", "");
     fig(&mut t, &x, "Fig. 13: target x");
@@ -662,7 +720,10 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     let _ = writeln!(t, "|---|---|---|---|---|---|---|---|");
     for (runs, name) in [(&r.paper_runs, "files'"), (&r.matching_runs, "separating")] {
         for m in ModelKind::ALL {
-            let (Some(a), Some(b)) = (find(runs, Layout::Single, m), find(runs, Layout::SubTether, m)) else {
+            let (Some(a), Some(b)) = (
+                find(runs, Layout::Single, m),
+                find(runs, Layout::SubTether, m),
+            ) else {
                 continue;
             };
             let (ra, rb) = (relative_reduction(a), relative_reduction(b));
@@ -688,18 +749,40 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     fig(&mut t, &snap_sub, "Table 3: sub-tether snapshots");
 
     // ---------------------------------------------------------------- investigation
-    let _ = writeln!(t, "## Which start gives the paper's 0.3 → {target_w} rad/s in 5 s?\n");
+    let _ = writeln!(
+        t,
+        "## Which start gives the paper's 0.3 → {target_w} rad/s in 5 s?\n"
+    );
     let _ = writeln!(t, "The paper gives no initial velocities, stretch or tether shape. We probed three families of starts with the {} model (which agrees with the lumped-mass chain to {} rad/s on the files' start), rejecting any run in which the two cubes interpenetrate (centre distance below the sum of their inscribed radii, {} m: contact is not modelled, as in the paper).\n",
         model_label(inv.settings.model),
         e(dl.2, 1),
         f(r.paper_runs.first().map_or(f64::NAN, |x| x.contact_distance), 2));
-    fig(&mut t, names::INVESTIGATION, "initial-condition investigation");
-    let _ = writeln!(t, "**(a) Larger initial stretch, bodies at rest** (single tether):\n");
+    fig(
+        &mut t,
+        names::INVESTIGATION,
+        "initial-condition investigation",
+    );
+    let _ = writeln!(
+        t,
+        "**(a) Larger initial stretch, bodies at rest** (single tether):\n"
+    );
     let _ = writeln!(t, "| stretch (cm) | \\|ω\\|(5 s) (rad/s) | smallest centre distance (m) | peak force (N) | bodies interpenetrate? |");
     let _ = writeln!(t, "|---|---|---|---|---|");
     for p in &inv.stretch {
         if let Variation::Stretch(d) = p.variation {
-            let _ = writeln!(t, "| {} | {} | {} | {} | {} |", f(100.0 * d, 1), f(p.omega_end, 4), f(p.min_centre_distance, 3), f(p.peak_force, 2), if p.contact { "**yes** (run invalid)" } else { "no" });
+            let _ = writeln!(
+                t,
+                "| {} | {} | {} | {} | {} |",
+                f(100.0 * d, 1),
+                f(p.omega_end, 4),
+                f(p.min_centre_distance, 3),
+                f(p.peak_force, 2),
+                if p.contact {
+                    "**yes** (run invalid)"
+                } else {
+                    "no"
+                }
+            );
         }
     }
     match (inv.best_stretch(), inv.first_contact_stretch()) {
@@ -707,7 +790,12 @@ pub fn render(r: &Results, wall_time: f64) -> String {
             let _ = writeln!(t, "\nThe lowest |ω|(5 s) any valid stretch reaches is {} rad/s ({}); from {} on, the stronger rebound makes the cubes pass through each other within 5 s, after which the numbers mean nothing. **A larger stretch alone cannot give {target_w} rad/s.**\n", f(b.omega_end, 4), b.variation.describe(), c.variation.describe());
         }
         (Some(b), None) => {
-            let _ = writeln!(t, "\nThe lowest |ω|(5 s) reached is {} rad/s ({}).\n", f(b.omega_end, 4), b.variation.describe());
+            let _ = writeln!(
+                t,
+                "\nThe lowest |ω|(5 s) reached is {} rad/s ({}).\n",
+                f(b.omega_end, 4),
+                b.variation.describe()
+            );
         }
         _ => {}
     }
@@ -719,9 +807,26 @@ pub fn render(r: &Results, wall_time: f64) -> String {
             Variation::Separation(v) => v,
             _ => continue,
         };
-        let q = inv.separation.iter().find(|q| q.layout == Layout::SubTether && q.variation == p.variation);
-        let mark = |p: &super::investigation::Probe| if p.valid() { f(p.omega_end, 4) } else { format!("{} (invalid)", f(p.omega_end, 4)) };
-        let _ = writeln!(t, "| {} | {} | {} | {} | {} |", f(v, 2), mark(p), f(p.peak_force, 2), q.map_or("–".into(), mark), q.map_or("–".into(), |q| f(q.peak_force, 2)));
+        let q = inv
+            .separation
+            .iter()
+            .find(|q| q.layout == Layout::SubTether && q.variation == p.variation);
+        let mark = |p: &super::investigation::Probe| {
+            if p.valid() {
+                f(p.omega_end, 4)
+            } else {
+                format!("{} (invalid)", f(p.omega_end, 4))
+            }
+        };
+        let _ = writeln!(
+            t,
+            "| {} | {} | {} | {} | {} |",
+            f(v, 2),
+            mark(p),
+            f(p.peak_force, 2),
+            q.map_or("–".into(), mark),
+            q.map_or("–".into(), |q| f(q.peak_force, 2))
+        );
     }
     match (v_star, &inv.matching_probe) {
         (Some(v), Some(p)) => {
@@ -734,19 +839,36 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         }
     }
     if !inv.damping.is_empty() {
-        let _ = writeln!(t, "**(c) c = 0.1 read as a damping ratio** (files' start otherwise):\n");
-        let _ = writeln!(t, "| layout | ζ | \\|ω\\|(5 s) (rad/s) | with c = 0.1 N·s/m (files' start, same model) |");
+        let _ = writeln!(
+            t,
+            "**(c) c = 0.1 read as a damping ratio** (files' start otherwise):\n"
+        );
+        let _ = writeln!(
+            t,
+            "| layout | ζ | \\|ω\\|(5 s) (rad/s) | with c = 0.1 N·s/m (files' start, same model) |"
+        );
         let _ = writeln!(t, "|---|---|---|---|");
         for p in &inv.damping {
             if let Variation::DampingRatio(z) = p.variation {
-                let base = find(&r.paper_runs, p.layout, p.model).map_or(f64::NAN, |x| x.omega_end());
-                let _ = writeln!(t, "| {} | {z} | {} | {} |", p.layout.name(), f(p.omega_end, 4), f(base, 4));
+                let base =
+                    find(&r.paper_runs, p.layout, p.model).map_or(f64::NAN, |x| x.omega_end());
+                let _ = writeln!(
+                    t,
+                    "| {} | {z} | {} | {} |",
+                    p.layout.name(),
+                    f(p.omega_end, 4),
+                    f(base, 4)
+                );
             }
         }
         let _ = writeln!(t, "\nThe damping reading does not matter for the spin: the tether is slack almost all the time.\n");
     }
     if !r.matching_runs.is_empty() {
-        let _ = writeln!(t, "### All three models from the separating start (v* = {} m/s)\n", v_star.map_or("–".into(), |v| f(v, 4)));
+        let _ = writeln!(
+            t,
+            "### All three models from the separating start (v* = {} m/s)\n",
+            v_star.map_or("–".into(), |v| f(v, 4))
+        );
         for layout in Layout::ALL {
             let _ = writeln!(t, "**{}**\n", layout.name());
             run_table(&mut t, &r.matching_runs, layout);
@@ -773,10 +895,23 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     let _ = writeln!(t, "## 4.3 Natural frequencies (Tables 4–5, Figs. 16–17)\n");
     let _ = writeln!(t, "Axial modes of the main tether by `tether_dae::modal` at the discretisations the paper states, beside the printed values (`validation/paper-tables.toml`). Our columns carry one more decimal than the paper prints. Table 5's analytical column is the simplified Eq. (27), whose first root is the printed 1.947 Hz; the full Eq. (26) is given too.\n");
     for tc in &r.tables {
-        let _ = writeln!(t, "**{}** {} ({}; analytical: Eq. {})\n", if tc.with_tips { "Table 5." } else { "Table 4." }, tc.paper.caption, tc.paper.source, tc.paper.analytical_equation);
+        let _ = writeln!(
+            t,
+            "**{}** {} ({}; analytical: Eq. {})\n",
+            if tc.with_tips { "Table 5." } else { "Table 4." },
+            tc.paper.caption,
+            tc.paper.source,
+            tc.paper.analytical_equation
+        );
         table_markdown(&mut t, tc);
         let (dev, col, k) = tc.worst_deviation();
-        let _ = writeln!(t, "\nLargest deviation: {} units of the last printed digit ({} column, mode {}).\n", f(dev, 2), col, k);
+        let _ = writeln!(
+            t,
+            "\nLargest deviation: {} units of the last printed digit ({} column, mode {}).\n",
+            f(dev, 2),
+            col,
+            k
+        );
     }
     let show = |x: Option<usize>| x.map_or("more than studied".into(), |n| n.to_string());
     let mut conv = Vec::new();
@@ -792,23 +927,46 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     }
     let _ = writeln!(t, "Convergence (relative error of the first five frequencies against Eq. 24 / the full Eq. 26; lumped mass with the paper's lumping, whose error falls only like 1/N; studied counts: lumped {:?}, ANCF {:?}): all five {}. The ANCF model needs far fewer elements, as the paper concludes.\n",
         crate::modal::convergence::LUMPED_POINTS, crate::modal::convergence::ANCF_ELEMENTS, conv.join("; "));
-    fig(&mut t, crate::modal::convergence::FIG16_FILE, "Fig. 16: lumped-mass convergence");
-    fig(&mut t, crate::modal::convergence::FIG17_FILE, "Fig. 17: ANCF convergence");
+    fig(
+        &mut t,
+        crate::modal::convergence::FIG16_FILE,
+        "Fig. 16: lumped-mass convergence",
+    );
+    fig(
+        &mut t,
+        crate::modal::convergence::FIG17_FILE,
+        "Fig. 17: ANCF convergence",
+    );
 
     // ---------------------------------------------------------------- 4.4
     let sw = &s.sweep;
-    let _ = writeln!(t, "## 4.4 Influence of the initial angular velocity (Kevlar system, Figs. 18–19)\n");
+    let _ = writeln!(
+        t,
+        "## 4.4 Influence of the initial angular velocity (Kevlar system, Figs. 18–19)\n"
+    );
     let _ = writeln!(t, "`models/kevlar-tumbling-target.toml` (Table 6: 500 kg chaser, 8000 kg target, 100 m Kevlar tether, E = 131 GPa, d = 50 mm, ρ = {} kg/m³ assumed), bodies at rest, tether straight at its natural length, target spinning at ω₀ about its body z axis. {} rates ω₀ = {}–{} rad/s × {} models, {} s each, {} lumped points / {} ANCF elements, all cases in parallel. The impact force is the largest chaser-end force sampled every {} s; the reduction is ω₀ − |ω|(t_end). The paper does not state the horizon, the rates or the density; its Fig. 18 values are not printed, so only the trend can be compared.\n",
         r.kevlar.tether.material.density,
         sw.rates.len(), f(sw.rates.first().copied().unwrap_or(0.0), 2), f(sw.rates.last().copied().unwrap_or(0.0), 2),
         sw.models.len(), sw.t_end, sw.lumped_points, sw.ancf_elements, sw.output_interval);
     fig(&mut t, names::FIG18, "Fig. 18: impact force");
-    fig(&mut t, names::FIG19, "Fig. 19: reduction of angular velocity");
+    fig(
+        &mut t,
+        names::FIG19,
+        "Fig. 19: reduction of angular velocity",
+    );
     let _ = writeln!(t, "| ω₀ (rad/s) | peak force D (N) | L (N) | A (N) | at t (s) D / L / A | ω₀ − \\|ω\\|(end) D (rad/s) | L | A | min force A (N) |");
     let _ = writeln!(t, "|---|---|---|---|---|---|---|---|---|");
     for &rate in &sw.rates {
         let c = |m| sweep_value(&r.sweep, m, rate);
-        let val = |m, g: &dyn Fn(&SweepCase) -> f64, d: usize| c(m).map_or("–".into(), |x| if x.failure.is_none() { f(g(x), d) } else { format!("{} (failed)", f(g(x), d)) });
+        let val = |m, g: &dyn Fn(&SweepCase) -> f64, d: usize| {
+            c(m).map_or("–".into(), |x| {
+                if x.failure.is_none() {
+                    f(g(x), d)
+                } else {
+                    format!("{} (failed)", f(g(x), d))
+                }
+            })
+        };
         let _ = writeln!(
             t,
             "| {} | {} | {} | {} | {} / {} / {} | {} | {} | {} | {} |",
@@ -828,18 +986,28 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     let fits: Vec<String> = sw
         .models
         .iter()
-        .map(|&m| match power_law_exponent(&r.sweep, m, |c| c.peak_force) {
-            Some((p, a, n)) => format!("{}: F ≈ {} N · (ω₀ / 1 rad/s)^{} ({} points)", model_label(m), f(a, 1), f(p, 3), n),
-            None => format!("{}: too few points", model_label(m)),
-        })
+        .map(
+            |&m| match power_law_exponent(&r.sweep, m, |c| c.peak_force) {
+                Some((p, a, n)) => format!(
+                    "{}: F ≈ {} N · (ω₀ / 1 rad/s)^{} ({} points)",
+                    model_label(m),
+                    f(a, 1),
+                    f(p, 3),
+                    n
+                ),
+                None => format!("{}: too few points", model_label(m)),
+            },
+        )
         .collect();
     let rfits: Vec<String> = sw
         .models
         .iter()
-        .map(|&m| match power_law_exponent(&r.sweep, m, |c| c.reduction) {
-            Some((p, _, n)) => format!("{}: slope {} ({} points)", model_label(m), f(p, 2), n),
-            None => format!("{}: too few points", model_label(m)),
-        })
+        .map(
+            |&m| match power_law_exponent(&r.sweep, m, |c| c.reduction) {
+                Some((p, _, n)) => format!("{}: slope {} ({} points)", model_label(m), f(p, 2), n),
+                None => format!("{}: too few points", model_label(m)),
+            },
+        )
         .collect();
     let ms = r.kevlar.chaser.mass;
     let arm = r.kevlar.target.attachment.norm();

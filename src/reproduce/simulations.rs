@@ -242,23 +242,26 @@ impl Run {
         self.records
             .iter()
             .map(|r| (r.target_omega_norm, r.t))
-            .fold((f64::INFINITY, f64::NAN), |a, b| if b.0 < a.0 { b } else { a })
+            .fold(
+                (f64::INFINITY, f64::NAN),
+                |a, b| if b.0 < a.0 { b } else { a },
+            )
     }
 
     /// Smallest chaser-end tether force, N, and its time, s.
     pub fn min_force_at(&self) -> (f64, f64) {
-        self.records
-            .iter()
-            .map(|r| (r.tension_chaser, r.t))
-            .fold((f64::INFINITY, f64::NAN), |a, b| if b.0 < a.0 { b } else { a })
+        self.records.iter().map(|r| (r.tension_chaser, r.t)).fold(
+            (f64::INFINITY, f64::NAN),
+            |a, b| if b.0 < a.0 { b } else { a },
+        )
     }
 
     /// Largest chaser-end tether force, N, and its time, s.
     pub fn peak_force(&self) -> (f64, f64) {
-        self.records
-            .iter()
-            .map(|r| (r.tension_chaser, r.t))
-            .fold((f64::NEG_INFINITY, f64::NAN), |a, b| if b.0 > a.0 { b } else { a })
+        self.records.iter().map(|r| (r.tension_chaser, r.t)).fold(
+            (f64::NEG_INFINITY, f64::NAN),
+            |a, b| if b.0 > a.0 { b } else { a },
+        )
     }
 
     /// First sample time after t = 0 at which the chaser-end force is ≤ 0 (slack, or
@@ -386,12 +389,7 @@ pub fn simulate_config(config: &Config, settings: &RunSettings, run: &mut Run) {
 
 /// Largest |f(a) − f(b)| over the samples common to two runs with t ≤ `until` (samples are
 /// matched by index and must share their time).
-pub fn max_difference(
-    a: &[Record],
-    b: &[Record],
-    until: f64,
-    f: impl Fn(&Record) -> f64,
-) -> f64 {
+pub fn max_difference(a: &[Record], b: &[Record], until: f64, f: impl Fn(&Record) -> f64) -> f64 {
     a.iter()
         .zip(b)
         .take_while(|(ra, rb)| ra.t <= until + 1e-12 && (ra.t - rb.t).abs() < 1e-9)
@@ -436,7 +434,12 @@ pub struct StepCheck {
 }
 
 /// Repeats `base` with half its RK4 step (None if `base` has no RK4 step).
-pub fn step_check(root: &Path, base: &Run, settings: &RunSettings, early: f64) -> Option<StepCheck> {
+pub fn step_check(
+    root: &Path,
+    base: &Run,
+    settings: &RunSettings,
+    early: f64,
+) -> Option<StepCheck> {
     let step = base.statistics.as_ref()?.step?;
     let half = RunSettings {
         step: Some(0.5 * step),

@@ -122,10 +122,7 @@ pub fn sweep_case(root: &Path, settings: &SweepSettings, model: ModelKind, rate:
         omega_end,
         reduction: rate - omega_end,
         t_reached: run.t_reached(),
-        steps: run
-            .statistics
-            .as_ref()
-            .map_or(0, |s| s.counters.steps),
+        steps: run.statistics.as_ref().map_or(0, |s| s.counters.steps),
         wall_time: start.elapsed().as_secs_f64(),
         failure: run.failure,
     }
@@ -164,7 +161,11 @@ pub fn sweep(root: &Path, settings: &SweepSettings, bar: &ProgressBar) -> Vec<Sw
 
 /// Least-squares exponent p of F = a ω₀ᵖ over the cases of one model with ω₀ > 0 and F > 0
 /// (log–log fit), with the number of points used; None with fewer than two points.
-pub fn power_law_exponent(cases: &[SweepCase], model: ModelKind, value: impl Fn(&SweepCase) -> f64) -> Option<(f64, f64, usize)> {
+pub fn power_law_exponent(
+    cases: &[SweepCase],
+    model: ModelKind,
+    value: impl Fn(&SweepCase) -> f64,
+) -> Option<(f64, f64, usize)> {
     let pts: Vec<(f64, f64)> = cases
         .iter()
         .filter(|c| c.model == model && c.failure.is_none() && c.rate > 0.0)

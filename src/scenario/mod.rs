@@ -119,6 +119,7 @@ mod validate;
 use std::path::{Path, PathBuf};
 
 use crate::config::Config;
+use crate::error::one_line;
 
 pub use names::{lumping_name, UnknownName, LUMPING_NAMES};
 pub use table::{
@@ -274,14 +275,4 @@ fn line_column(text: &str, offset: usize) -> (usize, usize) {
     let line_start = before.rfind('\n').map_or(0, |i| i + 1);
     let column = before[line_start..].chars().count() + 1;
     (line, column)
-}
-
-/// Joins a multi-line parser message into one line.
-fn one_line(message: &str) -> String {
-    message
-        .lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty())
-        .collect::<Vec<_>>()
-        .join("; ")
 }

@@ -683,27 +683,14 @@ impl System {
                     for (cp, cs) in ends {
                         // d and w depend on b with +, on a with −: sign −cs.
                         let sign = -rs * cs;
-                        brow.add_transposed_product(
-                            sink,
-                            c.row,
-                            &(st.dforce_dd * sign),
-                            &cp.position_jacobian(&frames),
-                            c.q,
-                        );
-                        brow.add_transposed_product(
-                            sink,
-                            c.row,
-                            &(st.dforce_dw * sign),
-                            &cp.velocity_jacobian_q(&frames),
-                            c.q,
-                        );
-                        brow.add_transposed_product(
-                            sink,
-                            c.row,
-                            &(st.dforce_dw * sign),
-                            &cp.velocity_jacobian_v(&frames),
-                            c.v,
-                        );
+                        let blocks = [
+                            (st.dforce_dd, cp.position_jacobian(&frames), c.q),
+                            (st.dforce_dw, cp.velocity_jacobian_q(&frames), c.q),
+                            (st.dforce_dw, cp.velocity_jacobian_v(&frames), c.v),
+                        ];
+                        for (mid, cols, base) in &blocks {
+                            brow.add_transposed_product(sink, c.row, &(mid * sign), cols, *base);
+                        }
                     }
                     rp.add_force_map_derivative(&frames, &(st.force * rs), sink, c.row, c.q);
                 }
