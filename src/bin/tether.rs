@@ -4,6 +4,7 @@
 //! tether modes SCENARIO [--json] [--lumped-points N] [--ancf-elements N]
 //! tether convergence SCENARIO --out DIR
 //! tether simulate SCENARIO [--model M] [--integrator I] [--t-end S] [--step S] [--out DIR]
+//! tether reproduce [--out DIR] [--quick]
 //! ```
 //!
 //! Every failure prints one line `error: <message>` on stderr and exits with status 1; usage
@@ -47,6 +48,19 @@ enum Command {
     /// (target position, target angular velocity, tether force). A failed run still writes
     /// everything up to the failure, then exits with status 1.
     Simulate(SimulateArgs),
+    /// Reproduce the paper's Sections 4.1-4.4 from models/: the six simulations, snapshots,
+    /// Tables 4-5, Figs. 10-19 and the Kevlar sweep, into DIR/REPORT.md and DIR/figures/.
+    Reproduce(ReproduceArgs),
+}
+
+#[derive(Debug, Args)]
+struct ReproduceArgs {
+    /// Output directory (default: validation/, where the committed report lives).
+    #[arg(long, value_name = "DIR", default_value = "validation")]
+    out: PathBuf,
+    /// Reduced version (shorter sweep, coarser discretisation) that finishes in a few minutes.
+    #[arg(long)]
+    quick: bool,
 }
 
 #[derive(Debug, Args)]
@@ -156,6 +170,16 @@ fn run(command: Command) -> Result<(), Error> {
             }
         }
         Command::Simulate(args) => simulate(args)?,
+        Command::Reproduce(args) => {
+            let summary = tether_dae::reproduce::run(&args.out, args.quick, true)?;
+            emit(&format!(
+                "wrote {} and {} other files in {:.1} s{}\n",
+                summary.report.display(),
+                summary.files.len().saturating_sub(1),
+                summary.wall_time,
+                if summary.failures.is_empty() { String::new() } else { format!("; {} runs stopped early (see the report)", summary.failures.len()) }
+            ))?;
+        }
         Command::Convergence(args) => {
             let config = scenario::load(&args.scenario)?;
             let study = modal::convergence(&config)?;
