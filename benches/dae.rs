@@ -1,7 +1,7 @@
 //! Criterion benches over the stiff Kevlar scenario (models/kevlar-tumbling-target.toml,
 //! Table 6 parameters, ANCF model):
 //! - residual evaluation and Jacobian assembly against the number of ANCF elements (10–400);
-//! - one full BDF solve and one RK4 solve (at its proposed stable step) of the same case over
+//! - one full BDF, ESDIRK34 and RK4 (at its proposed stable step) solve of the same case over
 //!   a short horizon, so their ratio can be read from one run.
 //!
 //! Run: `cargo bench --bench dae` (add `-- residual` etc. to filter).
@@ -55,7 +55,7 @@ fn solves(c: &mut Criterion) {
         .measurement_time(Duration::from_secs(10))
         .warm_up_time(Duration::from_secs(1));
     let config = kevlar(20);
-    for method in [IntegratorKind::Bdf, IntegratorKind::Rk4] {
+    for method in [IntegratorKind::Bdf, IntegratorKind::Esdirk34, IntegratorKind::Rk4] {
         let mut options = SolveOptions::from_config(&config);
         options.integrator = method;
         options.t_end = 0.2;

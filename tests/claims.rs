@@ -261,6 +261,7 @@ fn sweep_settings() -> SweepSettings {
         lumped_points: 10,
         ancf_elements: 10,
         output_interval: 5e-4,
+        early_horizon: 0.25,
         integrator: IntegratorKind::Rk4,
         models: ModelKind::ALL.to_vec(),
     }

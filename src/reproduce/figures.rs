@@ -243,10 +243,28 @@ pub fn investigation(path: &Path, inv: &Investigation) -> Result<(), Error> {
             _ => None,
         })
         .collect();
+    // The paper's value as a horizontal line.
     let span = |pts: &[(f64, f64)]| {
         let lo = pts.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);
         let hi = pts.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
         vec![(lo, target), (hi, target)]
+    };
+    // The legend goes where neither the samples nor the horizontal line are: the corner test
+    // sees the line through 41 samples along it.
+    let corner = |series: &[Series]| {
+        let mut probe = series.to_vec();
+        for s in probe.iter_mut().filter(|s| s.points.len() == 2) {
+            let (a, b) = (s.points[0], s.points[1]);
+            s.points = (0..=40)
+                .map(|k| {
+                    (
+                        a.0 + (b.0 - a.0) * k as f64 / 40.0,
+                        a.1 + (b.1 - a.1) * k as f64 / 40.0,
+                    )
+                })
+                .collect();
+        }
+        emptiest_corner(&probe)
     };
     let mut a = vec![
         Series::new(
@@ -288,20 +306,26 @@ pub fn investigation(path: &Path, inv: &Investigation) -> Result<(), Error> {
     }
     let t = inv.settings.t_end;
     let ya = format!("target |ω| at t = {t} s (rad/s)");
-    let ta = format!("(a) single tether: initial stretch, bodies at rest");
-    let tb = format!("(b) target separating from the chaser (1 cm stretch)");
-    let panels = [
-        LinePlot {
+    let ta = "(a) single tether: initial stretch, bodies at rest";
+    let tb = "(b) target separating from the chaser (1 cm stretch)";
+    let mut panels = Vec::new();
+    if !stretch_pts.is_empty() {
+        panels.push(LinePlot {
             markers: true,
-            legend: Legend::LowerLeft,
-            ..LinePlot::new(&ta, "initial stretch of the tether (cm)", &ya, &a)
-        },
-        LinePlot {
+            legend: corner(&a),
+            ..LinePlot::new(ta, "initial stretch of the tether (cm)", &ya, &a)
+        });
+    }
+    if !single.is_empty() && b.iter().all(|s| !s.points.is_empty()) {
+        panels.push(LinePlot {
             markers: true,
-            legend: Legend::LowerLeft,
-            ..LinePlot::new(&tb, "separation velocity v (m/s)", &ya, &b)
-        },
-    ];
+            legend: corner(&b),
+            ..LinePlot::new(tb, "separation velocity v (m/s)", &ya, &b)
+        });
+    }
+    if panels.is_empty() {
+        return Ok(());
+    }
     draw_panels(path, &panels, 2)
 }
 
@@ -355,24 +379,32 @@ pub fn impact_force(
     draw_panels(path, &panels, 2)
 }
 
-/// Fig. 19: reduction of the target's angular velocity over the run against ω₀.
+/// Fig. 19: reduction of the target's angular velocity against ω₀, over the run and over the
+/// early horizon.
 pub fn omega_reduction(
     path: &Path,
     cases: &[SweepCase],
     models: &[ModelKind],
     t_end: f64,
+    early: f64,
 ) -> Result<(), Error> {
-    let s = sweep_series(cases, models, |c| c.reduction);
-    let title = format!("Fig. 19: reduction of the target's angular velocity over {t_end} s");
-    let plot = LinePlot {
+    let whole = sweep_series(cases, models, |c| c.reduction);
+    let first = sweep_series(cases, models, |c| c.reduction_early);
+    let ta = format!("Fig. 19(a): reduction of the target's |ω| over {t_end} s");
+    let tb = format!("Fig. 19(b): the same over the first {early} s");
+    let x = "initial angular velocity of the target ω₀ (rad/s)";
+    let yb = format!("ω₀ − |ω|({early} s) (rad/s)");
+    let mut panels = vec![LinePlot {
         markers: true,
         legend: Legend::UpperLeft,
-        ..LinePlot::new(
-            &title,
-            "initial angular velocity of the target ω₀ (rad/s)",
-            "ω₀ − |ω|(t_end) (rad/s)",
-            &s,
-        )
-    };
-    draw(path, &plot)
+        ..LinePlot::new(&ta, x, "ω₀ − |ω|(t_end) (rad/s)", &whole)
+    }];
+    if early < t_end {
+        panels.push(LinePlot {
+            markers: true,
+            legend: Legend::UpperLeft,
+            ..LinePlot::new(&tb, x, &yb, &first)
+        });
+    }
+    draw_panels(path, &panels, 2)
 }

@@ -14,7 +14,9 @@
 //! inputs stop [`run`].
 //!
 //! [`Settings::full`] and [`Settings::quick`] state the two modes; the report records which
-//! was run and how long each stage took.
+//! was run and how long each stage took. Measured on the 2-core build machine: the full mode
+//! about 1 minute (59 s idle, 111 s while other jobs ran; the Kevlar sweep is 85 % of it),
+//! the quick mode about 15–20 s.
 
 pub mod figures;
 pub mod frequencies;
@@ -93,6 +95,7 @@ impl Settings {
                 lumped_points: 20,
                 ancf_elements: 20,
                 output_interval: 1e-3,
+                early_horizon: 2.5,
                 integrator,
                 models: ModelKind::ALL.to_vec(),
             },
@@ -459,7 +462,9 @@ fn draw_figures(
                 .iter()
                 .filter_map(|&m| Results::find(runs, layout, m))
                 .collect();
-            if of_layout.is_empty() {
+            // A layout whose runs all failed before their first sample has nothing to draw
+            // (the failures are in the report).
+            if of_layout.iter().all(|r| r.records.is_empty()) {
                 continue;
             }
             let [x, w, f, t] = names::run_figures(layout.tag(), start);
@@ -498,7 +503,13 @@ fn draw_figures(
     figures::impact_force(&path, sweep, models, settings.sweep.t_end)?;
     written.push(path);
     let path = dir.join(names::FIG19);
-    figures::omega_reduction(&path, sweep, models, settings.sweep.t_end)?;
+    figures::omega_reduction(
+        &path,
+        sweep,
+        models,
+        settings.sweep.t_end,
+        settings.sweep.early(),
+    )?;
     written.push(path);
     Ok(written)
 }

@@ -629,27 +629,47 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     let (dr, dr_rate) = sweep_agreement(&r.sweep, ModelKind::Dumbbell, ModelKind::Ancf, |c| {
         c.reduction
     });
-    let same_trend = s.sweep.models.iter().all(|&m| {
-        let v: Vec<f64> = r
-            .sweep
-            .iter()
-            .filter(|c| c.model == m && c.failure.is_none())
-            .map(|c| c.reduction)
-            .collect();
-        v.windows(2).all(|w| w[1] >= w[0] - 1e-9)
+    let (le, le_rate) = sweep_agreement(&r.sweep, ModelKind::LumpedMass, ModelKind::Ancf, |c| {
+        c.reduction_early
     });
+    let (de, _) = sweep_agreement(&r.sweep, ModelKind::Dumbbell, ModelKind::Ancf, |c| {
+        c.reduction_early
+    });
+    let monotone = |g: &dyn Fn(&SweepCase) -> f64| {
+        s.sweep.models.iter().all(|&m| {
+            let v: Vec<f64> = r
+                .sweep
+                .iter()
+                .filter(|c| c.model == m && c.failure.is_none())
+                .map(g)
+                .collect();
+            v.windows(2).all(|w| w[1] >= w[0] - 1e-9)
+        })
+    };
+    let early = s.sweep.early();
+    let verdict8 = format!(
+        "over the first {early} s: {}, lumped mass and ANCF within {} %, dumbbell vs ANCF {} %; over {} s: {}",
+        if monotone(&|c| c.reduction_early) { "same trend (grows with ω₀ in every model)" } else { "trends differ" },
+        pct(le),
+        pct(de),
+        s.sweep.t_end,
+        if monotone(&|c| c.reduction) && lr < 0.2 {
+            "still the same trend".to_string()
+        } else {
+            format!("the models part (lumped mass vs ANCF up to {} %): the ANCF cable carries compression and spins the target back up", pct(lr))
+        }
+    );
     let _ = writeln!(
         t,
-        "| 8 | 4.4, Fig. 19 | the reductions of the target's angular velocity agree among the three models | largest relative difference of ω₀ − \\|ω\\|(t_end): lumped mass vs ANCF {} % (at {} rad/s), dumbbell vs ANCF {} % (at {} rad/s) | {} |\n",
+        "| 8 | 4.4, Fig. 19 | the reductions of the target's angular velocity agree among the three models | largest relative difference of ω₀ − \\|ω\\| at {early} s: lumped mass vs ANCF {} % (at {} rad/s), dumbbell vs ANCF {} %; at t_end = {} s: lumped mass vs ANCF {} % (at {} rad/s), dumbbell vs ANCF {} % (at {} rad/s) | {verdict8} |\n",
+        pct(le),
+        f(le_rate, 2),
+        pct(de),
+        s.sweep.t_end,
         pct(lr),
         f(lr_rate, 2),
         pct(dr),
         f(dr_rate, 2),
-        if same_trend {
-            format!("same trend (reduction grows with ω₀ in every model); lumped mass and ANCF within {} %, the dumbbell differs from ANCF by up to {} %", pct(lr), pct(dr))
-        } else {
-            "the trend differs between models".to_string()
-        }
     );
 
     assumptions(&mut t, r);
@@ -677,7 +697,7 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         };
         let _ = writeln!(
             t,
-            "\n**Why |ω| hardly changes from the files' start.** At t = 0 the 1 cm stretch gives a tension of {} N (dumbbell, EA·ε) and {} N (ANCF, EA·ε_Green: {} % more). It pulls the bodies together; the dumbbell tether goes slack at t = {} s and stays slack for the rest of the run ({} % of the samples at exactly 0 N): the bodies then close at {} m/s and the target spins freely. The torque acts only during that first {} s, while the target has turned by about {} rad, so its lever arm stays tiny and |ω| drops by only {} rad/s. The paper's 0.09 rad/s reduction needs the tether to pull hard while the target has turned — i.e. a start in which the tether is loaded again, which the files' start never does.\n",
+            "\n**Why |ω| hardly changes from the files' start.** At t = 0 the 1 cm stretch gives a tension of {} N (dumbbell, EA·ε) and {} N (ANCF, EA·ε_Green: {} % more). It pulls the bodies together; the dumbbell tether goes slack at t = {} s and stays slack for the rest of the run ({} % of the samples at exactly 0 N): the bodies then close at {} m/s and the target spins freely. The torque acts only during that first {} s, while the target has turned by about {} rad, so its lever arm stays tiny and |ω| drops by only {} rad/s. The paper's {} rad/s reduction needs the tether to pull hard while the target has turned — i.e. a start in which the tether is loaded again, which the files' start never does.\n",
             r0.0.map_or("–".into(), |x| f(x.tension_chaser, 4)),
             r0.1.map_or("–".into(), |x| f(x.tension_chaser, 4)),
             match r0 {
@@ -689,11 +709,12 @@ pub fn render(r: &Results, wall_time: f64) -> String {
             f(closing, 4),
             db.first_slack().map_or("–".into(), |x| f(x, 2)),
             db.first_slack().map_or("–".into(), |x| f(x * db.omega_start(), 3)),
-            f(db.omega_start() - db.omega_end(), 4)
+            f(db.omega_start() - db.omega_end(), 4),
+            f(db.omega_start() - target_w, 2)
         );
         let _ = writeln!(
             t,
-            "**The ANCF cable's compression.** The dumbbell and lumped-mass tethers are tension-only springs (force clamped at 0, smallest {} N); the ANCF cable has axial stiffness in compression too and, once the bodies rebound, is compressed (smallest chaser-end force {} N) far beyond its Euler load ({} N), so it buckles. From then on its shape, and the tiny force it still passes while crumpled, differ from the springs', and the target's |ω| drifts ({} rad/s at 5 s against the dumbbell's {} rad/s). FACTS.md reports that, for an independent 8-element ANCF code, this buckled motion is so sensitive that a 1e-6 rad/s change in the initial spin moves |ω| by 4e-3 rad/s at 2–5 s.{} The paper's remark that the ANCF tether \"can withstand both\" tension and compression is what we see\n",
+            "**The ANCF cable's compression.** The dumbbell and lumped-mass tethers are tension-only springs (force clamped at 0, smallest {} N); the ANCF cable has axial stiffness in compression too and, once the bodies rebound, is compressed (smallest chaser-end force {} N) far beyond its Euler load ({} N), so it buckles. From then on its shape, and the tiny force it still passes while crumpled, differ from the springs', and the target's |ω| drifts ({} rad/s at 5 s against the dumbbell's {} rad/s). FACTS.md reports that, for an independent 8-element ANCF code, this buckled motion is so sensitive that a 1e-6 rad/s change in the initial spin moves |ω| by 4e-3 rad/s at 2–5 s.{} The paper's remark that the ANCF tether \"can withstand both\" tension and compression is what we see.\n",
             f(single(ModelKind::LumpedMass).map_or(f64::NAN, |x| x.min_force()).min(db.min_force()), 3),
             f(an.min_force(), 3),
             e(std::f64::consts::PI.powi(2) * r.single.tether.material.bending_stiffness / r.single.tether.length.powi(2), 2),
@@ -740,7 +761,7 @@ pub fn render(r: &Results, wall_time: f64) -> String {
             );
         }
     }
-    let _ = writeln!(t, "\nFor the tension-only models the sub-tether configuration detumbles {} than the single tether at both starts, by a factor {}–{} of the reduction rather than 1.2: the four sub-tethers reach the face corners, {} m from the face centre, so any tension has a lever arm about the target's centre from the start, while the single tether's lever arm grows only as the target turns. The paper's own single-tether number (0.3 → 0.21, a 30 % reduction) would put the sub-tether case at 36 % (ratio reading) or 50 % (points reading); our separating start, tuned to the paper's single-tether 30 %, gives the sub-tether reductions above. Without the paper's initial conditions the factor cannot be pinned down. The ANCF rows are not comparable: there the buckled cable can spin the target up (negative reductions).\n", if rlo > 1.0 { "more" } else { "not always more" }, f(rlo, 1), f(rhi, 1), f(r.sub_anchor_radius(), 3));
+    let _ = writeln!(t, "\nFor the tension-only models the sub-tether configuration detumbles {} than the single tether at both starts, by a factor {}–{} of the reduction rather than 1.2: the four sub-tethers reach the face corners, {} m from the face centre, so any tension has a lever arm about the target's centre from the start, while the single tether's lever arm grows only as the target turns. The paper's own single-tether number (0.3 → 0.21, a 30 % reduction) would put the sub-tether case at 36 % (ratio reading) or 50 % (points reading); our separating start, tuned to the paper's single-tether 30 %, gives the sub-tether reductions above. Without the paper's initial conditions the factor cannot be pinned down. The ANCF rows are not comparable: there the compressed, then buckled cable can spin the target back up (negative or near-zero single-tether reductions).\n", if rlo > 1.0 { "more" } else { "not always more" }, f(rlo, 1), f(rhi, 1), f(r.sub_anchor_radius(), 3));
 
     // ---------------------------------------------------------------- snapshots
     let _ = writeln!(t, "## Tables 2–3: snapshots of the system's shape\n");
@@ -787,7 +808,18 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     }
     match (inv.best_stretch(), inv.first_contact_stretch()) {
         (Some(b), Some(c)) => {
-            let _ = writeln!(t, "\nThe lowest |ω|(5 s) any valid stretch reaches is {} rad/s ({}); from {} on, the stronger rebound makes the cubes pass through each other within 5 s, after which the numbers mean nothing. **A larger stretch alone cannot give {target_w} rad/s.**\n", f(b.omega_end, 4), b.variation.describe(), c.variation.describe());
+            // Ignoring the contact: the lowest |ω| of the runs that did not spin the target up.
+            let w0 = r.single.target.angular_velocity.norm();
+            let ignoring = inv
+                .stretch
+                .iter()
+                .filter(|p| p.failure.is_none() && p.omega_end <= w0)
+                .min_by(|a, b| a.omega_end.total_cmp(&b.omega_end));
+            let spun = inv.stretch.iter().find(|p| p.omega_end > w0);
+            let _ = writeln!(t, "\nThe lowest |ω|(5 s) any valid stretch reaches is {} rad/s ({}); from {} on, the stronger rebound makes the cubes pass through each other within 5 s. Even ignoring that, the lowest |ω|(5 s) is {}{}. **A larger stretch alone does not give {target_w} rad/s.**\n",
+                f(b.omega_end, 4), b.variation.describe(), c.variation.describe(),
+                ignoring.map_or("–".into(), |p| format!("{} rad/s ({})", f(p.omega_end, 4), p.variation.describe())),
+                spun.map_or(String::new(), |p| format!("; from {} on the tether, passing through the bodies, spins the target up ({} rad/s)", p.variation.describe(), f(p.omega_end, 2))));
         }
         (Some(b), None) => {
             let _ = writeln!(
@@ -954,8 +986,8 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         names::FIG19,
         "Fig. 19: reduction of angular velocity",
     );
-    let _ = writeln!(t, "| ω₀ (rad/s) | peak force D (N) | L (N) | A (N) | at t (s) D / L / A | ω₀ − \\|ω\\|(end) D (rad/s) | L | A | min force A (N) |");
-    let _ = writeln!(t, "|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(t, "| ω₀ (rad/s) | peak force D (N) | L (N) | A (N) | at t (s) D / L / A | ω₀ − \\|ω\\|({} s) D (rad/s) | L | A | ω₀ − \\|ω\\|({} s) D (rad/s) | L | A | min force A (N) |", sw.early(), sw.t_end);
+    let _ = writeln!(t, "|---|---|---|---|---|---|---|---|---|---|---|---|");
     for &rate in &sw.rates {
         let c = |m| sweep_value(&r.sweep, m, rate);
         let val = |m, g: &dyn Fn(&SweepCase) -> f64, d: usize| {
@@ -967,9 +999,20 @@ pub fn render(r: &Results, wall_time: f64) -> String {
                 }
             })
         };
+        let sci = |m, g: &dyn Fn(&SweepCase) -> f64| {
+            c(m).map_or("–".into(), |x| {
+                let v = g(x);
+                let text = if v == 0.0 { "0".to_string() } else { e(v, 2) };
+                if x.failure.is_none() {
+                    text
+                } else {
+                    format!("{text} (failed)")
+                }
+            })
+        };
         let _ = writeln!(
             t,
-            "| {} | {} | {} | {} | {} / {} / {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} / {} / {} | {} | {} | {} | {} | {} | {} | {} |",
             f(rate, 2),
             val(ModelKind::Dumbbell, &|x| x.peak_force, 2),
             val(ModelKind::LumpedMass, &|x| x.peak_force, 2),
@@ -977,9 +1020,12 @@ pub fn render(r: &Results, wall_time: f64) -> String {
             val(ModelKind::Dumbbell, &|x| x.peak_time, 3),
             val(ModelKind::LumpedMass, &|x| x.peak_time, 3),
             val(ModelKind::Ancf, &|x| x.peak_time, 3),
-            val(ModelKind::Dumbbell, &|x| x.reduction, 5),
-            val(ModelKind::LumpedMass, &|x| x.reduction, 5),
-            val(ModelKind::Ancf, &|x| x.reduction, 5),
+            sci(ModelKind::Dumbbell, &|x| x.reduction_early),
+            sci(ModelKind::LumpedMass, &|x| x.reduction_early),
+            sci(ModelKind::Ancf, &|x| x.reduction_early),
+            sci(ModelKind::Dumbbell, &|x| x.reduction),
+            sci(ModelKind::LumpedMass, &|x| x.reduction),
+            sci(ModelKind::Ancf, &|x| x.reduction),
             val(ModelKind::Ancf, &|x| x.min_force, 2),
         );
     }
@@ -1013,7 +1059,17 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     let arm = r.kevlar.target.attachment.norm();
     let _ = writeln!(t, "\nLog–log fits of the peak force: {}. The growth is non-linear, close to quadratic, as the paper says: the tether starts unstretched, and what loads it is the centripetal motion of the attachment point {} m from the target's centre, which drags the {} kg chaser; a quasi-static estimate 2·m_S·r·ω₀² (factor 2 for the step load on an undamped spring) gives {} N at ω₀ = 0.1 rad/s. Reduction of |ω| over the run, log–log slopes: {}.\n",
         fits.join("; "), f(arm, 2), ms, f(2.0 * ms * arm * 0.01, 1), rfits.join("; "));
-    let _ = writeln!(t, "Model agreement (ω₀ > 0): peak force lumped mass vs ANCF within {} %, dumbbell vs ANCF within {} %; reduction lumped mass vs ANCF within {} %, dumbbell vs ANCF within {} %. The ANCF cable again carries compression between the tension peaks (its smallest force is listed), which the tension-only models cannot.\n", pct(la), pct(da), pct(lr), pct(dr));
+    let _ = writeln!(t, "Model agreement (ω₀ > 0): peak force lumped mass vs ANCF within {} %, dumbbell vs ANCF within {} %. Reduction of |ω| over the first {} s: lumped mass vs ANCF within {} %, dumbbell vs ANCF within {} %; over the whole {} s: {} % and {} %. The dumbbell's single spring detumbles less throughout.", pct(la), pct(da), sw.early(), pct(le), pct(de), sw.t_end, pct(lr), pct(dr));
+    let top = sw.rates.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if let (Some(a), Some(l)) = (
+        sweep_value(&r.sweep, ModelKind::Ancf, top).filter(|c| c.failure.is_none()),
+        sweep_value(&r.sweep, ModelKind::LumpedMass, top).filter(|c| c.failure.is_none()),
+    ) {
+        let _ = writeln!(t, " The lumped-mass chain and the ANCF cable follow each other for the first seconds; later they part. At ω₀ = {} rad/s the ANCF reduction peaks at {} rad/s at t = {} s and falls back to {} rad/s by t = {} s (lumped mass: {} rad/s at the end), and the ANCF chaser-end force reaches {} N — compression — at t = {} s. A compressed cable pushes on the target's turned face and can hand spin back, which a tension-only tether cannot; we attribute the late difference to that, as in Section 4.1. The paper's \"good agreement\" of Fig. 19 holds in our runs over the first seconds.\n",
+            f(top, 2), e(a.reduction_max, 3), f(a.reduction_max_time, 2), e(a.reduction, 3), sw.t_end, e(l.reduction, 3), f(a.min_force, 1), f(a.min_force_time, 2));
+    } else {
+        let _ = writeln!(t);
+    }
 
     // ---------------------------------------------------------------- run statistics
     let _ = writeln!(t, "## Run statistics\n");

@@ -5,7 +5,8 @@
 //! axis (body z, normal to the tether); everything else is the file's start (bodies at rest,
 //! tether straight at its natural length). Each case records the **impact force** — the
 //! largest chaser-end tether force over the run, sampled at the sweep's output interval — and
-//! the **reduction** of the target's angular velocity, ω₀ − |ω|(t_end).
+//! the **reduction** of the target's angular velocity, ω₀ − |ω|(t_end) (and the same at an
+//! earlier horizon, before the ANCF cable's compression phases set in).
 //!
 //! The cases run in parallel on all cores (rayon); each is independent, so a case that fails
 //! keeps its own partial result and the others are unaffected.
@@ -17,7 +18,9 @@ use indicatif::ProgressBar;
 use nalgebra::Vector3;
 use rayon::prelude::*;
 
-use super::simulations::{load, simulate_config, Layout, Run, RunSettings, Variation, KEVLAR};
+use super::simulations::{
+    load, record_at, simulate_config, Layout, Run, RunSettings, Variation, KEVLAR,
+};
 use crate::config::{IntegratorKind, ModelKind};
 
 /// Sweep settings.
@@ -33,10 +36,20 @@ pub struct SweepSettings {
     pub ancf_elements: usize,
     /// Output interval, s: the peak force is the largest sampled value.
     pub output_interval: f64,
+    /// A second, earlier horizon at which the reduction of |ω| is also recorded, s (taken as
+    /// `t_end` if later).
+    pub early_horizon: f64,
     /// Integrator.
     pub integrator: IntegratorKind,
     /// Models swept.
     pub models: Vec<ModelKind>,
+}
+
+impl SweepSettings {
+    /// The early horizon actually used: `early_horizon`, at most `t_end`, s.
+    pub fn early(&self) -> f64 {
+        self.early_horizon.min(self.t_end)
+    }
 }
 
 /// The result of one (model, ω₀) case.
@@ -57,6 +70,14 @@ pub struct SweepCase {
     pub omega_end: f64,
     /// ω₀ − |ω|(t_end), rad/s.
     pub reduction: f64,
+    /// ω₀ − |ω| at the sample nearest to the early horizon, rad/s.
+    pub reduction_early: f64,
+    /// Largest ω₀ − |ω| over the run, rad/s, and its time, s.
+    pub reduction_max: f64,
+    /// Time of `reduction_max`, s.
+    pub reduction_max_time: f64,
+    /// Time of `min_force`, s.
+    pub min_force_time: f64,
     /// Time reached, s.
     pub t_reached: f64,
     /// Integrator steps.
@@ -112,6 +133,8 @@ pub fn sweep_case(root: &Path, settings: &SweepSettings, model: ModelKind, rate:
         Err(e) => run.failure = Some(e.to_string()),
     }
     let (peak_force, peak_time) = run.peak_force();
+    let (omega_min, omega_min_time) = run.omega_min();
+    let (_, min_force_time) = run.min_force_at();
     let omega_end = run.omega_end();
     SweepCase {
         model,
@@ -119,8 +142,15 @@ pub fn sweep_case(root: &Path, settings: &SweepSettings, model: ModelKind, rate:
         peak_force,
         peak_time,
         min_force: run.min_force(),
+        reduction_max: rate - omega_min,
+        reduction_max_time: omega_min_time,
+        min_force_time,
         omega_end,
         reduction: rate - omega_end,
+        reduction_early: rate
+            - record_at(&run.records, settings.early())
+                .filter(|r| (r.t - settings.early()).abs() <= settings.output_interval)
+                .map_or(f64::NAN, |r| r.target_omega_norm),
         t_reached: run.t_reached(),
         steps: run.statistics.as_ref().map_or(0, |s| s.counters.steps),
         wall_time: start.elapsed().as_secs_f64(),
