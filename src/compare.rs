@@ -149,8 +149,12 @@ fn run(config: &Config, o: &SolveOptions) -> (Solution, String) {
     }
 }
 
-/// The largest RK4 step (from the proposed one, doubling while stable, halving while not)
-/// that stays stable over `probe` seconds.
+/// Fewest steps a stability probe runs: a weak instability (growth factor per step slightly
+/// above one) needs hundreds of steps to show.
+pub const PROBE_STEPS: f64 = 1000.0;
+
+/// The largest RK4 step (from the proposed one, growing by 1.25× while stable, shrinking by
+/// 0.8× while not) that stays stable over max(`probe`, [`PROBE_STEPS`] steps) seconds.
 pub fn largest_stable_rk4_step(config: &Config, probe: f64) -> f64 {
     let dae = crate::dae::TetherDae::new(System::new(config).expect("case assembles"));
     let mut h = rk4::proposed_step(&dae);
@@ -158,8 +162,8 @@ pub fn largest_stable_rk4_step(config: &Config, probe: f64) -> f64 {
         let mut o = SolveOptions::from_config(config);
         o.integrator = IntegratorKind::Rk4;
         o.step = Some(h);
-        o.t_end = probe;
-        o.output_interval = probe;
+        o.t_end = probe.max(PROBE_STEPS * h);
+        o.output_interval = o.t_end;
         solve_system(System::new(config).unwrap(), &o).is_ok()
     };
     if stable(h) {
@@ -182,7 +186,19 @@ pub fn compare_case(
 ) -> Result<Vec<Row>, Error> {
     System::new(&case.config).map_err(SolveError::from)?;
     progress(&format!("{}: largest stable RK4 step", case.label));
-    let h = largest_stable_rk4_step(&case.config, (settings.t_end / 20.0).min(0.2));
+    let mut h = largest_stable_rk4_step(&case.config, (settings.t_end / 20.0).min(0.2));
+    // The probe is shorter than the run: confirm over the whole horizon, shrinking if needed,
+    // and keep that run as the first RK4 row.
+    let first_rk4 = loop {
+        progress(&format!("{}: rk4 h = {h:.3e} s", case.label));
+        let mut o = options(&case.config, settings, IntegratorKind::Rk4);
+        o.step = Some(h);
+        let (sol, status) = run(&case.config, &o);
+        if status == "ok" || h < 1e-9 {
+            break (sol, status);
+        }
+        h *= 0.8;
+    };
     let h_ref = h / f64::from(1u32 << settings.rk4_runs);
     progress(&format!("{}: reference RK4 h = {h_ref:.3e} s", case.label));
     let mut ro = options(&case.config, settings, IntegratorKind::Rk4);
@@ -230,7 +246,8 @@ pub fn compare_case(
             status,
         });
     };
-    for k in 0..settings.rk4_runs {
+    push(IntegratorKind::Rk4, None, Some(h), &first_rk4.0, first_rk4.1);
+    for k in 1..settings.rk4_runs {
         let step = h / f64::from(1u32 << k);
         progress(&format!("{}: rk4 h = {step:.3e} s", case.label));
         let mut o = options(&case.config, settings, IntegratorKind::Rk4);

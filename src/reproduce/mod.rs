@@ -196,7 +196,7 @@ impl Results {
     }
 
     /// The run of one layout and model from `runs`.
-    pub fn find<'a>(runs: &'a [Run], layout: Layout, model: ModelKind) -> Option<&'a Run> {
+    pub fn find(runs: &[Run], layout: Layout, model: ModelKind) -> Option<&Run> {
         runs.iter().find(|r| r.layout == layout && r.model == model)
     }
 }

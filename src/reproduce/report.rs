@@ -196,17 +196,7 @@ fn difference_rows(runs: &[Run], layout: Layout, until: f64) -> Vec<(String, f64
     out
 }
 
-fn difference_table(
-    text: &mut String,
-    runs: &[Run],
-    layout: Layout,
-    t_end: f64,
-    dt: f64,
-) -> (
-    f64,
-    Vec<(String, f64, f64, f64)>,
-    Vec<(String, f64, f64, f64)>,
-) {
+fn difference_table(text: &mut String, runs: &[Run], layout: Layout, t_end: f64, dt: f64) {
     let slack = find(runs, layout, ModelKind::Dumbbell)
         .and_then(|r| r.first_slack())
         .unwrap_or(t_end + dt);
@@ -230,7 +220,6 @@ fn difference_table(
             e(*ew, 2)
         );
     }
-    (before, whole, early)
 }
 
 fn assumptions(text: &mut String, r: &Results) {
@@ -683,7 +672,7 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     fig(&mut t, &w, "Fig. 11: target |ω|");
     fig(&mut t, &fo, "Fig. 12: tether force");
     let _ = writeln!(t, "Largest differences between the models:\n");
-    let (_, _, _) = difference_table(&mut t, &r.paper_runs, Layout::Single, t_end, dt);
+    difference_table(&mut t, &r.paper_runs, Layout::Single, t_end, dt);
     if let (Some(db), Some(an)) = (single(ModelKind::Dumbbell), single(ModelKind::Ancf)) {
         let r0 = (db.records.first(), an.records.first());
         let closing = match (db.first_slack(), db.records.last()) {
@@ -735,7 +724,7 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     fig(&mut t, &w, "Fig. 14: target |ω|");
     fig(&mut t, &fo, "Fig. 15: tether forces");
     let _ = writeln!(t, "Largest differences between the models:\n");
-    let _ = difference_table(&mut t, &r.paper_runs, Layout::SubTether, t_end, dt);
+    difference_table(&mut t, &r.paper_runs, Layout::SubTether, t_end, dt);
     let _ = writeln!(t, "\n**Sub-tether against single tether.** The paper says the sub-tether configuration reduces |ω| \"20 % more\" than the single tether in 5 s. Reading it either as a ratio of reductions (sub/single = 1.2) or as 20 percentage points more, ours:\n");
     let _ = writeln!(t, "| start | model | single: \\|ω\\|(5 s) (rad/s) | reduction | sub-tether: \\|ω\\|(5 s) (rad/s) | reduction | ratio sub/single | difference (points) |");
     let _ = writeln!(t, "|---|---|---|---|---|---|---|---|");
@@ -905,7 +894,7 @@ pub fn render(r: &Results, wall_time: f64) -> String {
             let _ = writeln!(t, "**{}**\n", layout.name());
             run_table(&mut t, &r.matching_runs, layout);
             let _ = writeln!(t);
-            let _ = difference_table(&mut t, &r.matching_runs, layout, t_end, dt);
+            difference_table(&mut t, &r.matching_runs, layout, t_end, dt);
             let [x, w, fo, sn] = names::run_figures(layout.tag(), "-separating");
             fig(&mut t, &x, "target x, separating start");
             fig(&mut t, &w, "target |ω|, separating start");
