@@ -1048,7 +1048,7 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     let arm = r.kevlar.target.attachment.norm();
     let _ = writeln!(t, "\nLog–log fits of the peak force: {}. The growth is non-linear, close to quadratic, as the paper says: the tether starts unstretched, and what loads it is the centripetal motion of the attachment point {} m from the target's centre, which drags the {} kg chaser; a quasi-static estimate 2·m_S·r·ω₀² (factor 2 for the step load on an undamped spring) gives {} N at ω₀ = 0.1 rad/s. Reduction of |ω| over the run, log–log slopes: {}.\n",
         fits.join("; "), f(arm, 2), ms, f(2.0 * ms * arm * 0.01, 1), rfits.join("; "));
-    let _ = writeln!(t, "Model agreement (ω₀ > 0): peak force lumped mass vs ANCF within {} %, dumbbell vs ANCF within {} %. Reduction of |ω| over the first {} s: lumped mass vs ANCF within {} %, dumbbell vs ANCF within {} %; over the whole {} s: {} % and {} %. The dumbbell's single spring detumbles less throughout.", pct(la), pct(da), sw.early(), pct(le), pct(de), sw.t_end, pct(lr), pct(dr));
+    let _ = write!(t, "Model agreement (ω₀ > 0): peak force lumped mass vs ANCF within {} %, dumbbell vs ANCF within {} %. Reduction of |ω| over the first {} s: lumped mass vs ANCF within {} %, dumbbell vs ANCF within {} %; over the whole {} s: {} % and {} %. The dumbbell's single spring detumbles less throughout.", pct(la), pct(da), sw.early(), pct(le), pct(de), sw.t_end, pct(lr), pct(dr));
     let top = sw.rates.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     if let (Some(a), Some(l)) = (
         sweep_value(&r.sweep, ModelKind::Ancf, top).filter(|c| c.failure.is_none()),

@@ -375,12 +375,12 @@ impl System {
                     let element = SpringDamper::from_material(mat, length / segs as f64);
                     let first = springs.len();
                     let mut prev = a;
-                    for k in 1..=n {
+                    for (k, &mass) in masses.iter().enumerate().take(n + 1).skip(1) {
                         let s = k as f64 / segs as f64;
                         let (nq, nv) = b.alloc(3, 3);
                         push_node(q, v, &(xa + (xb - xa) * s), &(va + (vb - va) * s));
                         point_masses.push(PointMass {
-                            mass: masses[k],
+                            mass,
                             q: nq,
                             v: nv,
                         });
@@ -622,7 +622,7 @@ impl System {
             }
         }
         // Sum duplicates.
-        m.sort_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)));
+        m.sort_by_key(|e| (e.0, e.1));
         let mut out: Vec<(usize, usize, f64)> = Vec::with_capacity(m.len());
         for e in m {
             match out.last_mut() {
@@ -892,9 +892,9 @@ impl System {
             "the joint constraints are singular (G M⁻¹ Gᵀ cannot be factored)".to_string()
         })?;
         lambda.copy_from_slice(sol.as_slice());
-        for k in 0..nc {
-            for i in 0..self.nv {
-                acc[i] += work.minv_gt[(i, k)] * sol[k];
+        for (k, lk) in sol.iter().enumerate() {
+            for (i, a) in acc.iter_mut().enumerate() {
+                *a += work.minv_gt[(i, k)] * lk;
             }
         }
         Ok(())
