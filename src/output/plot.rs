@@ -35,7 +35,8 @@ pub const WIDTH: u32 = 1000;
 pub const HEIGHT: u32 = 650;
 
 /// The font family name under which the bundled font is registered.
-const FONT: &str = "sans-serif";
+/// Font family under which the bundled font is registered.
+pub(crate) const FONT: &str = "sans-serif";
 static FONT_BYTES: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 
 /// The "tab10" palette (matplotlib's default cycle): ten colours distinct on white.
@@ -171,7 +172,7 @@ pub fn draw_panels(path: &Path, panels: &[LinePlot], columns: usize) -> Result<(
 }
 
 /// Registers the bundled font once; every later call returns the first result.
-fn register_font() -> Result<(), String> {
+pub(crate) fn register_font() -> Result<(), String> {
     static REGISTERED: OnceLock<Result<(), String>> = OnceLock::new();
     REGISTERED
         .get_or_init(|| {

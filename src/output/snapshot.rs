@@ -25,7 +25,6 @@
 //! ```
 
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 
 use nalgebra::Vector3;
 use plotters::prelude::*;
@@ -62,11 +61,7 @@ const TETHER: RGBColor = RGBColor(30, 30, 30);
 /// Colour of the tether nodes.
 const NODE: RGBColor = RGBColor(110, 110, 110);
 
-/// Font family under which the bundled font is registered for the snapshots.
-const FONT: &str = "snapshot-sans";
-// The same font file as `plot.rs`. (If `plot::register_font` becomes crate-visible, this copy
-// can go.)
-static FONT_BYTES: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
+use super::plot::{register_font, FONT};
 
 /// A rigid body's box: its eight corners in the inertial frame, m. Corner i has the sign
 /// pattern (±a, ±b, ±c) given by bits 0, 1, 2 of i (bit set: +).
@@ -226,16 +221,6 @@ impl View {
     }
 }
 
-/// Registers the bundled font once.
-fn register_font() -> Result<(), String> {
-    static REGISTERED: OnceLock<Result<(), String>> = OnceLock::new();
-    REGISTERED
-        .get_or_init(|| {
-            plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES)
-                .map_err(|_| "the bundled font assets/DejaVuSans.ttf is invalid".to_string())
-        })
-        .clone()
-}
 
 /// A "nice" scale-bar length (1, 2 or 5 × 10ᵏ m) not longer than `max` m.
 fn scale_bar_length(max: f64) -> f64 {

@@ -754,7 +754,44 @@ pub fn render(r: &Results, wall_time: f64) -> String {
 
     // ---------------------------------------------------------------- snapshots
     let _ = writeln!(t, "## Tables 2–3: snapshots of the system's shape\n");
-    let _ = writeln!(t, "Rows are models, columns t = {} s; parallel projection, one scale for all cells (scale bar in each cell). Chaser blue, target red, tether black, tether nodes grey. The paper's screenshots are not reproducible from its text; ours show the same stages: taut start, slack tether drifting with the spinning target.\n", s.paper.snapshot_times.iter().map(|x| format!("{x}")).collect::<Vec<_>>().join(", "));
+    let _ = writeln!(t, "Rows are models, columns t = {} s; parallel projection, one scale for all cells (scale bar in each cell). Chaser blue, target red, tether black, tether nodes grey. The paper's screenshots are not reproducible from its text.\n", s.paper.snapshot_times.iter().map(|x| format!("{x}")).collect::<Vec<_>>().join(", "));
+    // "Their configurations at the same moments under three models are close to each other":
+    // distance between the models' target centres and target attitudes at the snapshot times.
+    for layout in Layout::ALL {
+        let mut parts = Vec::new();
+        for &ts in &s.paper.snapshot_times {
+            let at = |m| {
+                find(&r.paper_runs, layout, m)
+                    .and_then(|x| super::simulations::record_at(&x.records, ts))
+            };
+            let (Some(d), Some(l), Some(a)) = (
+                at(ModelKind::Dumbbell),
+                at(ModelKind::LumpedMass),
+                at(ModelKind::Ancf),
+            ) else {
+                continue;
+            };
+            let dist = |p: &Record, q: &Record| {
+                (0..3)
+                    .map(|k| (p.target_position[k] - q.target_position[k]).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+            };
+            parts.push(format!(
+                "t = {ts} s: dumbbell–lumped mass {} m, dumbbell–ANCF {} m",
+                e(dist(d, l), 1),
+                e(dist(d, a), 1)
+            ));
+        }
+        if !parts.is_empty() {
+            let _ = writeln!(
+                t,
+                "Distance between the models' target centres in the {} snapshots — {}.\n",
+                layout.name(),
+                parts.join("; ")
+            );
+        }
+    }
     fig(&mut t, &snap, "Table 2: single-tether snapshots");
     fig(&mut t, &snap_sub, "Table 3: sub-tether snapshots");
 
