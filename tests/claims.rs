@@ -414,3 +414,22 @@ fn regenerate_validation_report() {
         eprintln!("  {f}");
     }
 }
+
+#[test]
+fn the_sweep_keeps_every_case_when_one_fails() {
+    // A case that cannot succeed (a non-finite initial spin, so the integrator stops at once
+    // with a non-finite state) between two good ones, run in parallel: its failure is recorded
+    // and the other cases complete with their results.
+    let mut settings = sweep_settings();
+    settings.rates = vec![0.05, f64::NAN, 0.1];
+    settings.models = vec![ModelKind::Dumbbell];
+    settings.t_end = 0.2;
+    let bar = indicatif::ProgressBar::hidden();
+    let cases = tether_dae::reproduce::sweep::sweep(root(), &settings, &bar);
+    assert_eq!(cases.len(), 3);
+    assert!(cases[1].failure.is_some(), "{:?}", cases[1]);
+    for c in [&cases[0], &cases[2]] {
+        assert!(c.failure.is_none(), "{:?}", c.failure);
+        assert!(c.peak_force > 0.0, "{c:?}");
+    }
+}
