@@ -55,7 +55,11 @@ fn solves(c: &mut Criterion) {
         .measurement_time(Duration::from_secs(10))
         .warm_up_time(Duration::from_secs(1));
     let config = kevlar(20);
-    for method in [IntegratorKind::Bdf, IntegratorKind::Esdirk34, IntegratorKind::Rk4] {
+    for method in [
+        IntegratorKind::Bdf,
+        IntegratorKind::Esdirk34,
+        IntegratorKind::Rk4,
+    ] {
         let mut options = SolveOptions::from_config(&config);
         options.integrator = method;
         options.t_end = 0.2;

@@ -246,7 +246,13 @@ pub fn compare_case(
             status,
         });
     };
-    push(IntegratorKind::Rk4, None, Some(h), &first_rk4.0, first_rk4.1);
+    push(
+        IntegratorKind::Rk4,
+        None,
+        Some(h),
+        &first_rk4.0,
+        first_rk4.1,
+    );
     for k in 1..settings.rk4_runs {
         let step = h / f64::from(1u32 << k);
         progress(&format!("{}: rk4 h = {step:.3e} s", case.label));

@@ -177,7 +177,14 @@ fn run(command: Command) -> Result<(), Error> {
                 summary.report.display(),
                 summary.files.len().saturating_sub(1),
                 summary.wall_time,
-                if summary.failures.is_empty() { String::new() } else { format!("; {} runs stopped early (see the report)", summary.failures.len()) }
+                if summary.failures.is_empty() {
+                    String::new()
+                } else {
+                    format!(
+                        "; {} runs stopped early (see the report)",
+                        summary.failures.len()
+                    )
+                }
             ))?;
         }
         Command::Convergence(args) => {

@@ -285,7 +285,10 @@ impl TetherDae {
                 .iter()
                 .map(|b| b.mass)
                 .fold(f64::INFINITY, f64::min);
-            out.extend(std::iter::repeat_n(atol_velocity * algebraic_rate * m, l.nc));
+            out.extend(std::iter::repeat_n(
+                atol_velocity * algebraic_rate * m,
+                l.nc,
+            ));
         }
         out
     }

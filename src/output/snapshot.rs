@@ -221,7 +221,6 @@ impl View {
     }
 }
 
-
 /// A "nice" scale-bar length (1, 2 or 5 × 10ᵏ m) not longer than `max` m.
 fn scale_bar_length(max: f64) -> f64 {
     let decade = 10f64.powf(max.log10().floor());

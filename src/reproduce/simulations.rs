@@ -210,6 +210,21 @@ pub struct Run {
 }
 
 impl Run {
+    /// A run with nothing computed yet.
+    pub fn empty(layout: Layout, model: ModelKind, variation: Variation) -> Run {
+        Run {
+            layout,
+            model,
+            variation,
+            records: Vec::new(),
+            snapshots: Vec::new(),
+            statistics: None,
+            failure: None,
+            wall_time: 0.0,
+            contact_distance: 0.0,
+        }
+    }
+
     /// |ω| of the target at the last sample, rad/s (NaN without samples).
     pub fn omega_end(&self) -> f64 {
         self.records
@@ -313,17 +328,7 @@ pub fn simulate(
     settings: &RunSettings,
 ) -> Run {
     let start = Instant::now();
-    let mut run = Run {
-        layout,
-        model,
-        variation,
-        records: Vec::new(),
-        snapshots: Vec::new(),
-        statistics: None,
-        failure: None,
-        wall_time: 0.0,
-        contact_distance: 0.0,
-    };
+    let mut run = Run::empty(layout, model, variation);
     let mut config = match load(root, layout.file(), model, None, None) {
         Ok(c) => c,
         Err(e) => {

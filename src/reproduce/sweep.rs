@@ -95,17 +95,7 @@ fn model_name<S: serde::Serializer>(m: &ModelKind, s: S) -> Result<S::Ok, S::Err
 /// One case (never fails: errors are kept in [`SweepCase::failure`]).
 pub fn sweep_case(root: &Path, settings: &SweepSettings, model: ModelKind, rate: f64) -> SweepCase {
     let start = Instant::now();
-    let mut run = Run {
-        layout: Layout::Single,
-        model,
-        variation: Variation::Scenario,
-        records: Vec::new(),
-        snapshots: Vec::new(),
-        statistics: None,
-        failure: None,
-        wall_time: 0.0,
-        contact_distance: 0.0,
-    };
+    let mut run = Run::empty(Layout::Single, model, Variation::Scenario);
     match load(
         root,
         KEVLAR,

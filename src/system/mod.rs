@@ -379,11 +379,7 @@ impl System {
                         let s = k as f64 / segs as f64;
                         let (nq, nv) = b.alloc(3, 3);
                         push_node(q, v, &(xa + (xb - xa) * s), &(va + (vb - va) * s));
-                        point_masses.push(PointMass {
-                            mass,
-                            q: nq,
-                            v: nv,
-                        });
+                        point_masses.push(PointMass { mass, q: nq, v: nv });
                         let node = Point::Node { q: nq, v: nv };
                         springs.push(SpringLink {
                             element,
