@@ -79,7 +79,7 @@ struct SimulateArgs {
     /// RK4 step, s (overrides solver.step).
     #[arg(long, value_name = "S")]
     step: Option<f64>,
-    /// Output directory (default: out/<scenario name>).
+    /// Output directory (default: `out/<scenario name>`).
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
     #[command(flatten)]

@@ -184,9 +184,9 @@ pub struct System {
 pub struct JacobianColumns {
     /// First row of the block written.
     pub row: usize,
-    /// Column of q[0].
+    /// Column of `q[0]`.
     pub q: usize,
-    /// Column of v[0].
+    /// Column of `v[0]`.
     pub v: usize,
 }
 
