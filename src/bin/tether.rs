@@ -61,6 +61,9 @@ struct ReproduceArgs {
     /// Reduced version (shorter sweep, coarser discretisation) that finishes in a few minutes.
     #[arg(long)]
     quick: bool,
+    /// Integrator of every simulation: rk4 (default, the reference), bdf, esdirk34 or tr-bdf2.
+    #[arg(long, value_name = "I", default_value = "rk4")]
+    integrator: String,
 }
 
 #[derive(Debug, Args)]
@@ -171,7 +174,21 @@ fn run(command: Command) -> Result<(), Error> {
         }
         Command::Simulate(args) => simulate(args)?,
         Command::Reproduce(args) => {
-            let summary = tether_dae::reproduce::run(&args.out, args.quick, true)?;
+            let integrator: tether_dae::config::IntegratorKind = args
+                .integrator
+                .parse()
+                .map_err(|e| Error::Usage { reason: format!("--integrator: {e}") })?;
+            let settings = if args.quick {
+                tether_dae::reproduce::Settings::quick(integrator)
+            } else {
+                tether_dae::reproduce::Settings::full(integrator)
+            };
+            let summary = tether_dae::reproduce::run_with(&tether_dae::reproduce::Options {
+                root: tether_dae::reproduce::default_root(),
+                out_dir: args.out.clone(),
+                progress: true,
+                settings,
+            })?;
             emit(&format!(
                 "wrote {} and {} other files in {:.1} s{}\n",
                 summary.report.display(),
