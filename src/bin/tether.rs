@@ -174,10 +174,10 @@ fn run(command: Command) -> Result<(), Error> {
         }
         Command::Simulate(args) => simulate(args)?,
         Command::Reproduce(args) => {
-            let integrator: tether_dae::config::IntegratorKind = args
-                .integrator
-                .parse()
-                .map_err(|e| Error::Usage { reason: format!("--integrator: {e}") })?;
+            let integrator: tether_dae::config::IntegratorKind =
+                args.integrator.parse().map_err(|e| Error::Usage {
+                    reason: format!("--integrator: {e}"),
+                })?;
             let settings = if args.quick {
                 tether_dae::reproduce::Settings::quick(integrator)
             } else {
