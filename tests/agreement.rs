@@ -192,3 +192,55 @@ fn spring_models_run_the_paper_sub_tether_case_for_five_seconds() {
         assert!(p < 1e-13, "{model}: {p}");
     }
 }
+
+#[test]
+fn ancf_tension_follows_a_spring_damper_quasi_statically() {
+    // Taut start (assembly spinning at 1 rad/s): the load changes at the 1.95 Hz system mode,
+    // far below the tether's own first axial mode (71.6 Hz), so the ANCF tether is loaded
+    // quasi-statically. Its chaser-end axial force must then equal, at every sample, the force
+    // of a single spring–damper spanning the two attachment points with the same (Green) strain
+    // measure: N = EA·(λ² − 1)/2 + ηA·λ·λ̇ with λ = ℓ/L₀. Measured over 2 s: within 0.0052 N of
+    // a 10.2 N peak (0.05 %; the rest is the tether's 0.019 kg inertia and its axial ringing);
+    // tolerance 0.2 % of the peak. A spring with engineering strain differs by 0.062 N (ε/2 at
+    // ε ≈ 1.1 %), which the tolerance excludes, so the check does tell the two apart.
+    use tether_dae::system::{point::Point, System};
+    let mut c = scenario("paper-single-tether.toml", "ancf", 10, 7);
+    spin_assembly(&mut c, 1.0);
+    let mut o = SolveOptions::from_config(&c);
+    o.integrator = IntegratorKind::Rk4;
+    o.t_end = 2.0;
+    o.output_interval = 0.002;
+    let system = System::new(&c).unwrap();
+    let s = tether_dae::solve_system(system.clone(), &o).unwrap();
+    let (ea, eta, l0) = (
+        c.tether.material.ea(),
+        c.tether.material.damping_ea,
+        c.tether.length,
+    );
+    let (pa, pb) = (
+        Point::Body {
+            body: 0,
+            local: c.chaser.attachment,
+        },
+        Point::Body {
+            body: 1,
+            local: c.target.attachment,
+        },
+    );
+    let (mut green_err, mut engineering_err, mut peak) = (0.0f64, 0.0f64, 0.0f64);
+    for (r, (q, v)) in s.trajectory.records.iter().zip(&s.trajectory.states) {
+        let f = system.frames(q, v);
+        let d = pb.position(&f, q) - pa.position(&f, q);
+        let w = pb.velocity(&f, v) - pa.velocity(&f, v);
+        let (l, ldot) = (d.norm(), d.dot(&w) / d.norm());
+        let stretch = l / l0;
+        let green = ea * 0.5 * (stretch * stretch - 1.0) + eta * stretch * ldot / l0;
+        let engineering = ea * (stretch - 1.0) + eta * ldot / l0;
+        green_err = green_err.max((r.tension_chaser - green).abs());
+        engineering_err = engineering_err.max((r.tension_chaser - engineering).abs());
+        peak = peak.max(r.tension_chaser);
+    }
+    eprintln!("ANCF vs quasi-static spring: Green {green_err:.4} N, engineering {engineering_err:.4} N, peak {peak:.3} N");
+    assert!(green_err < 2e-3 * peak, "{green_err} N of {peak} N");
+    assert!(engineering_err > 2e-3 * peak, "{engineering_err} N");
+}
