@@ -26,7 +26,7 @@
 pub mod point;
 pub mod sparse;
 
-use nalgebra::{DMatrix, DVector, Matrix3, Vector3, Vector4};
+use nalgebra::{DMatrix, Matrix3, Vector3, Vector4};
 
 use crate::config::{Config, Configuration, ModelKind};
 use crate::model::ancf::{AncfCable, AncfEval, ElementVector};
@@ -878,17 +878,14 @@ impl System {
             for i in 0..nc {
                 work.schur[(i, k)] = work.r0[i] - work.r2[i];
             }
-            work.minv_gt
-                .set_column(k, &DVector::from_column_slice(&work.col));
+            work.minv_gt.column_mut(k).copy_from_slice(&work.col);
         }
         // S λ = r1 (the stabilised constraint at a = M⁻¹f); then a = M⁻¹f + (−M⁻¹Gᵀ)λ.
-        let rhs = DVector::from_column_slice(&work.r1);
-        let lu = work.schur.clone().lu();
-        let sol = lu.solve(&rhs).ok_or_else(|| {
+        lambda.copy_from_slice(&work.r1);
+        solve_in_place(&mut work.schur, lambda).map_err(|()| {
             "the joint constraints are singular (G M⁻¹ Gᵀ cannot be factored)".to_string()
         })?;
-        lambda.copy_from_slice(sol.as_slice());
-        for (k, lk) in sol.iter().enumerate() {
+        for (k, lk) in lambda.iter().enumerate() {
             for (i, a) in acc.iter_mut().enumerate() {
                 *a += work.minv_gt[(i, k)] * lk;
             }
@@ -1034,6 +1031,40 @@ impl System {
 
 fn point_skew(a: &Vector3<f64>) -> Matrix3<f64> {
     crate::math::rotation::skew(a)
+}
+
+/// Solves A x = b by Gaussian elimination with partial pivoting, overwriting A and leaving x
+/// in b; no allocation. Fails on a zero or non-finite pivot (A singular, or a non-finite
+/// state).
+fn solve_in_place(a: &mut DMatrix<f64>, b: &mut [f64]) -> Result<(), ()> {
+    let n = b.len();
+    for k in 0..n {
+        let p = (k..n)
+            .max_by(|&i, &j| a[(i, k)].abs().total_cmp(&a[(j, k)].abs()))
+            .expect("k < n");
+        if a[(p, k)] == 0.0 || !a[(p, k)].is_finite() {
+            return Err(());
+        }
+        if p != k {
+            a.swap_rows(p, k);
+            b.swap(p, k);
+        }
+        for i in k + 1..n {
+            let factor = a[(i, k)] / a[(k, k)];
+            for j in k..n {
+                a[(i, j)] -= factor * a[(k, j)];
+            }
+            b[i] -= factor * b[k];
+        }
+    }
+    for k in (0..n).rev() {
+        let mut x = b[k];
+        for j in k + 1..n {
+            x -= a[(k, j)] * b[j];
+        }
+        b[k] = x / a[(k, k)];
+    }
+    Ok(())
 }
 
 /// Buffers for [`System::accelerations`], made once.
