@@ -395,61 +395,49 @@ impl System {
                     });
                     (first, [masses[0], masses[segs]])
                 };
-                match &sub {
-                    None => {
-                        let (first, _) = chain(
+                // The main chain ends on the target (single tether) or on the junction P, a
+                // point mass whose mass is summed below from the chains meeting there.
+                let junction = sub.as_ref().map(|_| {
+                    let (pq, pv) = b.alloc(3, 3);
+                    push_node(&mut q, &mut v, &p_end, &v_end);
+                    point_masses.push(PointMass {
+                        mass: 0.0,
+                        q: pq,
+                        v: pv,
+                    });
+                    (point_masses.len() - 1, Point::Node { q: pq, v: pv })
+                });
+                let main_end = junction.map_or(target_end, |(_, p)| p);
+                let (first, main_ends) = chain(
+                    &mut q,
+                    &mut v,
+                    &mut b,
+                    &mut point_masses,
+                    &mut springs,
+                    (chaser_point, p_start, v_start),
+                    (main_end, p_end, v_end),
+                    config.model.lumped_points,
+                    config.tether.length,
+                );
+                chaser_tension = TensionProbe::Spring(first);
+                if let (Some(g), Some((index, junction))) = (&sub, junction) {
+                    let mut junction_mass = main_ends[1];
+                    for (anchor, x, xd) in &anchors {
+                        let (_, ends) = chain(
                             &mut q,
                             &mut v,
                             &mut b,
                             &mut point_masses,
                             &mut springs,
-                            (chaser_point, p_start, v_start),
-                            (target_end, p_end, v_end),
-                            config.model.lumped_points,
-                            config.tether.length,
-                        );
-                        chaser_tension = TensionProbe::Spring(first);
-                    }
-                    Some(g) => {
-                        let (pq, pv) = b.alloc(3, 3);
-                        push_node(&mut q, &mut v, &p_end, &v_end);
-                        let pidx = point_masses.len();
-                        point_masses.push(PointMass {
-                            mass: 0.0,
-                            q: pq,
-                            v: pv,
-                        });
-                        let junction = Point::Node { q: pq, v: pv };
-                        let (first, ends) = chain(
-                            &mut q,
-                            &mut v,
-                            &mut b,
-                            &mut point_masses,
-                            &mut springs,
-                            (chaser_point, p_start, v_start),
                             (junction, p_end, v_end),
-                            config.model.lumped_points,
-                            config.tether.length,
+                            (*anchor, *x, *xd),
+                            config.model.sub_lumped_points,
+                            g.length,
                         );
-                        chaser_tension = TensionProbe::Spring(first);
-                        let mut junction_mass = ends[1];
-                        for (anchor, x, xd) in &anchors {
-                            let (_, ends) = chain(
-                                &mut q,
-                                &mut v,
-                                &mut b,
-                                &mut point_masses,
-                                &mut springs,
-                                (junction, p_end, v_end),
-                                (*anchor, *x, *xd),
-                                config.model.sub_lumped_points,
-                                g.length,
-                            );
-                            sub_tensions.push(TensionProbe::Spring(springs.len() - 1));
-                            junction_mass += ends[0];
-                        }
-                        point_masses[pidx].mass = junction_mass;
+                        sub_tensions.push(TensionProbe::Spring(springs.len() - 1));
+                        junction_mass += ends[0];
                     }
+                    point_masses[index].mass = junction_mass;
                 }
             }
             ModelKind::Ancf => {
