@@ -7,6 +7,26 @@ use common::{six_combinations, Lcg};
 use tether_dae::dae::TetherDae;
 use tether_dae::system::System;
 
+/// A random state near y0: positions moved by up to 2 cm (segments of 0.1–0.56 m stretched by
+/// 1 cm at the start, so some go slack and some stay taut), velocities by up to 0.3 m/s, the
+/// algebraic unknowns arbitrarily; the quaternion is left off unit norm on purpose.
+fn perturbed(dae: &TetherDae, y0: &[f64], rng: &mut Lcg) -> Vec<f64> {
+    let l = dae.layout;
+    y0.iter()
+        .enumerate()
+        .map(|(i, yi)| {
+            let scale = if i < l.nq {
+                0.02
+            } else if i < l.n_differential() {
+                0.3
+            } else {
+                1.0
+            };
+            yi + scale * rng.next()
+        })
+        .collect()
+}
+
 /// Dense copy of the analytic Jacobian.
 fn dense_jacobian(dae: &TetherDae, y: &[f64]) -> Vec<Vec<f64>> {
     let n = dae.n();
@@ -29,20 +49,7 @@ fn analytic_jacobian_matches_finite_differences_for_all_models() {
         let y0 = dae.initial_state().unwrap();
         let mut rng = Lcg(12345);
         for trial in 0..3 {
-            // Perturb positions by up to 2 cm (segments of 0.1–0.56 m stretched by 1 cm at the
-            // start, so some go slack and some stay taut), velocities by up to 0.3 m/s, and the
-            // algebraic unknowns arbitrarily; the quaternion is left off unit norm on purpose.
-            let mut y = y0.clone();
-            for (i, yi) in y.iter_mut().enumerate() {
-                let scale = if i < dae.layout.nq {
-                    0.02
-                } else if i < dae.layout.n_differential() {
-                    0.3
-                } else {
-                    1.0
-                };
-                *yi += scale * rng.next();
-            }
+            let y = perturbed(&dae, &y0, &mut rng);
             let jac = dense_jacobian(&dae, &y);
             let mut fplus = vec![0.0; n];
             let mut fminus = vec![0.0; n];
@@ -88,17 +95,7 @@ fn random_states_cover_slack_and_taut_segments() {
     let mut rng = Lcg(12345);
     let (mut slack, mut taut) = (0, 0);
     for _ in 0..3 {
-        let mut y = y0.clone();
-        for (i, yi) in y.iter_mut().enumerate() {
-            let scale = if i < dae.layout.nq {
-                0.02
-            } else if i < dae.layout.n_differential() {
-                0.3
-            } else {
-                1.0
-            };
-            *yi += scale * rng.next();
-        }
+        let y = perturbed(&dae, &y0, &mut rng);
         let (q, v) = dae.positions_velocities(&y);
         for k in 0..dae.system.springs.len() {
             let t = dae
