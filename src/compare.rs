@@ -128,6 +128,15 @@ fn errors(run: &[Record], reference: &[Record]) -> (f64, f64, f64) {
     )
 }
 
+/// Sets `rtol` and scales the scenario's absolute tolerances by the same factor, so that a
+/// tolerance sweep tightens every tolerance together.
+fn with_rtol(o: &mut SolveOptions, config: &Config, rtol: f64) {
+    let scale = rtol / config.solver.rtol;
+    o.rtol = rtol;
+    o.atol_position = config.solver.atol_position * scale;
+    o.atol_velocity = config.solver.atol_velocity * scale;
+}
+
 fn options(config: &Config, settings: &Settings, method: IntegratorKind) -> SolveOptions {
     let mut o = SolveOptions::from_config(config);
     o.integrator = method;
@@ -269,10 +278,7 @@ pub fn compare_case(
         for &rtol in &settings.tolerances {
             progress(&format!("{}: {} rtol {rtol:e}", case.label, method.name()));
             let mut o = options(&case.config, settings, method);
-            let scale = rtol / case.config.solver.rtol;
-            o.rtol = rtol;
-            o.atol_position *= scale;
-            o.atol_velocity *= scale;
+            with_rtol(&mut o, &case.config, rtol);
             let (sol, status) = run(&case.config, &o);
             push(method, Some(rtol), None, &sol, status);
         }
@@ -426,10 +432,7 @@ pub fn scaling(
                 methods: vec![],
             };
             let mut o = options(&c, &settings, method);
-            let scale = rtol / c.solver.rtol;
-            o.rtol = rtol;
-            o.atol_position *= scale;
-            o.atol_velocity *= scale;
+            with_rtol(&mut o, &c, rtol);
             let (sol, status) = run(&c, &o);
             ScalingRow {
                 elements: n,

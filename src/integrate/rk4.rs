@@ -114,9 +114,7 @@ pub fn integrate(
                     stage[i] = x[i] + c * dt * k[s - 1][i];
                 }
             }
-            let (head, tail) = k.split_at_mut(s);
-            let _ = head;
-            derivative(&stage, &mut tail[0], &mut acc, &mut lambda, &mut counters)
+            derivative(&stage, &mut k[s], &mut acc, &mut lambda, &mut counters)
                 .map_err(|e| (counters, fail(t, e)))?;
         }
         for i in 0..n {

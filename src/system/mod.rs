@@ -29,6 +29,7 @@ pub mod sparse;
 use nalgebra::{DMatrix, Matrix3, Vector3, Vector4};
 
 use crate::config::{Config, Configuration, ModelKind};
+use crate::math::rotation::skew;
 use crate::model::ancf::{AncfCable, AncfEval, ElementVector};
 use crate::model::lumping::node_masses;
 use crate::model::spring::SpringDamper;
@@ -204,6 +205,11 @@ impl Builder {
     }
 }
 
+/// The frames of the two bodies (chaser, target) at (q, v).
+fn body_frames(bodies: &[RigidBody], q: &[f64], v: &[f64]) -> [BodyFrame; 2] {
+    [0, 1].map(|k| BodyFrame::new(bodies[k].qoff, bodies[k].voff, q, v))
+}
+
 /// Initial position and velocity of a point.
 fn point_state(
     p: &Point,
@@ -242,7 +248,8 @@ impl System {
         // Body part of the initial state, so that node placement can use body points.
         let mut q = vec![0.0; 14];
         let mut v = vec![0.0; 12];
-        for (k, body) in [&config.chaser, &config.target].into_iter().enumerate() {
+        for (rb, body) in bodies.iter().zip([&config.chaser, &config.target]) {
+            let (oq, ov) = (rb.qoff, rb.voff);
             let uq = body.orientation.quaternion();
             let qs = [
                 body.position.x,
@@ -253,13 +260,13 @@ impl System {
                 uq.j,
                 uq.k,
             ];
-            q[7 * k..7 * k + 7].copy_from_slice(&qs);
+            q[oq..oq + 7].copy_from_slice(&qs);
             for i in 0..3 {
-                v[6 * k + i] = body.velocity[i];
-                v[6 * k + 3 + i] = body.angular_velocity[i];
+                v[ov + i] = body.velocity[i];
+                v[ov + 3 + i] = body.angular_velocity[i];
             }
         }
-        let frames0 = [BodyFrame::new(0, 0, &q, &v), BodyFrame::new(7, 6, &q, &v)];
+        let frames0 = body_frames(&bodies, &q, &v);
         let chaser_point = Point::Body {
             body: 0,
             local: config.chaser.attachment,
@@ -557,10 +564,7 @@ impl System {
 
     /// The two bodies' frames at (q, v).
     pub fn frames(&self, q: &[f64], v: &[f64]) -> [BodyFrame; 2] {
-        [
-            BodyFrame::new(self.bodies[0].qoff, self.bodies[0].voff, q, v),
-            BodyFrame::new(self.bodies[1].qoff, self.bodies[1].voff, q, v),
-        ]
+        body_frames(&self.bodies, q, v)
     }
 
     /// Pairs (q offset, v offset, length) of the coordinates whose rate is their velocity
@@ -649,7 +653,7 @@ impl System {
                 f[b.voff + 3 + i] += g[i];
             }
             if let Some((sink, c)) = jac.as_mut() {
-                let d = point_skew(&jw) - point_skew(&fr.omega) * b.inertia;
+                let d = skew(&jw) - skew(&fr.omega) * b.inertia;
                 sink.add3(c.row + b.voff + 3, c.v + b.voff + 3, &d);
             }
         }
@@ -1015,10 +1019,6 @@ impl System {
         }
         w
     }
-}
-
-fn point_skew(a: &Vector3<f64>) -> Matrix3<f64> {
-    crate::math::rotation::skew(a)
 }
 
 /// Solves A x = b by Gaussian elimination with partial pivoting, overwriting A and leaving x
