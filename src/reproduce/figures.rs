@@ -102,6 +102,31 @@ fn suffix(variation: Variation) -> &'static str {
     }
 }
 
+/// One quantity of the target against time, the models overlaid.
+#[allow(clippy::too_many_arguments)]
+fn target_series(
+    path: &Path,
+    runs: &[&Run],
+    layout: Layout,
+    figure: &str,
+    t_end: f64,
+    what: &str,
+    y_label: &str,
+    value: impl Fn(&Record) -> f64,
+) -> Result<(), Error> {
+    let s = series(runs, t_end, value);
+    let title = format!(
+        "{figure}: {what}, {}{}",
+        layout.name(),
+        suffix(runs[0].variation)
+    );
+    let plot = LinePlot {
+        legend: emptiest_corner(&s),
+        ..LinePlot::new(&title, "time t (s)", y_label, &s)
+    };
+    draw(path, &plot)
+}
+
 /// Figs. 10/13: x of the target's centre of mass.
 pub fn target_position(
     path: &Path,
@@ -110,17 +135,16 @@ pub fn target_position(
     figure: &str,
     t_end: f64,
 ) -> Result<(), Error> {
-    let s = series(runs, t_end, |r| r.target_position[0]);
-    let title = format!(
-        "{figure}: target centre of mass x, {}{}",
-        layout.name(),
-        suffix(runs[0].variation)
-    );
-    let plot = LinePlot {
-        legend: emptiest_corner(&s),
-        ..LinePlot::new(&title, "time t (s)", "target position x (m)", &s)
-    };
-    draw(path, &plot)
+    target_series(
+        path,
+        runs,
+        layout,
+        figure,
+        t_end,
+        "target centre of mass x",
+        "target position x (m)",
+        |r| r.target_position[0],
+    )
 }
 
 /// Figs. 11/14: |ω| of the target.
@@ -131,17 +155,16 @@ pub fn target_omega(
     figure: &str,
     t_end: f64,
 ) -> Result<(), Error> {
-    let s = series(runs, t_end, |r| r.target_omega_norm);
-    let title = format!(
-        "{figure}: target angular velocity |ω|, {}{}",
-        layout.name(),
-        suffix(runs[0].variation)
-    );
-    let plot = LinePlot {
-        legend: emptiest_corner(&s),
-        ..LinePlot::new(&title, "time t (s)", "angular velocity |ω| (rad/s)", &s)
-    };
-    draw(path, &plot)
+    target_series(
+        path,
+        runs,
+        layout,
+        figure,
+        t_end,
+        "target angular velocity |ω|",
+        "angular velocity |ω| (rad/s)",
+        |r| r.target_omega_norm,
+    )
 }
 
 /// Figs. 12/15: tether force at the chaser over the run and over the first `zoom` s; for the
