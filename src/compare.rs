@@ -15,7 +15,7 @@ use crate::config::{Config, IntegratorKind};
 use crate::error::Error;
 use crate::integrate::{rk4, SolveOptions};
 use crate::output::plot::{self, LinePlot, Series};
-use crate::solve::{Record, Solution};
+use crate::solve::Solution;
 use crate::system::System;
 use crate::{solve_system, SolveError};
 
@@ -82,9 +82,12 @@ pub struct Settings {
     pub methods: Vec<IntegratorKind>,
 }
 
-fn errors(run: &[Record], reference: &[Record]) -> (f64, f64, f64) {
-    let r0 = reference[0].target_position;
-    let disp = reference
+/// Errors of `run` against `reference` (see the module documentation): position and ω from
+/// the samples, the peak tension from the located peaks of both solutions.
+fn errors(run: &Solution, reference: &Solution) -> (f64, f64, f64) {
+    let (run_records, ref_records) = (&run.trajectory.records, &reference.trajectory.records);
+    let r0 = ref_records[0].target_position;
+    let disp = ref_records
         .iter()
         .map(|r| {
             (0..3)
@@ -94,13 +97,13 @@ fn errors(run: &[Record], reference: &[Record]) -> (f64, f64, f64) {
         })
         .fold(0.0, f64::max)
         .max(f64::MIN_POSITIVE);
-    let wmax = reference
+    let wmax = ref_records
         .iter()
         .map(|r| r.target_omega_norm)
         .fold(0.0, f64::max)
         .max(f64::MIN_POSITIVE);
     let (mut ep, mut ew) = (0.0f64, 0.0f64);
-    for (a, b) in run.iter().zip(reference) {
+    for (a, b) in run_records.iter().zip(ref_records) {
         let dp = (0..3)
             .map(|k| (a.target_position[k] - b.target_position[k]).powi(2))
             .sum::<f64>()
@@ -112,19 +115,14 @@ fn errors(run: &[Record], reference: &[Record]) -> (f64, f64, f64) {
         ep = ep.max(dp / disp);
         ew = ew.max(dw / wmax);
     }
-    if run.len() < reference.len() {
+    if run_records.len() < ref_records.len() {
         return (f64::INFINITY, f64::INFINITY, f64::INFINITY);
     }
-    let peak = |r: &[Record]| {
-        r.iter()
-            .map(|x| x.tension_chaser)
-            .fold(f64::NEG_INFINITY, f64::max)
-    };
-    let pref = peak(reference);
+    let pref = reference.statistics.peak_tension.value;
     (
         ep,
         ew,
-        (peak(run) - pref).abs() / pref.abs().max(f64::MIN_POSITIVE),
+        (run.statistics.peak_tension.value - pref).abs() / pref.abs().max(f64::MIN_POSITIVE),
     )
 }
 
@@ -222,15 +220,13 @@ pub fn compare_case(
             partial: Box::new(reference),
         }));
     }
-    let refr = &reference.trajectory.records;
     let mut rows = Vec::new();
     let mut push = |method: IntegratorKind,
                     rtol: Option<f64>,
                     step: Option<f64>,
                     sol: &Solution,
                     status: String| {
-        let r = &sol.trajectory.records;
-        let (ep, ew, et) = errors(r, refr);
+        let (ep, ew, et) = errors(sol, &reference);
         let st = &sol.statistics;
         rows.push(Row {
             case: case.label.clone(),
@@ -245,10 +241,7 @@ pub fn compare_case(
             position_error: ep,
             omega_error: ew,
             peak_tension_error: et,
-            peak_tension: r
-                .iter()
-                .map(|x| x.tension_chaser)
-                .fold(f64::NEG_INFINITY, f64::max),
+            peak_tension: st.peak_tension.value,
             max_constraint_residual: st.max_constraint_residual,
             energy_drift: st.energy_drift,
             speedup_vs_rk4: f64::NAN,
@@ -360,7 +353,7 @@ pub fn write(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>, Error> {
             |r: &Row| r.peak_tension_error,
         ] {
             let mut series = Vec::new();
-            for m in ["rk4", "bdf", "esdirk34", "tr-bdf2"] {
+            for m in IntegratorKind::ALL.map(IntegratorKind::name) {
                 let pts: Vec<(f64, f64)> = rows
                     .iter()
                     .filter(|r| {

@@ -25,8 +25,20 @@ pub struct Config {
     pub model: ModelConfig,
     /// Integrator and its settings.
     pub solver: SolverConfig,
+    /// Additions to the initial state.
+    pub initial: InitialConfig,
     /// Output sampling.
     pub output: OutputConfig,
+}
+
+/// What is added to the initial state the bodies' entries describe.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct InitialConfig {
+    /// Angular velocity Ω of a rigid rotation of the whole assembly about the system centre of
+    /// mass r_c (tether mass included), inertial frame, rad/s: every body and tether point gets
+    /// Ω × (r − r_c) added to its velocity, and each body Ω (in its body frame) added to its
+    /// angular velocity.
+    pub assembly_angular_velocity: Vector3<f64>,
 }
 
 /// A rigid body: a cube or a body with a given inertia tensor.
@@ -178,15 +190,30 @@ pub enum IntegratorKind {
     Esdirk34,
     /// diffsol's TR-BDF2 (SDIRK family).
     TrBdf2,
+    /// Kennedy & Carpenter's ESDIRK4(3)6L[2]SA (order 4, L-stable, stiffly accurate), as a
+    /// diffsol tableau ([`crate::integrate::tableaus`]).
+    Esdirk436,
+    /// Kennedy & Carpenter's ESDIRK5(4)7L[2]SA (order 5, L-stable, stiffly accurate).
+    Esdirk547,
 }
 
 impl IntegratorKind {
     /// All integrators.
-    pub const ALL: [IntegratorKind; 4] = [
+    pub const ALL: [IntegratorKind; 6] = [
         IntegratorKind::Rk4,
         IntegratorKind::Bdf,
         IntegratorKind::Esdirk34,
         IntegratorKind::TrBdf2,
+        IntegratorKind::Esdirk436,
+        IntegratorKind::Esdirk547,
+    ];
+    /// The implicit integrators.
+    pub const IMPLICIT: [IntegratorKind; 5] = [
+        IntegratorKind::Bdf,
+        IntegratorKind::Esdirk34,
+        IntegratorKind::TrBdf2,
+        IntegratorKind::Esdirk436,
+        IntegratorKind::Esdirk547,
     ];
     /// The scenario / command-line name.
     pub fn name(self) -> &'static str {
@@ -195,6 +222,8 @@ impl IntegratorKind {
             IntegratorKind::Bdf => "bdf",
             IntegratorKind::Esdirk34 => "esdirk34",
             IntegratorKind::TrBdf2 => "tr-bdf2",
+            IntegratorKind::Esdirk436 => "esdirk436",
+            IntegratorKind::Esdirk547 => "esdirk547",
         }
     }
 }
@@ -214,8 +243,10 @@ pub struct SolverConfig {
     pub atol_position: f64,
     /// Implicit methods: absolute tolerance on velocities, m/s (and rad/s).
     pub atol_velocity: f64,
-    /// Implicit methods: maximum number of steps.
+    /// Largest number of steps (every integrator).
     pub max_steps: usize,
+    /// BDF: largest order (1–5). `None`: diffsol's 5. Orders 3–5 are not A-stable.
+    pub max_order: Option<usize>,
     /// Baumgarte stabilisation natural frequency ω_b, 1/s: Φ̈ + 2ω_b Φ̇ + ω_b² Φ = 0.
     pub baumgarte: f64,
 }

@@ -6,8 +6,8 @@ use nalgebra::Vector3;
 
 use crate::config::Config;
 use crate::dae::TetherDae;
-use crate::integrate::{integrate, Counters, SolveOptions, StepFailure};
-use crate::system::{AssemblyError, System};
+use crate::integrate::{integrate, Counters, DenseOutput, SolveOptions, StepFailure};
+use crate::system::{AssemblyError, System, TensionProbe};
 
 /// The state and derived quantities at one output time (SI units).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -77,6 +77,189 @@ pub struct Statistics {
     pub max_quaternion_norm_error: f64,
     /// Time reached, s.
     pub t_reached: f64,
+    /// Largest chaser-end tension on the solution (located on each step's dense output, not
+    /// read from the output samples), N, and when, s.
+    pub peak_tension: Extremum,
+    /// Smallest chaser-end tension on the solution, N, and when, s.
+    pub min_tension: Extremum,
+}
+
+/// A located extreme value.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Extremum {
+    /// The value.
+    pub value: f64,
+    /// Its time, s.
+    pub time: f64,
+}
+
+/// Interior samples per step at which [`Extrema`] evaluates the tension.
+pub const EXTREMA_SAMPLES_PER_STEP: usize = 3;
+
+/// The largest and smallest value of a tension probe over the solution, located on every
+/// step's dense output: the probe is evaluated at the step's end and at
+/// [`EXTREMA_SAMPLES_PER_STEP`] interior points; every local extremum of these samples is then
+/// refined by golden-section search on the interpolant between its neighbouring samples (an
+/// end sample only when the interpolant turns back just inside the step, so that a peak at a
+/// step boundary is refined from both sides by the two steps that share it). Output sampling
+/// does not enter.
+#[derive(Debug, Clone)]
+pub struct Extrema {
+    probe: TensionProbe,
+    max: Extremum,
+    min: Extremum,
+    /// (t, value) at the end of the last step.
+    last: Option<(f64, f64)>,
+    qv: Vec<f64>,
+}
+
+impl Extrema {
+    /// A tracker of `probe` on `system`, started with its value at t = 0 in (q, v).
+    pub fn new(system: &System, probe: TensionProbe, q: &[f64], v: &[f64]) -> Extrema {
+        let value = system.tension(&probe, q, v);
+        let start = Extremum { value, time: 0.0 };
+        Extrema {
+            probe,
+            max: start,
+            min: start,
+            last: Some((0.0, value)),
+            qv: vec![0.0; q.len() + v.len()],
+        }
+    }
+
+    /// Largest value and its time.
+    pub fn max(&self) -> Extremum {
+        self.max
+    }
+
+    /// Smallest value and its time.
+    pub fn min(&self) -> Extremum {
+        self.min
+    }
+
+    /// Takes one accepted step.
+    pub fn step(&mut self, system: &System, dense: &mut dyn DenseOutput) {
+        let (t0, t1) = dense.interval();
+        if t1 <= t0 {
+            return;
+        }
+        let nq = system.nq;
+        let probe = self.probe;
+        let mut qv = std::mem::take(&mut self.qv);
+        let mut value = |t: f64| {
+            dense.state_at(t, &mut qv);
+            let (q, v) = qv.split_at(nq);
+            system.tension(&probe, q, v)
+        };
+        let m = EXTREMA_SAMPLES_PER_STEP + 1;
+        let dt = (t1 - t0) / m as f64;
+        let mut samples = [(0.0, 0.0); EXTREMA_SAMPLES_PER_STEP + 2];
+        samples[0] = match self.last {
+            Some((t, v)) if t == t0 => (t, v),
+            _ => (t0, value(t0)),
+        };
+        for (j, s) in samples.iter_mut().enumerate().skip(1) {
+            let t = if j == m { t1 } else { t0 + j as f64 * dt };
+            *s = (t, value(t));
+        }
+        self.last = Some(samples[m]);
+        // Slopes just inside the step's ends, for boundary candidates.
+        let eps = 1e-3 * dt;
+        let mut inner = [f64::NAN; 2];
+        for sign in [1.0, -1.0] {
+            let better = |a: f64, b: f64| sign * a >= sign * b;
+            for j in 0..=m {
+                let (t, s) = samples[j];
+                let left = (j > 0).then(|| samples[j - 1]);
+                let right = (j < m).then(|| samples[j + 1]);
+                if left.is_some_and(|l| !better(s, l.1)) || right.is_some_and(|r| !better(s, r.1)) {
+                    continue;
+                }
+                let (a, b) = if j == 0 {
+                    if inner[0].is_nan() {
+                        inner[0] = value(t0 + eps);
+                    }
+                    if !better(inner[0], s) || inner[0] == s {
+                        continue; // turning away at the start: the boundary value is the extremum
+                    }
+                    (t0, samples[1].0)
+                } else if j == m {
+                    if inner[1].is_nan() {
+                        inner[1] = value(t1 - eps);
+                    }
+                    if !better(inner[1], s) || inner[1] == s {
+                        continue;
+                    }
+                    (samples[m - 1].0, t1)
+                } else {
+                    (samples[j - 1].0, samples[j + 1].0)
+                };
+                // Refining can gain about as much as the neighbouring samples differ by.
+                let best = if sign > 0.0 {
+                    self.max.value
+                } else {
+                    self.min.value
+                };
+                let spread = [left, right]
+                    .iter()
+                    .flatten()
+                    .map(|n| (s - n.1).abs())
+                    .fold(0.0, f64::max);
+                if sign * s + 2.0 * spread + 1e-300 < sign * best {
+                    continue;
+                }
+                let (tr, vr) = golden_section(&mut value, a, b, sign);
+                let found = if sign * vr >= sign * s {
+                    (tr, vr)
+                } else {
+                    (t, s)
+                };
+                self.offer(found, sign);
+            }
+            for &(t, s) in &samples {
+                self.offer((t, s), sign);
+            }
+        }
+        self.qv = qv;
+    }
+
+    fn offer(&mut self, (time, value): (f64, f64), sign: f64) {
+        let best = if sign > 0.0 {
+            &mut self.max
+        } else {
+            &mut self.min
+        };
+        if sign * value > sign * best.value {
+            *best = Extremum { value, time };
+        }
+    }
+}
+
+/// The extremum of `sign · f` on [a, b] by golden-section search, to 1e-7 of b − a.
+fn golden_section(f: &mut impl FnMut(f64) -> f64, a: f64, b: f64, sign: f64) -> (f64, f64) {
+    let r = (5f64.sqrt() - 1.0) / 2.0;
+    let (mut a, mut b) = (a, b);
+    let width = b - a;
+    let mut c = b - r * (b - a);
+    let mut d = a + r * (b - a);
+    let (mut fc, mut fd) = (sign * f(c), sign * f(d));
+    while b - a > 1e-7 * width {
+        if fc >= fd {
+            b = d;
+            d = c;
+            fd = fc;
+            c = b - r * (b - a);
+            fc = sign * f(c);
+        } else {
+            a = c;
+            c = d;
+            fc = fd;
+            d = a + r * (b - a);
+            fd = sign * f(d);
+        }
+    }
+    let (t, v) = if fc >= fd { (c, fc) } else { (d, fd) };
+    (t, sign * v)
 }
 
 /// A finished run.
@@ -173,6 +356,8 @@ pub fn solve_system_with(
     let mut trajectory = Trajectory::default();
     let (nq, nv) = (dae.layout.nq, dae.layout.nv);
     let start = Instant::now();
+    let (q0, v0) = dae.system.initial_state();
+    let mut extrema = Extrema::new(&dae.system, dae.system.chaser_tension, &q0, &v0);
     let result = {
         let mut observe = |t: f64, y: &[f64]| {
             let (q, v) = (&y[..nq], &y[nq..nq + nv]);
@@ -181,7 +366,10 @@ pub fn solve_system_with(
             trajectory.records.push(r);
             trajectory.states.push((q.to_vec(), v.to_vec()));
         };
-        integrate(&dae, options, &times, &mut observe)
+        let system = &dae.system;
+        integrate(&dae, options, &times, &mut observe, &mut |dense| {
+            extrema.step(system, dense)
+        })
     };
     let wall_time = start.elapsed().as_secs_f64();
     let (counters, failure) = match result {
@@ -221,6 +409,8 @@ pub fn solve_system_with(
             .map(|r| r.quaternion_norm_error)
             .fold(0.0, f64::max),
         t_reached: trajectory.records.last().map(|r| r.t).unwrap_or(0.0),
+        peak_tension: extrema.max(),
+        min_tension: extrema.min(),
     };
     let solution = Solution {
         trajectory,

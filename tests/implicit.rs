@@ -37,9 +37,14 @@ fn run_implicit(
 ) -> (Result<Counters, (Counters, StepFailure)>, Samples) {
     let times = options.output_times();
     let mut samples = Vec::new();
-    let result = implicit::integrate(dae, method, options, &times, &mut |t, y| {
-        samples.push((t, y.to_vec()))
-    });
+    let result = implicit::integrate(
+        dae,
+        method,
+        options,
+        &times,
+        &mut |t, y| samples.push((t, y.to_vec())),
+        &mut |_| {},
+    );
     (result, samples)
 }
 
@@ -51,8 +56,15 @@ const IMPLICIT: [IntegratorKind; 3] = [
 
 fn run_rk4(dae: &TetherDae, step: f64, times: &[f64]) -> Samples {
     let mut samples = Vec::new();
-    rk4::integrate(dae, step, times, &mut |t, y| samples.push((t, y.to_vec())))
-        .expect("RK4 reference runs");
+    rk4::integrate(
+        dae,
+        step,
+        usize::MAX,
+        times,
+        &mut |t, y| samples.push((t, y.to_vec())),
+        &mut |_| {},
+    )
+    .expect("RK4 reference runs");
     samples
 }
 
@@ -313,7 +325,14 @@ fn invalid_options_are_errors_not_panics() {
     ];
     for o in &bad {
         let mut seen = 0;
-        let r = implicit::integrate(&dae, IntegratorKind::Bdf, o, &times, &mut |_, _| seen += 1);
+        let r = implicit::integrate(
+            &dae,
+            IntegratorKind::Bdf,
+            o,
+            &times,
+            &mut |_, _| seen += 1,
+            &mut |_| {},
+        );
         let (_, f) = r.expect_err("invalid options");
         assert_eq!((f.time, seen), (0.0, 0), "{f}");
     }
@@ -323,10 +342,24 @@ fn invalid_options_are_errors_not_panics() {
         vec![0.0, 0.002, 0.001],
         vec![0.0, f64::NAN],
     ] {
-        let r = implicit::integrate(&dae, IntegratorKind::Esdirk34, &options, &t, &mut |_, _| {});
+        let r = implicit::integrate(
+            &dae,
+            IntegratorKind::Esdirk34,
+            &options,
+            &t,
+            &mut |_, _| {},
+            &mut |_| {},
+        );
         assert!(r.is_err(), "output times {t:?} accepted");
     }
-    let r = implicit::integrate(&dae, IntegratorKind::Rk4, &options, &times, &mut |_, _| {});
+    let r = implicit::integrate(
+        &dae,
+        IntegratorKind::Rk4,
+        &options,
+        &times,
+        &mut |_, _| {},
+        &mut |_| {},
+    );
     assert!(r.is_err(), "rk4 is not an implicit method");
     let r = implicit::integrate_tuned(
         &dae,
@@ -338,6 +371,7 @@ fn invalid_options_are_errors_not_panics() {
         },
         &times,
         &mut |_, _| {},
+        &mut |_| {},
     );
     assert!(r.is_err(), "negative algebraic rate accepted");
 }
@@ -408,9 +442,14 @@ fn kevlar_five_seconds_measurement() {
     for factor in [1.2, 1.0] {
         let t0 = std::time::Instant::now();
         let mut samples = Vec::new();
-        let counters = rk4::integrate(&dae, h * factor, &times, &mut |t, y| {
-            samples.push((t, y.to_vec()))
-        })
+        let counters = rk4::integrate(
+            &dae,
+            h * factor,
+            usize::MAX,
+            &times,
+            &mut |t, y| samples.push((t, y.to_vec())),
+            &mut |_| {},
+        )
         .unwrap_or_else(|(_, f)| panic!("RK4 at {factor}× the proposed step: {f}"));
         let wall = t0.elapsed().as_secs_f64();
         if let Some(r) = &reference {
@@ -432,10 +471,15 @@ fn kevlar_five_seconds_measurement() {
             };
             let t0 = std::time::Instant::now();
             let mut samples = Vec::new();
-            let result =
-                implicit::integrate_tuned(&dae, method, &options, &tuning, &times, &mut |t, y| {
-                    samples.push((t, y.to_vec()))
-                });
+            let result = implicit::integrate_tuned(
+                &dae,
+                method,
+                &options,
+                &tuning,
+                &times,
+                &mut |t, y| samples.push((t, y.to_vec())),
+                &mut |_| {},
+            );
             let wall = t0.elapsed().as_secs_f64();
             let counters = result.unwrap_or_else(|(_, f)| panic!("{}: {f}", method.name()));
             let (dx, dw) = body_error(&dae, &samples, &reference);

@@ -82,7 +82,7 @@ use diffsol::{
 };
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 
-use super::{Counters, Observer, SolveOptions, StepFailure};
+use super::{Counters, DenseOutput, Observer, SolveOptions, StepFailure, StepObserver};
 use crate::config::IntegratorKind;
 use crate::dae::TetherDae;
 use crate::system::sparse::Pattern;
@@ -132,6 +132,18 @@ pub struct ImplicitTuning {
     pub threshold_to_update_jacobian: f64,
 }
 
+impl ImplicitTuning {
+    /// The settings [`integrate`] uses for `dae`: the defaults, with the algebraic unknowns'
+    /// Newton weights at the rate of the tethered system's fundamental axial mode
+    /// ([`crate::system::System::fundamental_rate`]).
+    pub fn for_dae(dae: &TetherDae) -> ImplicitTuning {
+        ImplicitTuning {
+            algebraic_rate: dae.system.fundamental_rate(),
+            ..ImplicitTuning::default()
+        }
+    }
+}
+
 impl Default for ImplicitTuning {
     fn default() -> Self {
         ImplicitTuning {
@@ -158,14 +170,16 @@ pub fn integrate(
     options: &SolveOptions,
     output_times: &[f64],
     observe: &mut Observer,
+    on_step: &mut StepObserver,
 ) -> Result<Counters, (Counters, StepFailure)> {
     integrate_tuned(
         dae,
         method,
         options,
-        &ImplicitTuning::default(),
+        &ImplicitTuning::for_dae(dae),
         output_times,
         observe,
+        on_step,
     )
 }
 
@@ -177,6 +191,7 @@ pub fn integrate_tuned(
     tuning: &ImplicitTuning,
     output_times: &[f64],
     observe: &mut Observer,
+    on_step: &mut StepObserver,
 ) -> Result<Counters, (Counters, StepFailure)> {
     let fail = |time: f64, reason: String| (Counters::default(), StepFailure { time, reason });
     check_inputs(method, options, tuning, output_times).map_err(|r| fail(0.0, r))?;
@@ -187,7 +202,15 @@ pub fn integrate_tuned(
 
     let mut progress = Progress::default();
     let result = guarded(&mut progress, |progress| {
-        run_method(&problem, dae, method, output_times, observe, progress)
+        run_method(
+            &problem,
+            dae,
+            method,
+            output_times,
+            observe,
+            on_step,
+            progress,
+        )
     });
     let mut counters = progress.solver;
     equations.add_counts(&mut counters);
@@ -336,11 +359,16 @@ fn build_problem<'d>(
         options.atol_velocity,
         tuning.algebraic_rate,
     );
+    // The local error test leaves the algebraic unknowns out (weight 0, as IDA's suppressalg);
+    // the Newton test weighs them with `atol` (vendored diffsol's `error_atol`, vendor/README.md).
+    let error_atol =
+        dae.absolute_tolerances(options.atol_position, options.atol_velocity, f64::INFINITY);
     let mut problem = OdeBuilder::<Mat>::new()
         .rtol(options.rtol)
         .atol(atol)
         .build_from_eqn(equations)
         .map_err(|e| e.to_string())?;
+    problem.error_atol = Some(Vec64::from_slice(&error_atol, FaerContext::default()));
     let t_end = times.last().copied().unwrap_or(0.0);
     problem.ode_options = OdeSolverOptions {
         max_number_timesteps: options.max_steps,
@@ -350,6 +378,7 @@ fn build_problem<'d>(
         update_jacobian_after_steps: tuning.update_jacobian_after_steps,
         update_rhs_jacobian_after_steps: tuning.update_rhs_jacobian_after_steps,
         threshold_to_update_jacobian: tuning.threshold_to_update_jacobian,
+        bdf_max_order: options.max_order,
         ..OdeSolverOptions::default()
     };
     Ok(problem)
@@ -391,19 +420,24 @@ fn run_method<'d>(
     method: IntegratorKind,
     times: &[f64],
     observe: &mut Observer,
+    on_step: &mut StepObserver,
     progress: &mut Progress,
 ) -> Result<(), String> {
     match method {
         IntegratorKind::Bdf => {
             let state = consistent_state(dae, problem, problem.bdf_state::<Lu>())?;
             let solver = problem.bdf_solver::<Lu>(state).map_err(|e| e.to_string())?;
-            drive(solver, times, observe, progress)
+            drive(solver, dae, times, observe, on_step, progress)
         }
-        IntegratorKind::Esdirk34 | IntegratorKind::TrBdf2 => {
-            let tableau = if method == IntegratorKind::Esdirk34 {
-                Tableau::esdirk34()
-            } else {
-                Tableau::tr_bdf2()
+        IntegratorKind::Esdirk34
+        | IntegratorKind::TrBdf2
+        | IntegratorKind::Esdirk436
+        | IntegratorKind::Esdirk547 => {
+            let tableau = match method {
+                IntegratorKind::Esdirk34 => Tableau::esdirk34(),
+                IntegratorKind::TrBdf2 => Tableau::tr_bdf2(),
+                IntegratorKind::Esdirk436 => super::tableaus::esdirk436l2sa(),
+                _ => super::tableaus::esdirk547l2sa(),
             };
             let state = consistent_state(
                 dae,
@@ -413,7 +447,7 @@ fn run_method<'d>(
             let solver = problem
                 .sdirk_solver::<Lu, _>(state, tableau)
                 .map_err(|e| e.to_string())?;
-            drive(solver, times, observe, progress)
+            drive(solver, dae, times, observe, on_step, progress)
         }
         IntegratorKind::Rk4 => Err("rk4 is not an implicit method".into()),
     }
@@ -444,8 +478,10 @@ fn consistent_state<'d, S: OdeSolverState<Vec64>>(
 /// Steps to the last output time, observing each output time as soon as it is passed.
 fn drive<'a, Eqn, S>(
     mut solver: S,
+    dae: &TetherDae,
     times: &[f64],
     observe: &mut Observer,
+    on_step: &mut StepObserver,
     progress: &mut Progress,
 ) -> Result<(), String>
 where
@@ -464,11 +500,24 @@ where
     }
     let mut y = Vec64::zeros(y0.len(), FaerContext::default());
     solver.set_stop_time(t_end).map_err(|e| e.to_string())?;
+    let mut dense_buffer = Vec64::zeros(y0.len(), FaerContext::default());
+    let nqv = dae.layout.n_differential();
     loop {
+        let t0 = progress.t;
         let reason = solver.step();
         progress.t = solver.state().t;
         progress.solver = solver_counters(solver.get_statistics());
         let reason = reason.map_err(describe)?;
+        progress.in_observer = true;
+        on_step(&mut SolverDense {
+            solver: &solver,
+            t0,
+            t1: progress.t,
+            buffer: &mut dense_buffer,
+            n: nqv,
+            _eqn: std::marker::PhantomData,
+        });
+        progress.in_observer = false;
         while next < times.len() && times[next] <= progress.t {
             solver
                 .interpolate_inplace(times[next], &mut y)
@@ -479,6 +528,35 @@ where
         if matches!(reason, OdeSolverStopReason::TstopReached) || next == times.len() {
             return Ok(());
         }
+    }
+}
+
+/// A diffsol solver's interpolant over its last step.
+struct SolverDense<'s, 'a, Eqn, S> {
+    solver: &'s S,
+    t0: f64,
+    t1: f64,
+    buffer: &'s mut Vec64,
+    n: usize,
+    _eqn: std::marker::PhantomData<&'a Eqn>,
+}
+
+impl<'a, Eqn, S> DenseOutput for SolverDense<'_, 'a, Eqn, S>
+where
+    Eqn: OdeEquations<T = f64, V = Vec64, M = Mat, C = FaerContext> + 'a,
+    S: OdeSolverMethod<'a, Eqn>,
+{
+    fn interval(&self) -> (f64, f64) {
+        (self.t0, self.t1)
+    }
+
+    fn state_at(&mut self, t: f64, qv: &mut [f64]) {
+        let t = t.clamp(self.t0, self.t1);
+        if self.solver.interpolate_inplace(t, self.buffer).is_err() {
+            // Only a time outside the step can fail, and t is clamped into it.
+            self.buffer.copy_from(self.solver.state().y);
+        }
+        qv.copy_from_slice(&slice(self.buffer)[..self.n]);
     }
 }
 
@@ -911,11 +989,18 @@ mod tests {
         options.output_interval = 0.005;
         let times = options.output_times();
         let outcome = catch_unwind(AssertUnwindSafe(|| {
-            integrate(dae, IntegratorKind::Bdf, &options, &times, &mut |t, _| {
-                if t > 0.0 {
-                    panic!("observer says stop");
-                }
-            })
+            integrate(
+                dae,
+                IntegratorKind::Bdf,
+                &options,
+                &times,
+                &mut |t, _| {
+                    if t > 0.0 {
+                        panic!("observer says stop");
+                    }
+                },
+                &mut |_| {},
+            )
         }));
         let payload = outcome.expect_err("the observer's panic must reach the caller");
         assert_eq!(panic_message(&payload), "observer says stop");

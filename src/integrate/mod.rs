@@ -7,6 +7,7 @@
 
 pub mod implicit;
 pub mod rk4;
+pub mod tableaus;
 
 use crate::config::IntegratorKind;
 use crate::dae::TetherDae;
@@ -28,8 +29,10 @@ pub struct SolveOptions {
     pub atol_position: f64,
     /// Implicit methods: absolute tolerance on velocities, m/s.
     pub atol_velocity: f64,
-    /// Implicit methods: largest number of steps.
+    /// Largest number of steps.
     pub max_steps: usize,
+    /// BDF: largest order (`None`: 5).
+    pub max_order: Option<usize>,
     /// Interval between output samples, s.
     pub output_interval: f64,
 }
@@ -45,6 +48,7 @@ impl SolveOptions {
             atol_position: config.solver.atol_position,
             atol_velocity: config.solver.atol_velocity,
             max_steps: config.solver.max_steps,
+            max_order: config.solver.max_order,
             output_interval: config.output.interval,
         }
     }
@@ -92,19 +96,32 @@ pub struct StepFailure {
 /// Receives (t, y) at each output time, in order.
 pub type Observer<'a> = dyn FnMut(f64, &[f64]) + 'a;
 
+/// The solution over one accepted step [t₀, t₁], as the integrator's dense output.
+pub trait DenseOutput {
+    /// Start and end of the step, s.
+    fn interval(&self) -> (f64, f64);
+    /// Positions and velocities (q, v) at t ∈ [t₀, t₁] into `qv` (length nq + nv).
+    fn state_at(&mut self, t: f64, qv: &mut [f64]);
+}
+
+/// Receives every accepted step's dense output, in order (for quantities located on the
+/// solution between output samples, such as true tension peaks).
+pub type StepObserver<'a> = dyn FnMut(&mut dyn DenseOutput) + 'a;
+
 /// Runs `options.integrator` on `dae` from its consistent initial state, calling `observe` at
-/// each of `output_times` (the first must be 0).
+/// each of `output_times` (the first must be 0) and `on_step` after every accepted step.
 pub fn integrate(
     dae: &TetherDae,
     options: &SolveOptions,
     output_times: &[f64],
     observe: &mut Observer,
+    on_step: &mut StepObserver,
 ) -> Result<Counters, (Counters, StepFailure)> {
     match options.integrator {
         IntegratorKind::Rk4 => {
             let step = options.step.unwrap_or_else(|| rk4::proposed_step(dae));
-            rk4::integrate(dae, step, output_times, observe)
+            rk4::integrate(dae, step, options.max_steps, output_times, observe, on_step)
         }
-        method => implicit::integrate(dae, method, options, output_times, observe),
+        method => implicit::integrate(dae, method, options, output_times, observe, on_step),
     }
 }

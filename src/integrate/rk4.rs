@@ -1,12 +1,15 @@
 //! The explicit reference: classical fourth-order Runge–Kutta with a fixed step on
 //! (q, v), the accelerations and joint forces solved from the acceleration-level system at every
-//! stage ([`crate::system::System::accelerations`]). It is the same equations the implicit
-//! methods solve, integrated by the simplest method whose error is easy to reason about.
+//! stage ([`crate::system::System::accelerations`], whose constant parts are factored once). It
+//! is the same equations the implicit methods solve, integrated by the simplest method whose
+//! error is easy to reason about.
 //!
-//! Output samples that fall between steps are obtained by shortening the step that crosses
-//! them, so every sample is an RK4 state (no interpolation error).
+//! The step is never shortened: the last stage of one step, f(x_{n+1}), is the first stage of
+//! the next (four evaluations per step), and output samples between steps come from the cubic
+//! Hermite interpolant through (x_n, f_n) and (x_{n+1}, f_{n+1}), whose error O(h⁴) is of the
+//! method's order. The same interpolant is each step's [`DenseOutput`].
 
-use super::{Counters, Observer, StepFailure};
+use super::{Counters, DenseOutput, Observer, StepFailure, StepObserver};
 use crate::dae::TetherDae;
 
 /// Fraction of RK4's stability limit (|hλ| ≤ 2.78 on the real axis, 2.83 on the imaginary
@@ -26,13 +29,45 @@ pub fn proposed_step(dae: &TetherDae) -> f64 {
 /// error; a factor 10 over the initial value is far beyond any accurate step.
 pub const ENERGY_GROWTH_LIMIT: f64 = 10.0;
 
-/// Integrates from the DAE's consistent initial state with step `h`, calling `observe` at
-/// each output time (the first must be 0).
+/// Cubic Hermite interpolant of one step: x(t) from (x₀, ẋ₀) at t₀ and (x₁, ẋ₁) at t₁.
+struct Hermite<'a> {
+    t0: f64,
+    t1: f64,
+    x0: &'a [f64],
+    f0: &'a [f64],
+    x1: &'a [f64],
+    f1: &'a [f64],
+}
+
+impl DenseOutput for Hermite<'_> {
+    fn interval(&self) -> (f64, f64) {
+        (self.t0, self.t1)
+    }
+
+    fn state_at(&mut self, t: f64, out: &mut [f64]) {
+        let h = self.t1 - self.t0;
+        let s = ((t - self.t0) / h).clamp(0.0, 1.0);
+        let (s2, s3) = (s * s, s * s * s);
+        let h00 = 2.0 * s3 - 3.0 * s2 + 1.0;
+        let h10 = (s3 - 2.0 * s2 + s) * h;
+        let h01 = -2.0 * s3 + 3.0 * s2;
+        let h11 = (s3 - s2) * h;
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = h00 * self.x0[i] + h10 * self.f0[i] + h01 * self.x1[i] + h11 * self.f1[i];
+        }
+    }
+}
+
+/// Integrates from the DAE's consistent initial state with step `h`, at most `max_steps`
+/// steps, calling `observe` at each output time (the first must be 0) and `on_step` after
+/// every step.
 pub fn integrate(
     dae: &TetherDae,
     h: f64,
+    max_steps: usize,
     output_times: &[f64],
     observe: &mut Observer,
+    on_step: &mut StepObserver,
 ) -> Result<Counters, (Counters, StepFailure)> {
     let sys = &dae.system;
     let l = dae.layout;
@@ -49,13 +84,27 @@ pub fn integrate(
             ),
         ));
     }
+    let unstable = format!(
+        "the RK4 step h = {h:.3e} s is probably unstable (proposed stable step {:.3e} s)",
+        proposed_step(dae)
+    );
     let mut y = dae.initial_state().map_err(|e| (counters, fail(0.0, e)))?;
     let mut x: Vec<f64> = y[..n].to_vec();
     let mut work = sys.workspace();
     let mut acc = vec![0.0; nv];
     let mut lambda = vec![0.0; l.nc];
-    let mut k = [vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+    let (mut acc_s, mut lambda_s) = (acc.clone(), lambda.clone());
+    // k[0] holds f(x_n) on entry to a step; k[4] receives f(x_{n+1}).
+    let mut k = [
+        vec![0.0; n],
+        vec![0.0; n],
+        vec![0.0; n],
+        vec![0.0; n],
+        vec![0.0; n],
+    ];
     let mut stage = vec![0.0; n];
+    let mut x_new = vec![0.0; n];
+    let mut sample = vec![0.0; n];
     let energy = |x: &[f64]| {
         let (ke, pe) = sys.energy(&x[..nq], &x[nq..]);
         ke + pe
@@ -67,7 +116,7 @@ pub fn integrate(
         .map(|b| b.half_extents.norm())
         .fold(0.0, f64::max);
 
-    // Derivative of (q, v): (N(q) v, a(q, v)); also fills `lambda`.
+    // Derivative of (q, v): (N(q) v, a(q, v)); also fills `acc` and `lambda`.
     let mut derivative = |x: &[f64],
                           out: &mut [f64],
                           acc: &mut [f64],
@@ -76,16 +125,12 @@ pub fn integrate(
      -> Result<(), String> {
         let (q, v) = x.split_at(nq);
         sys.position_rates(q, v, &mut out[..nq]);
-        sys.accelerations(q, v, &mut work, acc, lambda).map_err(|e| {
-            format!("{e}: the RK4 step h = {h:.3e} s is probably unstable (proposed stable step {:.3e} s)", proposed_step(dae))
-        })?;
+        sys.accelerations(q, v, &mut work, acc, lambda)
+            .map_err(|e| format!("{e}: {unstable}"))?;
         out[nq..].copy_from_slice(acc);
         counters.residual_evaluations += 1;
         Ok(())
     };
-
-    let mut t = 0.0;
-    let mut next_out = 0;
     let write_sample = |x: &[f64], acc: &[f64], lambda: &[f64], y: &mut Vec<f64>| {
         y[..n].copy_from_slice(x);
         if l.constrained {
@@ -93,47 +138,120 @@ pub fn integrate(
             y[l.lambda()..].copy_from_slice(lambda);
         }
     };
+
+    let t_end = output_times.last().copied().unwrap_or(0.0);
+    let mut t = 0.0;
+    let mut next_out = 0;
+    derivative(&x, &mut k[0], &mut acc, &mut lambda, &mut counters)
+        .map_err(|e| (counters, fail(t, e)))?;
+    while next_out < output_times.len() && output_times[next_out] <= 0.0 {
+        write_sample(&x, &acc, &lambda, &mut y);
+        observe(output_times[next_out], &y);
+        next_out += 1;
+    }
+    let mut step_index: usize = 0;
     while next_out < output_times.len() {
-        let target = output_times[next_out];
-        if t >= target - 1e-12 * h.max(target.abs()) {
-            // Sample here: refresh a and λ at this state for the output.
-            derivative(&x, &mut k[0], &mut acc, &mut lambda, &mut counters)
-                .map_err(|e| (counters, fail(t, e)))?;
-            write_sample(&x, &acc, &lambda, &mut y);
-            observe(target, &y);
-            next_out += 1;
-            continue;
+        if counters.steps >= max_steps {
+            return Err((
+                counters,
+                fail(
+                    t,
+                    format!(
+                        "reached the maximum number of steps ({max_steps}); raise solver.max_steps"
+                    ),
+                ),
+            ));
         }
-        let dt = h.min(target - t);
-        for s in 0..4 {
+        // t_{n+1} = (n + 1) h, not a running sum, so that no rounding accumulates; the last step
+        // may pass t_end (the samples up to t_end are interpolated).
+        let t_new = (step_index + 1) as f64 * h;
+        for s in 1..4 {
             let c = [0.0, 0.5, 0.5, 1.0][s];
-            if s == 0 {
-                stage.copy_from_slice(&x);
-            } else {
-                for i in 0..n {
-                    stage[i] = x[i] + c * dt * k[s - 1][i];
-                }
+            let (done, rest) = k.split_at_mut(s);
+            for i in 0..n {
+                stage[i] = x[i] + c * h * done[s - 1][i];
             }
-            derivative(&stage, &mut k[s], &mut acc, &mut lambda, &mut counters)
+            derivative(&stage, &mut rest[0], &mut acc, &mut lambda, &mut counters)
                 .map_err(|e| (counters, fail(t, e)))?;
         }
         for i in 0..n {
-            x[i] += dt / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);
+            x_new[i] = x[i] + h / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);
         }
-        t += dt;
         counters.steps += 1;
-        if x.iter().any(|v| !v.is_finite()) {
-            return Err((counters, fail(t, format!("the state became non-finite: the step h = {h:.3e} s is unstable (proposed stable step {:.3e} s)", proposed_step(dae)))));
+        if x_new.iter().any(|v| !v.is_finite()) {
+            return Err((
+                counters,
+                fail(t_new, format!("the state became non-finite: {unstable}")),
+            ));
+        }
+        let (done, rest) = k.split_at_mut(4);
+        derivative(&x_new, &mut rest[0], &mut acc, &mut lambda, &mut counters)
+            .map_err(|e| (counters, fail(t_new, e)))?;
+        let f0 = &done[0];
+        let f1 = &rest[0];
+        let mut dense = Hermite {
+            t0: t,
+            t1: t_new,
+            x0: &x,
+            f0,
+            x1: &x_new,
+            f1,
+        };
+        on_step(&mut dense);
+        while next_out < output_times.len() && output_times[next_out] <= t_new * (1.0 + 1e-14) {
+            let target = output_times[next_out];
+            if (target - t_new).abs() <= 1e-12 * h.max(t_new) {
+                write_sample(&x_new, &acc, &lambda, &mut y);
+            } else {
+                // a and λ at the interpolated state (into their own buffers: `acc` and
+                // `lambda` hold those of x_{n+1}).
+                dense.state_at(target, &mut sample);
+                derivative(
+                    &sample,
+                    &mut stage,
+                    &mut acc_s,
+                    &mut lambda_s,
+                    &mut counters,
+                )
+                .map_err(|e| (counters, fail(target, e)))?;
+                write_sample(&sample, &acc_s, &lambda_s, &mut y);
+            }
+            observe(target, &y);
+            next_out += 1;
+        }
+        t = t_new;
+        step_index += 1;
+        std::mem::swap(&mut x, &mut x_new);
+        k.swap(0, 4);
+        if t >= t_end && next_out < output_times.len() {
+            // Only rounding can leave samples beyond the last step: take the end state.
+            write_sample(&x, &acc, &lambda, &mut y);
+            while next_out < output_times.len() {
+                observe(output_times[next_out], &y);
+                next_out += 1;
+            }
         }
         // Cheap instability checks every 64 steps: energy growth and joint drift.
         if counters.steps % 64 == 0 {
             let e = energy(&x);
             if e.abs() > ENERGY_GROWTH_LIMIT * e0.abs().max(1e-12) && e.abs() > 1e-9 {
-                return Err((counters, fail(t, format!("the energy grew from {e0:.6e} J to {e:.6e} J: the step h = {h:.3e} s is unstable (proposed stable step {:.3e} s)", proposed_step(dae)))));
+                return Err((
+                    counters,
+                    fail(
+                        t,
+                        format!("the energy grew from {e0:.6e} J to {e:.6e} J: {unstable}"),
+                    ),
+                ));
             }
             let (phi, _) = sys.constraint_violation(&x[..nq], &x[nq..]);
             if phi > 0.01 * length_scale {
-                return Err((counters, fail(t, format!("the joint residual grew to {phi:.3e} m: the step h = {h:.3e} s is unstable"))));
+                return Err((
+                    counters,
+                    fail(
+                        t,
+                        format!("the joint residual grew to {phi:.3e} m: {unstable}"),
+                    ),
+                ));
             }
         }
     }

@@ -56,9 +56,9 @@ pub struct Summary<'a> {
     pub target_omega_start: f64,
     /// Target |ω| at the last sample, rad/s.
     pub target_omega_end: f64,
-    /// Largest chaser-end tension over the samples, N.
+    /// Largest chaser-end tension on the solution (located between samples), N.
     pub peak_tension_chaser: f64,
-    /// Smallest chaser-end tension over the samples, N (negative: compression, ANCF only).
+    /// Smallest chaser-end tension on the solution, N (negative: compression, ANCF only).
     pub min_tension_chaser: f64,
 }
 
@@ -186,14 +186,8 @@ pub fn write_run(
             .last()
             .map(|r| r.target_omega_norm)
             .unwrap_or(f64::NAN),
-        peak_tension_chaser: records
-            .iter()
-            .map(|r| r.tension_chaser)
-            .fold(f64::NEG_INFINITY, f64::max),
-        min_tension_chaser: records
-            .iter()
-            .map(|r| r.tension_chaser)
-            .fold(f64::INFINITY, f64::min),
+        peak_tension_chaser: solution.statistics.peak_tension.value,
+        min_tension_chaser: solution.statistics.min_tension.value,
     };
     let json_path = dir.join("summary.json");
     let text = serde_json::to_string_pretty(&summary).expect("summary serialises");

@@ -89,15 +89,26 @@
 //!                                    #  sub-tether counts are unused and default to 1)
 //!
 //! [solver]
-//! integrator = "bdf"                 # "rk4" | "bdf" | "esdirk34" | "tr-bdf2"; default "bdf"
+//! integrator = "bdf"                 # "rk4" | "bdf" | "esdirk34" | "tr-bdf2" | "esdirk436" | "esdirk547"; default "bdf"
 //! t_end = 5.0                        # s, > 0; default 5
 //! # step = 1e-5                      # s, RK4 fixed step, 0 < step <= t_end; default: none
 //!                                    #   (the integrator proposes one from the stiffest element)
 //! rtol = 1e-6                        # relative tolerance, in (0, 1); default 1e-6
 //! atol_position = 1e-8               # m, > 0; default 1e-8
 //! atol_velocity = 1e-6               # m/s, > 0; default 1e-6
-//! max_steps = 1000000                # >= 1; default 1 000 000
+//! max_steps = 1000000                # >= 1; default 1 000 000 (every integrator)
+//! # max_order = 2                    # BDF only: largest order, 1..=5; default 5. Orders 3-5
+//!                                    #   are not A-stable: cap at 2 for lightly damped stiff
+//!                                    #   tethers (Kevlar)
 //! baumgarte = 10.0                   # 1/s, >= 0: Baumgarte natural frequency; default 10
+//!
+//! [initial]
+//! # assembly_angular_velocity = [0.0, 0.0, 0.25]
+//!                                    # rad/s, inertial frame; default 0: a rigid rotation Ω of
+//!                                    #   the whole assembly about the system centre of mass r_c
+//!                                    #   (bodies and tether mass, the tethers straight as
+//!                                    #   placed), added to what the bodies give: every point
+//!                                    #   gets Ω × (r − r_c), each body Ω in its angular velocity
 //!
 //! [output]
 //! interval = 0.01                    # s, 0 < interval <= t_end; default min(0.01, t_end)
@@ -123,7 +134,8 @@ use crate::error::one_line;
 
 pub use names::{lumping_name, UnknownName, LUMPING_NAMES};
 pub use table::{
-    BodyTable, ConfigurationTable, ModelTable, OutputTable, Scenario, SolverTable, TetherTable,
+    BodyTable, ConfigurationTable, InitialTable, ModelTable, OutputTable, Scenario, SolverTable,
+    TetherTable,
 };
 pub use validate::{
     DEFAULT_ANCF_ELEMENTS, DEFAULT_ATOL_POSITION, DEFAULT_ATOL_VELOCITY, DEFAULT_BAUMGARTE,

@@ -52,7 +52,7 @@ impl FromStr for ModelKind {
 
 impl FromStr for IntegratorKind {
     type Err = UnknownName;
-    /// `"rk4"`, `"bdf"`, `"esdirk34"` or `"tr-bdf2"` (exact, case-sensitive).
+    /// `"rk4"`, `"bdf"`, `"esdirk34"`, `"tr-bdf2"`, `"esdirk436"` or `"esdirk547"` (exact, case-sensitive).
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         IntegratorKind::ALL
             .into_iter()

@@ -33,9 +33,22 @@ pub struct Scenario {
     /// `[solver]`: integrator settings (optional).
     #[serde(default)]
     pub solver: SolverTable,
+    /// `[initial]`: additions to the initial state (optional).
+    #[serde(default)]
+    pub initial: InitialTable,
     /// `[output]`: output sampling (optional).
     #[serde(default)]
     pub output: OutputTable,
+}
+
+/// `[initial]`: additions to the bodies' initial state.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitialTable {
+    /// Rigid rotation of the whole assembly about the system centre of mass, inertial frame,
+    /// rad/s; default 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub assembly_angular_velocity: Option<[f64; 3]>,
 }
 
 /// `[chaser]` / `[target]`: a rigid body and its initial state.
@@ -134,7 +147,7 @@ pub struct ModelTable {
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SolverTable {
-    /// `"rk4"`, `"bdf"`, `"esdirk34"` or `"tr-bdf2"`; default `"bdf"`.
+    /// `"rk4"`, `"bdf"`, `"esdirk34"`, `"tr-bdf2"`, `"esdirk436"` or `"esdirk547"`; default `"bdf"`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub integrator: Option<String>,
     /// End time, s; default 5.
@@ -155,6 +168,9 @@ pub struct SolverTable {
     /// Maximum number of steps; default 1 000 000.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_steps: Option<i64>,
+    /// BDF: largest order, 1–5; default 5.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_order: Option<i64>,
     /// Baumgarte natural frequency, 1/s; default 10.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub baumgarte: Option<f64>,

@@ -7,12 +7,13 @@ use nalgebra::{Matrix3, Quaternion, SymmetricEigen, UnitQuaternion, Vector3};
 
 use super::names::{allowed_sentence, UnknownName};
 use super::table::{
-    BodyTable, ConfigurationTable, ModelTable, OutputTable, Scenario, SolverTable, TetherTable,
+    BodyTable, ConfigurationTable, InitialTable, ModelTable, OutputTable, Scenario, SolverTable,
+    TetherTable,
 };
 use super::{Overrides, ScenarioError};
 use crate::config::{
-    BodyConfig, Config, Configuration, IntegratorKind, Lumping, ModelConfig, ModelKind,
-    OutputConfig, SolverConfig, SubTetherGeometry, TetherConfig, TetherMaterial,
+    BodyConfig, Config, Configuration, InitialConfig, IntegratorKind, Lumping, ModelConfig,
+    ModelKind, OutputConfig, SolverConfig, SubTetherGeometry, TetherConfig, TetherMaterial,
 };
 
 /// Largest accepted count of lumped points or ANCF elements (per tether). Far beyond what can
@@ -95,6 +96,7 @@ pub(crate) fn validate(
     let model = check.model(&scenario.model, tether.length, sub_length)?;
     let solver = check.solver(&scenario.solver)?;
     let output = check.output(&scenario.output, solver.t_end)?;
+    let initial = check.initial(&scenario.initial)?;
     Ok(Config {
         name,
         chaser,
@@ -103,6 +105,7 @@ pub(crate) fn validate(
         configuration,
         model,
         solver,
+        initial,
         output,
     })
 }
@@ -715,6 +718,17 @@ impl Checker<'_> {
                 _ => return Err(self.invalid("solver.max_steps", n, "must be >= 1")),
             },
         };
+        let max_order = match table.max_order {
+            None => None,
+            Some(n @ 1..=5) => Some(n as usize),
+            Some(n) => {
+                return Err(self.invalid(
+                    "solver.max_order",
+                    n,
+                    "must be in 1..=5 (BDF orders 1 and 2 are A-stable)",
+                ))
+            }
+        };
         let baumgarte = self.non_negative(
             "solver.baumgarte",
             table.baumgarte.unwrap_or(DEFAULT_BAUMGARTE),
@@ -728,7 +742,17 @@ impl Checker<'_> {
             atol_position,
             atol_velocity,
             max_steps,
+            max_order,
             baumgarte,
+        })
+    }
+
+    fn initial(&self, table: &InitialTable) -> Result<InitialConfig, ScenarioError> {
+        Ok(InitialConfig {
+            assembly_angular_velocity: match table.assembly_angular_velocity {
+                None => Vector3::zeros(),
+                Some(w) => self.vector("initial.assembly_angular_velocity", w, "rad/s")?,
+            },
         })
     }
 

@@ -172,6 +172,8 @@ pub struct System {
     pub sub_tensions: Vec<TensionProbe>,
     /// Baumgarte ω_b, 1/s.
     pub baumgarte: f64,
+    /// Axial stiffness EA/L₀ of the whole main tether, N/m.
+    pub main_tether_stiffness: f64,
     /// The mass matrix as (row, col, value) entries in v-space (duplicates summed).
     pub mass_entries: Vec<(usize, usize, f64)>,
     mass_solver: MassSolver,
@@ -220,6 +222,57 @@ fn point_state(
     (p.position(frames, q), p.velocity(frames, v))
 }
 
+/// The points where the main tether starts and ends at t = 0 (the chaser's attachment, and
+/// the target's attachment or the junction P) and the sub-tethers' anchors, inertial frame.
+fn tether_ends(
+    config: &Config,
+    frames: &[BodyFrame],
+) -> (Vector3<f64>, Vector3<f64>, Vec<Vector3<f64>>) {
+    let at = |body: usize, local: Vector3<f64>| Point::Body { body, local }.position(frames, &[]);
+    let start = at(0, config.chaser.attachment);
+    match &config.configuration {
+        Configuration::Single => (start, at(1, config.target.attachment), Vec::new()),
+        Configuration::SubTether(g) => (
+            start,
+            at(1, g.junction),
+            g.anchors.iter().map(|a| at(1, *a)).collect(),
+        ),
+    }
+}
+
+/// Adds the rigid rotation `config.initial.assembly_angular_velocity` Ω about the system centre
+/// of mass r_c (bodies, and every tether's mass at the midpoint of its straight initial span)
+/// to the bodies' velocities in `v`: v_b += Ω × (r_b − r_c), ω_b += R_bᵀ Ω. Tether points
+/// take their velocities from the ends they are placed between, so they rotate with it.
+fn add_assembly_rotation(config: &Config, bodies: &[RigidBody], q: &[f64], v: &mut [f64]) {
+    let omega = config.initial.assembly_angular_velocity;
+    if omega == Vector3::zeros() {
+        return;
+    }
+    let frames = body_frames(bodies, q, v);
+    let (start, end, anchors) = tether_ends(config, &frames);
+    let mu = config.tether.material.mass_per_length();
+    let mut masses: Vec<(f64, Vector3<f64>)> = bodies
+        .iter()
+        .zip(&frames)
+        .map(|(b, f)| (b.mass, f.r))
+        .collect();
+    masses.push((mu * config.tether.length, (start + end) / 2.0));
+    if let Configuration::SubTether(g) = &config.configuration {
+        masses.extend(anchors.iter().map(|a| (mu * g.length, (end + a) / 2.0)));
+    }
+    let total: f64 = masses.iter().map(|m| m.0).sum();
+    let centre = masses.iter().map(|(m, r)| r * *m).sum::<Vector3<f64>>() / total;
+    for (b, f) in bodies.iter().zip(&frames) {
+        let dv = omega.cross(&(f.r - centre));
+        let dw = f.rot.transpose() * omega;
+        for i in 0..3 {
+            v[b.voff + i] += dv[i];
+            v[b.voff + 3 + i] += dw[i];
+        }
+    }
+}
+
 impl System {
     /// Assembles the system of `config` with its tether model `config.model.kind`.
     pub fn new(config: &Config) -> Result<System, AssemblyError> {
@@ -266,6 +319,7 @@ impl System {
                 v[ov + 3 + i] = body.angular_velocity[i];
             }
         }
+        add_assembly_rotation(config, &bodies, &q, &mut v);
         let frames0 = body_frames(&bodies, &q, &v);
         let chaser_point = Point::Body {
             body: 0,
@@ -539,6 +593,7 @@ impl System {
             chaser_tension,
             sub_tensions,
             baumgarte: config.solver.baumgarte,
+            main_tether_stiffness: mat.ea() / config.tether.length,
             mass_entries: Vec::new(),
             mass_solver: MassSolver::default(),
             translational: Vec::new(),
@@ -838,6 +893,12 @@ impl System {
     /// Generalised accelerations and joint forces at (q, v), from the acceleration-level system
     /// [M Gᵀ; G 0][a; λ] = [f; γ] (Eq. 15 with Eq. 20 stabilised), by the Schur complement
     /// on the (few) joint forces: λ = (G M⁻¹ Gᵀ)⁻¹ (G M⁻¹ f + c + 2ω_bΦ̇ + ω_b²Φ), a = M⁻¹(f − Gᵀλ).
+    ///
+    /// M is constant and block diagonal (bodies, point masses, one banded block per ANCF
+    /// tether), and a joint acts on an ANCF node through a constant unit vector, so the tether
+    /// part of each column of M⁻¹Gᵀ is constant: [`System::workspace`] computes it once. Per
+    /// call the work is one force evaluation, one banded solve (M⁻¹f), the bodies' 6×6 blocks
+    /// of each column and n_c + 2 constraint evaluations — no per-column banded solves.
     pub fn accelerations(
         &self,
         q: &[f64],
@@ -853,24 +914,28 @@ impl System {
         if nc == 0 {
             return Ok(());
         }
-        // Columns of M⁻¹Gᵀ, and the constraint terms at a = 0 and at a = M⁻¹f.
+        // Columns of −M⁻¹Gᵀ, and the constraint terms at a = 0 and at a = M⁻¹f.
         lambda.iter_mut().for_each(|l| *l = 0.0);
         let zeros = &work.zeros;
         self.constraints(q, v, zeros, &mut work.r0, None);
         self.constraints(q, v, acc, &mut work.r1, None);
         for k in 0..nc {
+            let col = &mut work.col;
+            col.iter_mut().for_each(|x| *x = 0.0);
             work.unit.iter_mut().for_each(|l| *l = 0.0);
             work.unit[k] = 1.0;
-            work.col.iter_mut().for_each(|x| *x = 0.0);
-            // −Gᵀ e_k
-            self.add_joint_forces(q, v, &work.unit, &mut work.col, None);
-            self.mass_solve(&mut work.col);
+            // −Gᵀ e_k on the bodies (q-dependent), then the tethers' constant part.
+            self.add_joint_forces(q, v, &work.unit, col, None);
+            self.mass_solver.solve_rigid(self, col);
+            for (t, part) in self.ancf.iter().zip(&work.tether_columns[k]) {
+                col[t.v..t.v + part.len()].copy_from_slice(part);
+            }
             // G·(−M⁻¹Gᵀe_k) = constraints(acc = col) − r0
-            self.constraints(q, v, &work.col, &mut work.r2, None);
+            self.constraints(q, v, col, &mut work.r2, None);
             for i in 0..nc {
                 work.schur[(i, k)] = work.r0[i] - work.r2[i];
             }
-            work.minv_gt.column_mut(k).copy_from_slice(&work.col);
+            work.minv_gt.column_mut(k).copy_from_slice(col);
         }
         // S λ = r1 (the stabilised constraint at a = M⁻¹f); then a = M⁻¹f + (−M⁻¹Gᵀ)λ.
         lambda.copy_from_slice(&work.r1);
@@ -885,28 +950,50 @@ impl System {
         Ok(())
     }
 
-    /// A workspace for [`System::accelerations`].
+    /// A workspace for [`System::accelerations`], with the constant tether part of every
+    /// column of −M⁻¹Gᵀ (joint forces at ANCF nodes are unit vectors on the node's position
+    /// coordinates, and the tethers' mass blocks are constant).
     pub fn workspace(&self) -> Workspace {
         let nc = self.nc();
+        let (q, v) = (&self.initial_q, &self.initial_v);
+        let mut unit = vec![0.0; nc];
+        let mut col = vec![0.0; self.nv];
+        let tether_columns = (0..nc)
+            .map(|k| {
+                unit.iter_mut().for_each(|l| *l = 0.0);
+                unit[k] = 1.0;
+                col.iter_mut().for_each(|x| *x = 0.0);
+                self.add_joint_forces(q, v, &unit, &mut col, None);
+                self.mass_solver.solve_tethers(self, &mut col);
+                self.ancf
+                    .iter()
+                    .map(|t| col[t.v..t.v + 6 * (t.elements + 1)].to_vec())
+                    .collect()
+            })
+            .collect();
         Workspace {
             f: vec![0.0; self.nv],
             zeros: vec![0.0; self.nv],
-            col: vec![0.0; self.nv],
-            unit: vec![0.0; nc],
+            col,
+            unit,
             r0: vec![0.0; nc],
             r1: vec![0.0; nc],
             r2: vec![0.0; nc],
             schur: DMatrix::zeros(nc, nc),
             minv_gt: DMatrix::zeros(self.nv, nc),
+            tether_columns,
         }
     }
 
     /// Kinetic energy ½vᵀMv and elastic energy (springs ½k(l − l₀)² when taut, ANCF strain
     /// energy), J.
     pub fn energy(&self, q: &[f64], v: &[f64]) -> (f64, f64) {
-        let mut mv = vec![0.0; self.nv];
-        self.mass_mul(v, &mut mv);
-        let kinetic = 0.5 * v.iter().zip(&mv).map(|(a, b)| a * b).sum::<f64>();
+        let kinetic = 0.5
+            * self
+                .mass_entries
+                .iter()
+                .map(|&(i, j, m)| v[i] * m * v[j])
+                .sum::<f64>();
         let frames = self.frames(q, v);
         let mut elastic = 0.0;
         for s in &self.springs {
@@ -983,6 +1070,15 @@ impl System {
                 t.element.axial_force(&e, &ed, xi)
             }
         }
+    }
+
+    /// Angular frequency (rad/s) of the tethered system's fundamental axial mode, estimated as
+    /// two bodies on the main tether's spring: √(EA/L₀ · (1/m_c + 1/m_t)) (tether mass
+    /// neglected; the Kevlar case: 74 rad/s against the 68 rad/s of Eq. 26, the paper's tether
+    /// 12.3 against 12.2). The rate of the slowest elastic motion a user resolves.
+    pub fn fundamental_rate(&self) -> f64 {
+        let k = self.main_tether_stiffness;
+        (k * (1.0 / self.bodies[0].mass + 1.0 / self.bodies[1].mass)).sqrt()
     }
 
     /// The axial wave-speed and element scale of the stiffest tether element: the largest
@@ -1067,6 +1163,8 @@ pub struct Workspace {
     r2: Vec<f64>,
     schur: DMatrix<f64>,
     minv_gt: DMatrix<f64>,
+    /// Per constraint, per ANCF tether: that tether's (constant) part of −M⁻¹Gᵀe_k.
+    tether_columns: Vec<Vec<Vec<f64>>>,
 }
 
 impl Workspace {
@@ -1109,6 +1207,12 @@ impl MassSolver {
     }
 
     fn solve(&self, system: &System, x: &mut [f64]) {
+        self.solve_rigid(system, x);
+        self.solve_tethers(system, x);
+    }
+
+    /// The bodies' and point masses' blocks of M⁻¹ (diagonal and 3×3), in place.
+    fn solve_rigid(&self, system: &System, x: &mut [f64]) {
         for b in &system.bodies {
             for i in 0..3 {
                 x[b.voff + i] /= b.mass;
@@ -1122,6 +1226,10 @@ impl MassSolver {
                 x[p.v + i] /= p.mass;
             }
         }
+    }
+
+    /// The ANCF tethers' banded blocks of M⁻¹, in place.
+    fn solve_tethers(&self, system: &System, x: &mut [f64]) {
         for (t, chol) in system.ancf.iter().zip(&self.ancf) {
             // 1-D index 2k + j (j = 0 position, 1 slope) ↔ v index t.v + 6k + 3j + component.
             for comp in 0..3 {

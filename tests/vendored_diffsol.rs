@@ -1,0 +1,341 @@
+//! Checks the patch on the vendored diffsol 0.19.0 in `vendor/diffsol` (see `vendor/README.md`):
+//!
+//! - `OdeSolverOptions::bdf_max_order` caps the order of the BDF solver;
+//! - `OdeSolverProblem::error_atol` replaces `atol` in the local error test only (BDF and
+//!   SDIRK), not in the Newton convergence test.
+//!
+//! Against the crates.io diffsol 0.19.0 this file does not compile (neither field exists there);
+//! if the fields exist but do nothing, the assertions fail.
+//!
+//! Model: two unit masses on a line, wall —k1— m1 —k2, c— m2. The slow mode (both masses
+//! together on k1) has ω ≈ 0.71 rad/s, the stiff mode (the masses against each other on k2)
+//! ω ≈ √(2 k2) ≈ 1414 rad/s with damping ratio c/ω ≈ 7e-5: a stiff, lightly damped oscillator
+//! like the axial modes of a tether. Unpatched BDF climbs to orders 4–5, which are not A-stable
+//! near the imaginary axis, and crawls.
+
+use diffsol::{
+    NalgebraLU, NalgebraMat, NalgebraVec, OdeBuilder, OdeEquations, OdeSolverMethod,
+    OdeSolverState, OdeSolverStopReason, Tableau, Vector,
+};
+
+type M = NalgebraMat<f64>;
+type V = NalgebraVec<f64>;
+type LS = NalgebraLU<f64>;
+
+const K1: f64 = 1.0;
+const K2: f64 = 1.0e6;
+const C2: f64 = 0.1;
+/// Initial stretch of the stiff spring (excites the stiff mode a little).
+const DELTA: f64 = 1.0e-8;
+
+/// Spring and damper forces on the two unit masses.
+fn force(x: &[f64], v: &[f64], f: &mut [f64]) {
+    f[0] = -(K1 + K2) * x[0] + K2 * x[1] - C2 * (v[0] - v[1]);
+    f[1] = K2 * x[0] - K2 * x[1] - C2 * (v[1] - v[0]);
+}
+
+/// ODE form, y = [x1, x2, v1, v2]: x' = v, v' = F(x, v). Linear, so J·v = f(v).
+macro_rules! chain_ode {
+    ($rtol:expr, $atol:expr) => {
+        OdeBuilder::<M>::new()
+            .rtol($rtol)
+            .atol($atol)
+            .rhs_implicit(
+                |y, _p, _t, f| {
+                    f[0] = y[2];
+                    f[1] = y[3];
+                    force(&y[0..2], &y[2..4], &mut f[2..4]);
+                },
+                |_y, _p, _t, v, f| {
+                    f[0] = v[2];
+                    f[1] = v[3];
+                    force(&v[0..2], &v[2..4], &mut f[2..4]);
+                },
+            )
+            .init(
+                |_p, _t, y| {
+                    y.copy_from_slice(&[1.0, 1.0 + DELTA, 0.0, 0.0]);
+                },
+                4,
+            )
+            .build()
+            .unwrap()
+    };
+}
+
+/// Index-1 DAE form, as in tether-dae: y = [x1, x2, v1, v2, a1, a2], M = diag(1, 1, 1, 1, 0, 0),
+/// x' = v, v' = a, 0 = F(x, v) − a (the accelerations are algebraic unknowns).
+macro_rules! chain_dae {
+    ($rtol:expr, $atol:expr) => {
+        OdeBuilder::<M>::new()
+            .rtol($rtol)
+            .atol($atol)
+            .rhs_implicit(
+                |y, _p, _t, f| {
+                    f[0..4].copy_from_slice(&y[2..6]);
+                    force(&y[0..2], &y[2..4], &mut f[4..6]);
+                    f[4] -= y[4];
+                    f[5] -= y[5];
+                },
+                |_y, _p, _t, v, f| {
+                    f[0..4].copy_from_slice(&v[2..6]);
+                    force(&v[0..2], &v[2..4], &mut f[4..6]);
+                    f[4] -= v[4];
+                    f[5] -= v[5];
+                },
+            )
+            .mass(|v, _p, _t, beta, y| {
+                for i in 0..6 {
+                    y[i] = if i < 4 { v[i] } else { 0.0 } + beta * y[i];
+                }
+            })
+            .init(
+                |_p, _t, y| {
+                    y[0..4].copy_from_slice(&[1.0, 1.0 + DELTA, 0.0, 0.0]);
+                    let (xv, a) = y.split_at_mut(4);
+                    force(&xv[0..2], &xv[2..4], a);
+                },
+                6,
+            )
+            .build()
+            .unwrap()
+    };
+}
+
+/// What one solve to `t_end` did.
+#[derive(Debug, Clone, PartialEq)]
+struct Run {
+    /// Number of accepted steps taken at each order 0..=5.
+    steps_at_order: [usize; 6],
+    steps: usize,
+    error_test_failures: usize,
+    newton_iterations: usize,
+    newton_failures: usize,
+    y: Vec<f64>,
+}
+
+impl Run {
+    fn max_order(&self) -> usize {
+        (0..6)
+            .rev()
+            .find(|&k| self.steps_at_order[k] > 0)
+            .unwrap_or(0)
+    }
+}
+
+/// Steps `solver` to `t_end`, asserting after every step that its order is at most `max_order`.
+fn run<'a, Eqn, S>(mut solver: S, t_end: f64, max_order: usize) -> Run
+where
+    Eqn: OdeEquations<T = f64, V = V, M = M> + 'a,
+    S: OdeSolverMethod<'a, Eqn>,
+{
+    solver.set_stop_time(t_end).unwrap();
+    let mut steps_at_order = [0; 6];
+    loop {
+        let reason = solver.step().unwrap();
+        let order = solver.order();
+        assert!(
+            order <= max_order,
+            "order {order} > {max_order} at t = {}",
+            solver.state().t
+        );
+        steps_at_order[order] += 1;
+        if let OdeSolverStopReason::TstopReached = reason {
+            break;
+        }
+    }
+    let stats = solver.get_statistics();
+    Run {
+        steps_at_order,
+        steps: stats.number_of_steps,
+        error_test_failures: stats.number_of_error_test_failures,
+        newton_iterations: stats.number_of_nonlinear_solver_iterations,
+        newton_failures: stats.number_of_nonlinear_solver_fails,
+        y: solver.state().y.clone_as_vec(),
+    }
+}
+
+const ODE_RTOL: f64 = 1e-6;
+const ODE_ATOL: [f64; 4] = [1e-8, 1e-8, 1e-6, 1e-6];
+const ODE_T_END: f64 = 1.0;
+
+fn bdf_ode_run(max_order: Option<usize>, t_end: f64) -> Run {
+    let mut problem = chain_ode!(ODE_RTOL, ODE_ATOL);
+    assert_eq!(
+        problem.ode_options.bdf_max_order, None,
+        "default must be None"
+    );
+    problem.ode_options.bdf_max_order = max_order;
+    problem.ode_options.max_number_timesteps = 100_000;
+    let solver = problem.bdf::<LS>().unwrap();
+    assert_eq!(solver.config().max_order, max_order.unwrap_or(5));
+    run(solver, t_end, max_order.unwrap_or(5))
+}
+
+#[test]
+fn bdf_max_order_caps_the_order_at_every_step() {
+    let free = bdf_ode_run(None, ODE_T_END);
+    let two = bdf_ode_run(Some(2), ODE_T_END);
+    let one = bdf_ode_run(Some(1), ODE_T_END);
+    println!("uncapped: {free:?}\ncap 2: {two:?}\ncap 1: {one:?}");
+    // the default is upstream's: up to order 5, and Some(5) changes nothing
+    assert!(
+        free.max_order() >= 3,
+        "uncapped BDF should climb above 2: {free:?}"
+    );
+    assert_eq!(bdf_ode_run(Some(5), 0.2), bdf_ode_run(None, 0.2));
+    // `run` asserted the cap after every step; the cap is reached, not just respected
+    assert_eq!(two.max_order(), 2);
+    assert_eq!(one.max_order(), 1);
+    // on this lightly damped stiff oscillator the A-stable orders are far cheaper
+    assert!(
+        two.steps < free.steps,
+        "cap 2: {} steps, uncapped: {}",
+        two.steps,
+        free.steps
+    );
+}
+
+#[test]
+fn bdf_max_order_outside_1_to_5_is_an_error() {
+    for bad in [0, 6] {
+        let mut problem = chain_ode!(ODE_RTOL, ODE_ATOL);
+        problem.ode_options.bdf_max_order = Some(bad);
+        assert!(problem.bdf::<LS>().is_err(), "max order {bad} accepted");
+    }
+    // also when set on a running solver
+    let problem = chain_ode!(ODE_RTOL, ODE_ATOL);
+    let mut solver = problem.bdf::<LS>().unwrap();
+    solver.step().unwrap();
+    solver.config_mut().max_order = 0;
+    assert!(solver.step().is_err());
+}
+
+#[test]
+fn lowering_bdf_max_order_on_a_running_solver_takes_effect_at_the_next_step() {
+    let mut problem = chain_ode!(ODE_RTOL, ODE_ATOL);
+    problem.ode_options.max_number_timesteps = 100_000;
+    let mut solver = problem.bdf::<LS>().unwrap();
+    solver.set_stop_time(ODE_T_END).unwrap();
+    while solver.order() < 3 {
+        assert_eq!(
+            solver.step().unwrap(),
+            OdeSolverStopReason::InternalTimestep
+        );
+    }
+    solver.config_mut().max_order = 2;
+    loop {
+        let reason = solver.step().unwrap();
+        assert!(
+            solver.order() <= 2,
+            "order {} after lowering the cap",
+            solver.order()
+        );
+        if let OdeSolverStopReason::TstopReached = reason {
+            break;
+        }
+    }
+}
+
+const DAE_RTOL: f64 = 1e-4;
+/// Position, velocity and acceleration tolerances (the last = velocity × 10 1/s).
+const DAE_ATOL: [f64; 6] = [1e-6, 1e-6, 1e-4, 1e-4, 1e-3, 1e-3];
+const DAE_T_END: f64 = 1.0;
+/// Common first step, so that the initial-step heuristic (which reads `atol`) plays no part.
+const DAE_H0: f64 = 1e-4;
+
+#[derive(Clone, Copy, Debug)]
+enum Method {
+    Bdf,
+    Esdirk34,
+}
+
+/// Solves the DAE with `atol` and `error_atol`.
+fn dae_run(method: Method, atol: [f64; 6], error_atol: Option<[f64; 6]>) -> Run {
+    let mut problem = chain_dae!(DAE_RTOL, atol);
+    assert!(problem.error_atol.is_none(), "default must be None");
+    let ctx = problem.context().clone();
+    problem.error_atol = error_atol.map(|e| V::from_vec(e.to_vec(), ctx));
+    problem.ode_options.max_number_timesteps = 100_000;
+    // BDF at orders 1-2 as tether-dae will run it (uncapped, case a below takes 6x the steps)
+    problem.ode_options.bdf_max_order = Some(2);
+    match method {
+        Method::Bdf => {
+            let mut state = problem.bdf_state::<LS>().unwrap();
+            *state.as_mut().h = DAE_H0;
+            run(problem.bdf_solver::<LS>(state).unwrap(), DAE_T_END, 2)
+        }
+        Method::Esdirk34 => {
+            let tableau = Tableau::<f64>::esdirk34();
+            let mut state = problem.rk_state_and_consistent::<LS>(&tableau).unwrap();
+            *state.as_mut().h = DAE_H0;
+            run(
+                problem.sdirk_solver::<LS, _>(state, tableau).unwrap(),
+                DAE_T_END,
+                5,
+            )
+        }
+    }
+}
+
+/// The exact x and v at `DAE_T_END`: exp(A t) y0 of the linear ODE form.
+fn exact_xv() -> [f64; 4] {
+    let (k, c) = (K2, C2);
+    #[rustfmt::skip]
+    let a = nalgebra::Matrix4::new(
+        0.0, 0.0, 1.0, 0.0,
+        0.0, 0.0, 0.0, 1.0,
+        -(K1 + k), k, -c, c,
+        k, -k, c, -c,
+    );
+    let y = (a * DAE_T_END).exp() * nalgebra::Vector4::new(1.0, 1.0 + DELTA, 0.0, 0.0);
+    [y[0], y[1], y[2], y[3]]
+}
+
+/// Largest error of x and v in units of the tolerance at the amplitude of the slow mode
+/// (x ≈ cos(t/√2), v ≈ −sin(t/√2)/√2).
+fn xv_error(run: &Run) -> f64 {
+    let exact = exact_xv();
+    let amplitude = [1.0, 1.0, 0.7, 0.7];
+    (0..4)
+        .map(|i| (run.y[i] - exact[i]).abs() / (DAE_ATOL[i] + DAE_RTOL * amplitude[i]))
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn error_atol_takes_a_component_out_of_the_error_test_only() {
+    let inf = f64::INFINITY;
+    let mut suppressed = DAE_ATOL;
+    suppressed[4] = inf;
+    suppressed[5] = inf;
+    for method in [Method::Bdf, Method::Esdirk34] {
+        // a: accelerations in the error test (upstream behaviour)
+        let a = dae_run(method, DAE_ATOL, None);
+        // b: accelerations out of the error test, still in the Newton test
+        let b = dae_run(method, DAE_ATOL, Some(suppressed));
+        // c: accelerations out of both (upstream's only way: infinite atol)
+        let c = dae_run(method, suppressed, None);
+        // d: error_atol equal to atol
+        let d = dae_run(method, DAE_ATOL, Some(DAE_ATOL));
+        let (ea, eb, ec) = (xv_error(&a), xv_error(&b), xv_error(&c));
+        println!("{method:?}\n a: {a:?} x,v error {ea:.2}\n b: {b:?} x,v error {eb:.2}\n c: {c:?} x,v error {ec:.2}");
+        // None means atol
+        assert_eq!(d, a, "{method:?}: error_atol = atol must change nothing");
+        // the accelerations' stiff-mode oscillation no longer has to be resolved
+        assert!(
+            b.steps * 5 < a.steps,
+            "{method:?}: {} steps with, {} without",
+            a.steps,
+            b.steps
+        );
+        // Newton converges every time, and x, v stay within a few tolerance units of exact
+        assert_eq!(b.newton_failures, 0, "{method:?}: {b:?}");
+        assert!(eb < 10.0, "{method:?}: x, v error {eb} tolerance units");
+        // b and c have identical error tests and first steps, so any difference comes from the
+        // Newton convergence tests, which in b still weigh the accelerations with atol
+        assert!(
+            b.y != c.y || b.newton_iterations != c.newton_iterations,
+            "{method:?}: error_atol leaked into the Newton convergence test"
+        );
+    }
+}
