@@ -289,9 +289,11 @@ fn defaults_are_documented_values() {
     assert_eq!(config.solver.t_end, 5.0);
     assert_eq!(config.solver.step, None);
     assert_eq!(config.solver.rtol, 1e-6);
-    assert_eq!(config.solver.atol_position, 1e-8);
-    assert_eq!(config.solver.atol_velocity, 1e-6);
+    assert_relative_eq!(config.solver.atol_position, 1e-8, max_relative = 1e-15);
+    assert_relative_eq!(config.solver.atol_velocity, 1e-6, max_relative = 1e-15);
     assert_eq!(config.solver.max_steps, 1_000_000);
+    assert_eq!(config.solver.max_order, None);
+    assert_eq!(config.initial.assembly_angular_velocity, Vector3::zeros());
     assert_eq!(config.solver.baumgarte, 10.0);
     assert_eq!(config.output.interval, 0.01);
     assert_eq!(config.chaser.velocity, Vector3::zeros());
@@ -1002,6 +1004,19 @@ fn overrides_are_validated_like_file_values() {
 }
 
 #[test]
+fn max_order_outside_one_to_five_is_rejected_with_its_field() {
+    for bad in [0i64, 6, -1] {
+        let text = format!("{BASE}\n[solver]\nmax_order = {bad}\n");
+        let e = parse(&text).expect_err("must fail");
+        assert!(
+            e.to_string()
+                .contains(&format!("field `solver.max_order` = {bad}: must be in 1..=5")),
+            "{e}"
+        );
+    }
+}
+
+#[test]
 fn overrides_replace_file_values() {
     let o = Overrides {
         model: Some("lumped-mass".into()),
@@ -1010,8 +1025,18 @@ fn overrides_replace_file_values() {
         step: Some(1e-6),
         lumped_points: Some(30),
         ancf_elements: Some(3),
+        rtol: Some(1e-8),
+        atol_position: None,
+        atol_velocity: Some(3e-7),
+        max_order: Some(2),
     };
     let config = scenario::load_with(&model_file("paper-sub-tether.toml"), &o).expect("valid");
+    // The file sets rtol 1e-6 and no atol: atol_position follows the overridden rtol
+    // (rtol × 1e-2 m), atol_velocity is the given value.
+    assert_eq!(config.solver.rtol, 1e-8);
+    assert_relative_eq!(config.solver.atol_position, 1e-10, max_relative = 1e-15);
+    assert_eq!(config.solver.atol_velocity, 3e-7);
+    assert_eq!(config.solver.max_order, Some(2));
     assert_eq!(config.model.kind, ModelKind::LumpedMass);
     assert_eq!(config.solver.integrator, IntegratorKind::Rk4);
     assert_eq!(config.solver.t_end, 0.02);

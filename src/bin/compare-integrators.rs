@@ -1,7 +1,8 @@
 //! `compare-integrators`: work–precision comparison of RK4, BDF, ESDIRK34 and TR-BDF2.
 //!
 //! ```text
-//! compare-integrators [SCENARIO] [--t-end S] [--elements N] [--json] [--out DIR]
+//! compare-integrators [SCENARIO] [--t-end S] [--elements N] [--rtol a,b,..]
+//!     [--atol-position M] [--atol-velocity M/S] [--max-order K] [--json] [--out DIR]
 //! ```
 //! Without SCENARIO it runs the built-in default: the stiff Kevlar scenario
 //! (models/kevlar-tumbling-target.toml, Table 6) with the ANCF model, and the paper's
@@ -36,9 +37,19 @@ struct Cli {
     /// Number of ANCF elements (default: 20 for the Kevlar case, the file's for others).
     #[arg(long, value_name = "N")]
     elements: Option<usize>,
-    /// Relative tolerances of the implicit methods.
-    #[arg(long, value_delimiter = ',', default_values_t = vec![1e-4, 1e-5, 1e-6, 1e-7, 1e-8])]
-    tolerances: Vec<f64>,
+    /// Relative tolerances of the implicit methods. At each, the absolute tolerances are the
+    /// scenario's (or --atol-position / --atol-velocity) scaled by rtol / the scenario's rtol.
+    #[arg(long, alias = "tolerances", value_delimiter = ',', default_values_t = vec![1e-4, 1e-5, 1e-6, 1e-7, 1e-8])]
+    rtol: Vec<f64>,
+    /// Absolute position tolerance at the scenario's rtol, m (overrides solver.atol_position).
+    #[arg(long, value_name = "M")]
+    atol_position: Option<f64>,
+    /// Absolute velocity tolerance at the scenario's rtol, m/s (overrides solver.atol_velocity).
+    #[arg(long, value_name = "M_PER_S")]
+    atol_velocity: Option<f64>,
+    /// BDF: largest order, 1–5 (overrides solver.max_order).
+    #[arg(long, value_name = "K")]
+    max_order: Option<usize>,
     /// Number of RK4 runs (largest stable step, then halvings).
     #[arg(long, default_value_t = 2)]
     rk4_runs: usize,
@@ -89,6 +100,9 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
             model: Some("ancf".into()),
             ancf_elements: elements,
             t_end,
+            atol_position: cli.atol_position,
+            atol_velocity: cli.atol_velocity,
+            max_order: cli.max_order,
             ..Overrides::default()
         };
         let config = load_with(path, &ov)?;
@@ -136,14 +150,14 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
         let rows = scaling(
             &case.config,
             method,
-            cli.tolerances[0],
+            cli.rtol[0],
             *t_end,
             counts,
             &mut |what| eprintln!("  running {what}"),
         );
         let p = fitted_exponent(&rows);
         if cli.json {
-            let v = serde_json::json!({ "case": case.label, "method": method.name(), "rtol": cli.tolerances[0], "rows": rows, "fitted_exponent": p });
+            let v = serde_json::json!({ "case": case.label, "method": method.name(), "rtol": cli.rtol[0], "rows": rows, "fitted_exponent": p });
             println!(
                 "{}",
                 serde_json::to_string_pretty(&v).expect("rows serialise")
@@ -153,7 +167,7 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
                 "{} — {} at rtol {:e}, {} s simulated",
                 case.label,
                 method.name(),
-                cli.tolerances[0],
+                cli.rtol[0],
                 t_end
             );
             println!(
@@ -174,7 +188,7 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
     for (case, t_end) in &cases {
         let settings = Settings {
             t_end: *t_end,
-            tolerances: cli.tolerances.clone(),
+            tolerances: cli.rtol.clone(),
             rk4_runs: cli.rk4_runs.max(1),
             output_interval: (t_end / 200.0).min(0.01),
             methods: methods.clone(),

@@ -73,7 +73,8 @@ struct SimulateArgs {
     /// Tether model: dumbbell, lumped-mass or ancf (overrides model.kind).
     #[arg(long, value_name = "M")]
     model: Option<String>,
-    /// Integrator: rk4, bdf, esdirk34 or tr-bdf2 (overrides solver.integrator).
+    /// Integrator: rk4, bdf, esdirk34, tr-bdf2, esdirk436 or esdirk547 (overrides
+    /// solver.integrator).
     #[arg(long, value_name = "I")]
     integrator: Option<String>,
     /// End time, s (overrides solver.t_end).
@@ -82,11 +83,31 @@ struct SimulateArgs {
     /// RK4 step, s (overrides solver.step).
     #[arg(long, value_name = "S")]
     step: Option<f64>,
+    #[command(flatten)]
+    tolerances: ToleranceArgs,
     /// Output directory (default: `out/<scenario name>`).
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
     #[command(flatten)]
     discretisation: Discretisation,
+}
+
+/// Tolerance overrides (implicit methods; --max-order: BDF).
+#[derive(Debug, Args)]
+struct ToleranceArgs {
+    /// Relative tolerance (overrides solver.rtol; the absolute tolerances follow it unless
+    /// given).
+    #[arg(long, value_name = "R")]
+    rtol: Option<f64>,
+    /// Absolute position tolerance, m (overrides solver.atol_position).
+    #[arg(long, value_name = "M")]
+    atol_position: Option<f64>,
+    /// Absolute velocity tolerance, m/s (overrides solver.atol_velocity).
+    #[arg(long, value_name = "M_PER_S")]
+    atol_velocity: Option<f64>,
+    /// BDF: largest order, 1–5 (overrides solver.max_order).
+    #[arg(long, value_name = "K")]
+    max_order: Option<usize>,
 }
 
 /// Discretisation overrides shared by the modal subcommands.
@@ -221,6 +242,10 @@ fn simulate(args: SimulateArgs) -> Result<(), Error> {
         integrator: args.integrator,
         t_end: args.t_end,
         step: args.step,
+        rtol: args.tolerances.rtol,
+        atol_position: args.tolerances.atol_position,
+        atol_velocity: args.tolerances.atol_velocity,
+        max_order: args.tolerances.max_order,
         ..args.discretisation.overrides()
     };
     let config = scenario::load_with(&args.scenario, &overrides)?;

@@ -94,8 +94,9 @@
 //! # step = 1e-5                      # s, RK4 fixed step, 0 < step <= t_end; default: none
 //!                                    #   (the integrator proposes one from the stiffest element)
 //! rtol = 1e-6                        # relative tolerance, in (0, 1); default 1e-6
-//! atol_position = 1e-8               # m, > 0; default 1e-8
-//! atol_velocity = 1e-6               # m/s, > 0; default 1e-6
+//! atol_position = 1e-8               # m, > 0; default rtol × 1e-2 m (1e-8 at rtol 1e-6):
+//!                                    #   the absolute tolerances follow rtol unless given
+//! atol_velocity = 1e-6               # m/s, > 0; default rtol × 1 m/s (1e-6 at rtol 1e-6)
 //! max_steps = 1000000                # >= 1; default 1 000 000 (every integrator)
 //! # max_order = 2                    # BDF only: largest order, 1..=5; default 5. Orders 3-5
 //!                                    #   are not A-stable: cap at 2 for lightly damped stiff
@@ -185,7 +186,9 @@ pub enum ScenarioError {
 /// Values that replace the file's (command-line options). Each is validated exactly like the
 /// file value it replaces; error messages name the flag: `model.kind (--model)`,
 /// `solver.integrator (--integrator)`, `solver.t_end (--t-end)`, `solver.step (--step)`,
-/// `model.lumped_points (--lumped-points)`, `model.ancf_elements (--ancf-elements)`.
+/// `model.lumped_points (--lumped-points)`, `model.ancf_elements (--ancf-elements)`,
+/// `solver.rtol (--rtol)`, `solver.atol_position (--atol-position)`,
+/// `solver.atol_velocity (--atol-velocity)`, `solver.max_order (--max-order)`.
 #[derive(Debug, Clone, Default)]
 pub struct Overrides {
     /// Tether model name (`model.kind`).
@@ -200,6 +203,14 @@ pub struct Overrides {
     pub lumped_points: Option<usize>,
     /// ANCF elements of the main tether (`model.ancf_elements`).
     pub ancf_elements: Option<usize>,
+    /// Relative tolerance (`solver.rtol`).
+    pub rtol: Option<f64>,
+    /// Absolute position tolerance, m (`solver.atol_position`).
+    pub atol_position: Option<f64>,
+    /// Absolute velocity tolerance, m/s (`solver.atol_velocity`).
+    pub atol_velocity: Option<f64>,
+    /// BDF maximum order (`solver.max_order`).
+    pub max_order: Option<usize>,
 }
 
 impl Scenario {

@@ -32,10 +32,12 @@ pub const DEFAULT_LUMPED_POINTS: usize = 10;
 pub const DEFAULT_ANCF_ELEMENTS: usize = 7;
 /// Default relative tolerance.
 pub const DEFAULT_RTOL: f64 = 1e-6;
-/// Default absolute position tolerance, m.
-pub const DEFAULT_ATOL_POSITION: f64 = 1e-8;
-/// Default absolute velocity tolerance, m/s.
-pub const DEFAULT_ATOL_VELOCITY: f64 = 1e-6;
+/// Default absolute position tolerance per unit of rtol, m: atol_position = rtol × this
+/// (1e-8 m at rtol 1e-6), so that the absolute tolerances follow rtol.
+pub const DEFAULT_ATOL_POSITION: f64 = 1e-2;
+/// Default absolute velocity tolerance per unit of rtol, m/s: atol_velocity = rtol × this
+/// (1e-6 m/s at rtol 1e-6).
+pub const DEFAULT_ATOL_VELOCITY: f64 = 1.0;
 /// Default maximum number of steps.
 pub const DEFAULT_MAX_STEPS: usize = 1_000_000;
 /// Default Baumgarte natural frequency, 1/s.
@@ -65,6 +67,22 @@ pub(crate) fn apply_overrides(scenario: &mut Scenario, overrides: &Overrides) ->
     if let Some(step) = overrides.step {
         scenario.solver.step = Some(step);
         set.push(("solver.step", "--step"));
+    }
+    if let Some(rtol) = overrides.rtol {
+        scenario.solver.rtol = Some(rtol);
+        set.push(("solver.rtol", "--rtol"));
+    }
+    if let Some(atol) = overrides.atol_position {
+        scenario.solver.atol_position = Some(atol);
+        set.push(("solver.atol_position", "--atol-position"));
+    }
+    if let Some(atol) = overrides.atol_velocity {
+        scenario.solver.atol_velocity = Some(atol);
+        set.push(("solver.atol_velocity", "--atol-velocity"));
+    }
+    if let Some(order) = overrides.max_order {
+        scenario.solver.max_order = Some(i64::try_from(order).unwrap_or(i64::MAX));
+        set.push(("solver.max_order", "--max-order"));
     }
     if let Some(n) = overrides.lumped_points {
         scenario.model.lumped_points = Some(i64::try_from(n).unwrap_or(i64::MAX));
@@ -703,12 +721,12 @@ impl Checker<'_> {
         }
         let atol_position = self.positive(
             "solver.atol_position",
-            table.atol_position.unwrap_or(DEFAULT_ATOL_POSITION),
+            table.atol_position.unwrap_or(rtol * DEFAULT_ATOL_POSITION),
             "m",
         )?;
         let atol_velocity = self.positive(
             "solver.atol_velocity",
-            table.atol_velocity.unwrap_or(DEFAULT_ATOL_VELOCITY),
+            table.atol_velocity.unwrap_or(rtol * DEFAULT_ATOL_VELOCITY),
             "m/s",
         )?;
         let max_steps = match table.max_steps {
