@@ -48,11 +48,7 @@ fn run_implicit(
     (result, samples)
 }
 
-const IMPLICIT: [IntegratorKind; 3] = [
-    IntegratorKind::Bdf,
-    IntegratorKind::Esdirk34,
-    IntegratorKind::TrBdf2,
-];
+const IMPLICIT: [IntegratorKind; 5] = IntegratorKind::IMPLICIT;
 
 fn run_rk4(dae: &TetherDae, step: f64, times: &[f64]) -> Samples {
     let mut samples = Vec::new();
@@ -246,7 +242,10 @@ fn running_out_of_steps_is_an_error_with_the_samples_before_it() {
     let mut options = SolveOptions::from_config(&cfg);
     options.output_interval = 0.001;
     for method in IMPLICIT {
-        for max_steps in [3, 40] {
+        // A budget that runs out part-way: 40 steps, or half of what a complete run takes.
+        let (full, _) = run_implicit(&dae, method, &options);
+        let part_way = (full.expect("a complete run").steps / 2).clamp(4, 40);
+        for max_steps in [3, part_way] {
             let o = SolveOptions {
                 max_steps,
                 ..options.clone()
@@ -279,10 +278,10 @@ fn running_out_of_steps_is_an_error_with_the_samples_before_it() {
                 "last sample {last} vs failure at {}",
                 failure.time
             );
-            if max_steps == 40 {
+            if max_steps == part_way {
                 assert!(
                     samples.len() > 1,
-                    "{}: no sample passed in 40 steps",
+                    "{}: no sample passed in {part_way} steps",
                     method.name()
                 );
                 let (full, all) = run_implicit(&dae, method, &options);

@@ -125,7 +125,8 @@ fn implicit_methods_match_rk4_on_the_stiff_kevlar_case() {
 #[test]
 fn every_implicit_method_runs_every_shipped_scenario() {
     // Each file in models/ with its own model and discretisation, 0.2 s (Kevlar: 0.5 s), each
-    // implicit method at the file's tolerances: completes, and the joints stay closed.
+    // implicit method at the file's tolerances (and BDF order cap): completes, and the joints
+    // stay closed.
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
     let mut files: Vec<_> = std::fs::read_dir(&dir)
         .unwrap()
@@ -136,11 +137,7 @@ fn every_implicit_method_runs_every_shipped_scenario() {
     assert!(files.len() >= 3);
     for file in files {
         let config = tether_dae::scenario::load(&file).unwrap();
-        for method in [
-            IntegratorKind::Bdf,
-            IntegratorKind::Esdirk34,
-            IntegratorKind::TrBdf2,
-        ] {
+        for method in IntegratorKind::IMPLICIT {
             let mut o = SolveOptions::from_config(&config);
             o.integrator = method;
             o.t_end = if config.name.contains("kevlar") {
@@ -158,7 +155,13 @@ fn every_implicit_method_runs_every_shipped_scenario() {
                 s.statistics.counters.steps,
                 s.statistics.max_constraint_residual
             );
-            assert!(s.statistics.max_constraint_residual < 1e-6);
+            // 1 µm, or 1e-7 of a tether longer than 10 m (the Kevlar cases at rtol 1e-5).
+            let bound = 1e-6 * (config.tether.length / 10.0).max(1.0);
+            assert!(
+                s.statistics.max_constraint_residual < bound,
+                "joints open by {:.2e} m (bound {bound:.1e} m)",
+                s.statistics.max_constraint_residual
+            );
         }
     }
 }

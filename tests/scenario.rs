@@ -1009,8 +1009,9 @@ fn max_order_outside_one_to_five_is_rejected_with_its_field() {
         let text = format!("{BASE}\n[solver]\nmax_order = {bad}\n");
         let e = parse(&text).expect_err("must fail");
         assert!(
-            e.to_string()
-                .contains(&format!("field `solver.max_order` = {bad}: must be in 1..=5")),
+            e.to_string().contains(&format!(
+                "field `solver.max_order` = {bad}: must be in 1..=5"
+            )),
             "{e}"
         );
     }
