@@ -228,6 +228,35 @@ impl IntegratorKind {
     }
 }
 
+/// What the implicit methods' error test weighs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ErrorNorm {
+    /// diffsol's weights atol_i + rtol·|y_i| with the per-kind absolute tolerances of
+    /// [`crate::dae::TetherDae::absolute_tolerances`]. The tether's axial node velocities and
+    /// slope rates dominate it (their weights are set by atol_velocity), so the steps resolve
+    /// the tether's axial waves, which carry the tension peaks.
+    State,
+    /// Per-kind scales derived from the scenario, weight rtol × scale, no |y| term
+    /// ([`crate::dae::TetherDae::motion_scales`]): lengths by the main tether's length L, the
+    /// tether's node velocities and slope rates by the fundamental axial rate ω₁ (ω₁·L and
+    /// ω₁), the bodies' velocities by their initial speeds. Steps follow the bodies' motion
+    /// and the fundamental mode; the tether's axial waves above it are not resolved (an
+    /// L-stable method damps them), which lowers tension peaks carried by those waves.
+    Motion,
+}
+
+impl ErrorNorm {
+    /// All norms.
+    pub const ALL: [ErrorNorm; 2] = [ErrorNorm::State, ErrorNorm::Motion];
+    /// The scenario / command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            ErrorNorm::State => "state",
+            ErrorNorm::Motion => "motion",
+        }
+    }
+}
+
 /// Integrator settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SolverConfig {
@@ -247,6 +276,8 @@ pub struct SolverConfig {
     pub max_steps: usize,
     /// BDF: largest order (1–5). `None`: diffsol's 5. Orders 3–5 are not A-stable.
     pub max_order: Option<usize>,
+    /// Implicit methods: what the error test weighs.
+    pub norm: ErrorNorm,
     /// Baumgarte stabilisation natural frequency ω_b, 1/s: Φ̈ + 2ω_b Φ̇ + ω_b² Φ = 0.
     pub baumgarte: f64,
 }

@@ -495,3 +495,63 @@ fn kevlar_five_seconds_measurement() {
         }
     }
 }
+
+/// Measurement (run with `--ignored --nocapture`): the joint forces λ of the implicit methods
+/// against RK4's (solved exactly from the acceleration-level system at each sample), with the
+/// algebraic unknowns left out of the Newton convergence test (rate ∞, as before the vendored
+/// `error_atol`) and weighted at the fundamental rate ω₁ (the default). Taut Kevlar start,
+/// 10 elements, 0.5 s, rtol 1e-6.
+#[test]
+#[ignore]
+fn newton_weights_of_the_joint_forces_measurement() {
+    let cfg = config("kevlar-taut-rotating.toml", "ancf", 10, 0.5);
+    let dae = dae_of(&cfg);
+    let mut options = SolveOptions::from_config(&cfg);
+    options.rtol = 1e-6;
+    options.atol_position = 1e-8;
+    options.atol_velocity = 1e-6;
+    options.output_interval = 0.01;
+    let times = options.output_times();
+    let reference = run_rk4(&dae, rk4::proposed_step(&dae) / 4.0, &times);
+    let l = dae.layout;
+    let lambda_error = |samples: &Samples| {
+        let scale = reference
+            .iter()
+            .flat_map(|(_, y)| y[l.lambda()..].iter())
+            .fold(0.0f64, |a, x| a.max(x.abs()));
+        samples
+            .iter()
+            .zip(&reference)
+            .flat_map(|((_, a), (_, b))| a[l.lambda()..].iter().zip(&b[l.lambda()..]))
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max)
+            / scale
+    };
+    for method in IMPLICIT {
+        for rate in [f64::INFINITY, dae.system.fundamental_rate()] {
+            let tuning = implicit::ImplicitTuning {
+                algebraic_rate: rate,
+                ..implicit::ImplicitTuning::for_dae(&dae)
+            };
+            let mut samples = Vec::new();
+            let counters = implicit::integrate_tuned(
+                &dae,
+                method,
+                &options,
+                &tuning,
+                &times,
+                &mut |t, y| samples.push((t, y.to_vec())),
+                &mut |_| {},
+            )
+            .unwrap_or_else(|(_, f)| panic!("{}: {f}", method.name()));
+            let (dx, dw) = body_error(&dae, &samples, &reference);
+            eprintln!(
+                "{:9} Newton rate {rate:9.3e}: λ error {:.2e} (of max |λ|), bodies {dx:.2e} m {dw:.2e} rad/s; {} steps, {} Newton iterations",
+                method.name(),
+                lambda_error(&samples),
+                counters.steps,
+                counters.newton_iterations
+            );
+        }
+    }
+}

@@ -1030,6 +1030,7 @@ fn overrides_replace_file_values() {
         atol_position: None,
         atol_velocity: Some(3e-7),
         max_order: Some(2),
+        norm: Some("motion".into()),
     };
     let config = scenario::load_with(&model_file("paper-sub-tether.toml"), &o).expect("valid");
     // The file sets rtol 1e-6 and no atol: atol_position follows the overridden rtol
@@ -1038,6 +1039,7 @@ fn overrides_replace_file_values() {
     assert_relative_eq!(config.solver.atol_position, 1e-10, max_relative = 1e-15);
     assert_eq!(config.solver.atol_velocity, 3e-7);
     assert_eq!(config.solver.max_order, Some(2));
+    assert_eq!(config.solver.norm, tether_dae::config::ErrorNorm::Motion);
     assert_eq!(config.model.kind, ModelKind::LumpedMass);
     assert_eq!(config.solver.integrator, IntegratorKind::Rk4);
     assert_eq!(config.solver.t_end, 0.02);

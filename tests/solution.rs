@@ -291,3 +291,66 @@ const PIN_A: (usize, usize, usize) = (373, 245, 568);
 const PIN_B: (usize, usize, usize) = (96, 13, 28);
 const PIN_C: (usize, usize, usize) = (607, 19, 15);
 const PIN_D: (usize, usize, usize) = (803, 39, 48);
+
+/// The motion norm ([`ErrorNorm::Motion`]) on the tumbling Kevlar target (20 elements, 1 s, the
+/// tether direction fixed, so modified Newton keeps its Jacobian): far fewer steps than the
+/// state norm at the same rtol (the tether's axial waves are not resolved), and its error in
+/// the target's |ω| against RK4 at h/4 falls as rtol tightens.
+#[test]
+fn the_motion_norm_takes_fewer_steps_and_converges_with_rtol() {
+    use tether_dae::config::ErrorNorm;
+    let config = scenario(
+        "kevlar-tumbling-target.toml",
+        Overrides {
+            ancf_elements: Some(20),
+            ..Overrides::default()
+        },
+    );
+    let mut reference = options(&config, IntegratorKind::Rk4, 1.0, 0.01);
+    let dae = tether_dae::dae::TetherDae::new(System::new(&config).unwrap());
+    reference.step = Some(tether_dae::integrate::rk4::proposed_step(&dae) / 4.0);
+    let reference = solve_dae(&config, &reference).unwrap();
+    let omega_error = |s: &tether_dae::Solution| {
+        s.trajectory
+            .records
+            .iter()
+            .zip(&reference.trajectory.records)
+            .map(|(a, b)| (a.target_omega_norm - b.target_omega_norm).abs())
+            .fold(0.0, f64::max)
+            / 0.1
+    };
+    let run = |norm: ErrorNorm, rtol: f64| {
+        let mut o = options(&config, IntegratorKind::Esdirk436, 1.0, 0.01);
+        o.norm = norm;
+        o.rtol = rtol;
+        o.atol_position = rtol * 1e-2;
+        o.atol_velocity = rtol;
+        solve_dae(&config, &o).unwrap()
+    };
+    let state = run(ErrorNorm::State, 1e-6);
+    let mut errors = Vec::new();
+    for rtol in [1e-5, 1e-6, 1e-7, 1e-8, 1e-9] {
+        let motion = run(ErrorNorm::Motion, rtol);
+        eprintln!(
+            "rtol {rtol:e}: motion {} steps, |ω| error {:.2e}; state (rtol 1e-6) {} steps, {:.2e}",
+            motion.statistics.counters.steps,
+            omega_error(&motion),
+            state.statistics.counters.steps,
+            omega_error(&state)
+        );
+        if rtol == 1e-6 {
+            assert!(
+                3 * motion.statistics.counters.steps < state.statistics.counters.steps,
+                "motion {} vs state {} steps",
+                motion.statistics.counters.steps,
+                state.statistics.counters.steps
+            );
+        }
+        errors.push(omega_error(&motion));
+    }
+    // Measured: 1.3e-4, 2.2e-5, 3.0e-5, 9.1e-6, 5.2e-7 at rtol 1e-5 … 1e-9: the damped axial
+    // waves leave a plateau near 1e-5 until rtol resolves them; over four decades the error
+    // falls 250×.
+    assert!(errors[3] < errors[0] / 10.0, "{errors:?}");
+    assert!(errors[4] < errors[0] / 100.0, "{errors:?}");
+}

@@ -2,7 +2,8 @@
 //!
 //! ```text
 //! compare-integrators [SCENARIO] [--t-end S] [--elements N] [--rtol a,b,..]
-//!     [--atol-position M] [--atol-velocity M/S] [--max-order K] [--json] [--out DIR]
+//!     [--atol-position M] [--atol-velocity M/S] [--max-order K] [--norm NORM] [--json]
+//!     [--out DIR]
 //! ```
 //! Without SCENARIO it runs the built-in default: the stiff Kevlar scenario
 //! (models/kevlar-tumbling-target.toml, Table 6) with the ANCF model, and the paper's
@@ -50,6 +51,9 @@ struct Cli {
     /// BDF: largest order, 1–5 (overrides solver.max_order).
     #[arg(long, value_name = "K")]
     max_order: Option<usize>,
+    /// Error norm of the implicit methods: state or motion (overrides solver.norm).
+    #[arg(long, value_name = "NORM")]
+    norm: Option<String>,
     /// Number of RK4 runs (largest stable step, then halvings).
     #[arg(long, default_value_t = 2)]
     rk4_runs: usize,
@@ -103,6 +107,7 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
             atol_position: cli.atol_position,
             atol_velocity: cli.atol_velocity,
             max_order: cli.max_order,
+            norm: cli.norm.clone(),
             ..Overrides::default()
         };
         let config = load_with(path, &ov)?;

@@ -108,6 +108,9 @@ struct ToleranceArgs {
     /// BDF: largest order, 1–5 (overrides solver.max_order).
     #[arg(long, value_name = "K")]
     max_order: Option<usize>,
+    /// Error norm of the implicit methods: state or motion (overrides solver.norm).
+    #[arg(long, value_name = "NORM")]
+    norm: Option<String>,
 }
 
 /// Discretisation overrides shared by the modal subcommands.
@@ -246,6 +249,7 @@ fn simulate(args: SimulateArgs) -> Result<(), Error> {
         atol_position: args.tolerances.atol_position,
         atol_velocity: args.tolerances.atol_velocity,
         max_order: args.tolerances.max_order,
+        norm: args.tolerances.norm,
         ..args.discretisation.overrides()
     };
     let config = scenario::load_with(&args.scenario, &overrides)?;

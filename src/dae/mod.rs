@@ -238,6 +238,62 @@ impl TetherDae {
 }
 
 impl TetherDae {
+    /// Per-unknown scales of the [`crate::config::ErrorNorm::Motion`] norm (weight rtol × scale),
+    /// derived from the scenario: with L the main tether's natural length and ω₁ the
+    /// fundamental axial rate ([`System::fundamental_rate`]),
+    /// - body centres L, quaternions 1; body velocities V_b and angular velocities Ω_b, the
+    ///   largest initial speed of a body point (|v| + |ω|·R, R the half-diagonal) and |ω| over
+    ///   the bodies, each at least 1e-3 of ω₁·L and ω₁;
+    /// - tether nodes (ANCF positions, lumped points) L, slopes 1, node velocities ω₁·L, slope
+    ///   rates ω₁: at ω₁ a displacement δ and a velocity ω₁·δ weigh the same, so motion above the
+    ///   fundamental mode is weighed only by the displacement it causes;
+    /// - accelerations (Newton test only) ω₁ × their velocity's scale, joint forces the lightest
+    ///   body's mass × ω₁ × V_b.
+    pub fn motion_scales(&self) -> Vec<f64> {
+        let l = self.layout;
+        let s = &self.system;
+        let length = s.main_tether_length;
+        let w1 = s.fundamental_rate();
+        let (q0, v0) = s.initial_state();
+        let frames = s.frames(&q0, &v0);
+        let (mut vb, mut wb) = (1e-3 * w1 * length, 1e-3 * w1);
+        for (b, f) in s.bodies.iter().zip(&frames) {
+            vb = vb.max(f.vel.norm() + f.omega.norm() * b.half_extents.norm());
+            wb = wb.max(f.omega.norm());
+        }
+        let mut pos = vec![length; l.nq];
+        let mut vel = vec![w1 * length; l.nv];
+        for b in &s.bodies {
+            for k in 3..7 {
+                pos[b.qoff + k] = 1.0;
+            }
+            for k in 0..3 {
+                vel[b.voff + k] = vb;
+                vel[b.voff + 3 + k] = wb;
+            }
+        }
+        for t in &s.ancf {
+            for node in 0..=t.elements {
+                for k in 3..6 {
+                    pos[t.q + 6 * node + k] = 1.0;
+                    vel[t.v + 6 * node + k] = w1;
+                }
+            }
+        }
+        let mut out = pos;
+        out.extend_from_slice(&vel);
+        if l.constrained {
+            out.extend(vel.iter().map(|v| v * w1));
+            let m = s
+                .bodies
+                .iter()
+                .map(|b| b.mass)
+                .fold(f64::INFINITY, f64::min);
+            out.extend(std::iter::repeat_n(m * w1 * vb, l.nc));
+        }
+        out
+    }
+
     /// Absolute tolerances per unknown, sized to each kind of unknown: positions `atol_position`
     /// (m); ANCF slopes `atol_position / l_e` (dimensionless, l_e the element length);
     /// quaternions `atol_position / R_b` (R_b the body's half-diagonal); velocities

@@ -83,7 +83,7 @@ use diffsol::{
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 
 use super::{Counters, DenseOutput, Observer, SolveOptions, StepFailure, StepObserver};
-use crate::config::IntegratorKind;
+use crate::config::{ErrorNorm, IntegratorKind};
 use crate::dae::TetherDae;
 use crate::system::sparse::Pattern;
 
@@ -354,17 +354,35 @@ fn build_problem<'d>(
     times: &[f64],
 ) -> Result<OdeSolverProblem<Equations<'d>>, String> {
     let dae = equations.dae;
-    let atol = dae.absolute_tolerances(
-        options.atol_position,
-        options.atol_velocity,
-        tuning.algebraic_rate,
-    );
     // The local error test leaves the algebraic unknowns out (weight 0, as IDA's suppressalg);
     // the Newton test weighs them with `atol` (vendored diffsol's `error_atol`, vendor/README.md).
-    let error_atol =
-        dae.absolute_tolerances(options.atol_position, options.atol_velocity, f64::INFINITY);
+    let (rtol, atol, mut error_atol) = match options.norm {
+        ErrorNorm::State => (
+            options.rtol,
+            dae.absolute_tolerances(
+                options.atol_position,
+                options.atol_velocity,
+                tuning.algebraic_rate,
+            ),
+            dae.absolute_tolerances(options.atol_position, options.atol_velocity, f64::INFINITY),
+        ),
+        ErrorNorm::Motion => {
+            // Weights rtol × scale, no |y| term: diffsol's rtol is 0.
+            let atol: Vec<f64> = dae
+                .motion_scales()
+                .iter()
+                .map(|s| options.rtol * s)
+                .collect();
+            (0.0, atol.clone(), atol)
+        }
+    };
+    for (i, e) in error_atol.iter_mut().enumerate() {
+        if dae.is_algebraic(i) {
+            *e = f64::INFINITY;
+        }
+    }
     let mut problem = OdeBuilder::<Mat>::new()
-        .rtol(options.rtol)
+        .rtol(rtol)
         .atol(atol)
         .build_from_eqn(equations)
         .map_err(|e| e.to_string())?;
@@ -585,6 +603,7 @@ fn solver_counters(s: &diffsol::ode_solver::OdeSolverStatistics) -> Counters {
     Counters {
         steps: s.number_of_steps,
         rejected_steps: s.number_of_error_test_failures + s.number_of_nonlinear_solver_fails,
+        newton_failures: s.number_of_nonlinear_solver_fails,
         factorisations: s.number_of_linear_solver_setups,
         newton_iterations: s.number_of_nonlinear_solver_iterations,
         ..Counters::default()

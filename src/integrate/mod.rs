@@ -9,7 +9,7 @@ pub mod implicit;
 pub mod rk4;
 pub mod tableaus;
 
-use crate::config::IntegratorKind;
+use crate::config::{ErrorNorm, IntegratorKind};
 use crate::dae::TetherDae;
 
 /// Integrator settings (SI units).
@@ -33,6 +33,8 @@ pub struct SolveOptions {
     pub max_steps: usize,
     /// BDF: largest order (`None`: 5).
     pub max_order: Option<usize>,
+    /// Implicit methods: what the error test weighs.
+    pub norm: ErrorNorm,
     /// Interval between output samples, s.
     pub output_interval: f64,
 }
@@ -49,6 +51,7 @@ impl SolveOptions {
             atol_velocity: config.solver.atol_velocity,
             max_steps: config.solver.max_steps,
             max_order: config.solver.max_order,
+            norm: config.solver.norm,
             output_interval: config.output.interval,
         }
     }
@@ -73,6 +76,8 @@ pub struct Counters {
     pub steps: usize,
     /// Rejected steps (error test or Newton failures).
     pub rejected_steps: usize,
+    /// Of those, Newton (nonlinear solver) convergence failures.
+    pub newton_failures: usize,
     /// Residual (right-hand side) evaluations.
     pub residual_evaluations: usize,
     /// Jacobian evaluations.

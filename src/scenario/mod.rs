@@ -98,6 +98,8 @@
 //!                                    #   the absolute tolerances follow rtol unless given
 //! atol_velocity = 1e-6               # m/s, > 0; default rtol × 1 m/s (1e-6 at rtol 1e-6)
 //! max_steps = 1000000                # >= 1; default 1 000 000 (every integrator)
+//! # norm = "motion"                  # "state" | "motion": what the implicit methods' error
+//!                                    #   test weighs; default "state" (see config::ErrorNorm)
 //! # max_order = 2                    # BDF only: largest order, 1..=5; default 5. Orders 3-5
 //!                                    #   are not A-stable: cap at 2 for lightly damped stiff
 //!                                    #   tethers (Kevlar)
@@ -188,7 +190,8 @@ pub enum ScenarioError {
 /// `solver.integrator (--integrator)`, `solver.t_end (--t-end)`, `solver.step (--step)`,
 /// `model.lumped_points (--lumped-points)`, `model.ancf_elements (--ancf-elements)`,
 /// `solver.rtol (--rtol)`, `solver.atol_position (--atol-position)`,
-/// `solver.atol_velocity (--atol-velocity)`, `solver.max_order (--max-order)`.
+/// `solver.atol_velocity (--atol-velocity)`, `solver.max_order (--max-order)`,
+/// `solver.norm (--norm)`.
 #[derive(Debug, Clone, Default)]
 pub struct Overrides {
     /// Tether model name (`model.kind`).
@@ -211,6 +214,8 @@ pub struct Overrides {
     pub atol_velocity: Option<f64>,
     /// BDF maximum order (`solver.max_order`).
     pub max_order: Option<usize>,
+    /// Error norm name (`solver.norm`).
+    pub norm: Option<String>,
 }
 
 impl Scenario {

@@ -3,7 +3,7 @@
 
 use std::str::FromStr;
 
-use crate::config::{IntegratorKind, Lumping, ModelKind};
+use crate::config::{ErrorNorm, IntegratorKind, Lumping, ModelKind};
 
 /// A name that is not one of the allowed names. `Display`:
 /// ``unknown model `foo`: must be one of "dumbbell", "lumped-mass", "ancf"``.
@@ -76,6 +76,21 @@ impl FromStr for Lumping {
                 what: "lumping",
                 given: s.to_string(),
                 allowed: LUMPING_NAMES.to_vec(),
+            })
+    }
+}
+
+impl FromStr for ErrorNorm {
+    type Err = UnknownName;
+    /// `"state"` or `"motion"` (exact, case-sensitive).
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        ErrorNorm::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| UnknownName {
+                what: "error norm",
+                given: s.to_string(),
+                allowed: ErrorNorm::ALL.iter().map(|k| k.name()).collect(),
             })
     }
 }

@@ -168,6 +168,9 @@ pub struct SolverTable {
     /// Maximum number of steps; default 1 000 000.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_steps: Option<i64>,
+    /// `"state"` or `"motion"`: what the implicit methods' error test weighs; default `"state"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub norm: Option<String>,
     /// BDF: largest order, 1–5; default 5.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_order: Option<i64>,

@@ -12,8 +12,9 @@ use super::table::{
 };
 use super::{Overrides, ScenarioError};
 use crate::config::{
-    BodyConfig, Config, Configuration, InitialConfig, IntegratorKind, Lumping, ModelConfig,
-    ModelKind, OutputConfig, SolverConfig, SubTetherGeometry, TetherConfig, TetherMaterial,
+    BodyConfig, Config, Configuration, ErrorNorm, InitialConfig, IntegratorKind, Lumping,
+    ModelConfig, ModelKind, OutputConfig, SolverConfig, SubTetherGeometry, TetherConfig,
+    TetherMaterial,
 };
 
 /// Largest accepted count of lumped points or ANCF elements (per tether). Far beyond what can
@@ -79,6 +80,10 @@ pub(crate) fn apply_overrides(scenario: &mut Scenario, overrides: &Overrides) ->
     if let Some(atol) = overrides.atol_velocity {
         scenario.solver.atol_velocity = Some(atol);
         set.push(("solver.atol_velocity", "--atol-velocity"));
+    }
+    if let Some(norm) = &overrides.norm {
+        scenario.solver.norm = Some(norm.clone());
+        set.push(("solver.norm", "--norm"));
     }
     if let Some(order) = overrides.max_order {
         scenario.solver.max_order = Some(i64::try_from(order).unwrap_or(i64::MAX));
@@ -747,6 +752,16 @@ impl Checker<'_> {
                 ))
             }
         };
+        let norm = match table.norm.as_deref() {
+            None => ErrorNorm::State,
+            Some(name) => name.parse().map_err(|e: UnknownName| {
+                self.invalid(
+                    "solver.norm",
+                    format!("{name:?}"),
+                    allowed_sentence(&e.allowed),
+                )
+            })?,
+        };
         let baumgarte = self.non_negative(
             "solver.baumgarte",
             table.baumgarte.unwrap_or(DEFAULT_BAUMGARTE),
@@ -761,6 +776,7 @@ impl Checker<'_> {
             atol_velocity,
             max_steps,
             max_order,
+            norm,
             baumgarte,
         })
     }

@@ -174,6 +174,8 @@ pub struct System {
     pub baumgarte: f64,
     /// Axial stiffness EA/L₀ of the whole main tether, N/m.
     pub main_tether_stiffness: f64,
+    /// Natural length L₀ of the main tether, m.
+    pub main_tether_length: f64,
     /// The mass matrix as (row, col, value) entries in v-space (duplicates summed).
     pub mass_entries: Vec<(usize, usize, f64)>,
     mass_solver: MassSolver,
@@ -594,6 +596,7 @@ impl System {
             sub_tensions,
             baumgarte: config.solver.baumgarte,
             main_tether_stiffness: mat.ea() / config.tether.length,
+            main_tether_length: config.tether.length,
             mass_entries: Vec::new(),
             mass_solver: MassSolver::default(),
             translational: Vec::new(),
