@@ -190,10 +190,10 @@ pub enum IntegratorKind {
     Esdirk34,
     /// diffsol's TR-BDF2 (SDIRK family).
     TrBdf2,
-    /// Kennedy & Carpenter's ESDIRK4(3)6L[2]SA (order 4, L-stable, stiffly accurate), as a
+    /// Kennedy & Carpenter's ESDIRK4(3)6L\[2\]SA (order 4, L-stable, stiffly accurate), as a
     /// diffsol tableau ([`crate::integrate::tableaus`]).
     Esdirk436,
-    /// Kennedy & Carpenter's ESDIRK5(4)7L[2]SA (order 5, L-stable, stiffly accurate).
+    /// Kennedy & Carpenter's ESDIRK5(4)7L\[2\]SA (order 5, L-stable, stiffly accurate).
     Esdirk547,
 }
 

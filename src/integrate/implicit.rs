@@ -1,5 +1,8 @@
-//! The implicit integrators: diffsol's variable-order BDF, ESDIRK34 and TR-BDF2 on the DAE
-//! M_y ẏ = F(y) of [`TetherDae`], with its analytic sparse Jacobian and a sparse LU (faer).
+//! The implicit integrators: diffsol's variable-order BDF (order capped by
+//! [`SolveOptions::max_order`]), ESDIRK34, TR-BDF2, and Kennedy & Carpenter's ESDIRK4(3)6L\[2\]SA
+//! and ESDIRK5(4)7L\[2\]SA ([`super::tableaus`]) on the DAE M_y ẏ = F(y) of [`TetherDae`], with
+//! its analytic sparse Jacobian and a sparse LU (faer). diffsol is the vendored 0.19.0 with a
+//! small patch (`vendor/README.md`): a BDF maximum order and a separate error-test atol.
 //!
 //! # The adapter
 //!
@@ -11,40 +14,41 @@
 //! probing. The mass is a `LinearOp` with its own pattern, `gemv_inplace` (y = M·x + β·y) over
 //! its entries and a `matrix_inplace` that copies the stored values (diffsol's default would
 //! build it column by column with n products). The initial condition is the DAE's consistent
-//! y₀; there is no root function and no output function.
+//! y₀; there is no root function and no output function. After every accepted step the
+//! solver's interpolant is handed to the caller as a [`DenseOutput`] (true tension peaks).
 //!
 //! # Tolerances and the algebraic unknowns
 //!
-//! diffsol's error norm is the root mean square over *all* unknowns of
-//! e_i / (atol_i + rtol·|y_i|) (`squared_norm` in diffsol-la), and the Newton convergence test
-//! uses the same weights: there is no switch that leaves the algebraic unknowns out. They can
-//! only be weighted. The per-unknown atol comes from [`TetherDae::absolute_tolerances`]: the
-//! accelerations get `atol_velocity · algebraic_rate` (per unit of the velocity they drive), the
-//! joint forces that times the lightest body mass. [`ImplicitTuning::algebraic_rate`] is that
-//! rate; its default (∞: algebraic unknowns weighted zero) and the evidence for it are
-//! documented there. With weight zero they still count in the mean, so the effective tolerance
-//! on (q, v) is looser by √(n / n_differential) ≈ 1.25 for the ANCF models.
+//! diffsol's error norm is the root mean square over all unknowns of e_i / (atol_i + rtol·|y_i|)
+//! (`squared_norm` in diffsol-la). Two weightings ([`crate::config::ErrorNorm`]):
+//! - `state` (default): diffsol's formula with the per-kind atol of
+//!   [`TetherDae::absolute_tolerances`] (which follow rtol unless the scenario sets them).
+//!   Measured on the taut Kevlar case (50 elements): the norm is dominated by the axial (x)
+//!   components of the tether's node velocities and slope rates, whose weights are set by the
+//!   atol term (atol_velocity, and atol_velocity / l_e for slope rates), not by rtol·|y|: with a
+//!   fixed atol, tightening rtol barely changes the step (the stall of ESDIRK34 reported in
+//!   issue 8), and the steps follow the tether's axial waves (element-level waves in the first
+//!   0.02 s, the 47–480 Hz tether modes later), which also carry the tension peaks.
+//! - `motion`: rtol × [`TetherDae::motion_scales`] with diffsol's rtol 0 (no |y| term: the
+//!   weights do not depend on where the origin is). Steps follow the bodies and the 10.9 Hz
+//!   system mode (20–30× longer steps on the taut Kevlar case), the tether's axial waves are
+//!   damped, the peaks they carry come out 1–5 % low.
+//!
+//! The algebraic unknowns (a, λ) are left out of the local error test (weight 0, vendored
+//! diffsol's `error_atol`, as IDA's suppressalg) and weighted in the Newton convergence test:
+//! the accelerations at `atol_velocity · algebraic_rate` (per unit of the velocity they drive),
+//! the joint forces that times the lightest body mass, with [`ImplicitTuning::algebraic_rate`]
+//! the tethered system's fundamental axial rate ω₁ by default. With weight zero they still
+//! count in the mean, so the effective error tolerance on (q, v) is looser by
+//! √(n / n_differential) ≈ 1.25 for the ANCF models.
 //!
 //! # Which method
 //!
-//! Measured (one run each, rtol 1e-6, this machine): on the Kevlar case (Section 4.4, ANCF 20
-//! elements, n = 422, 5 s) RK4 at its largest stable step (2.03e-4 s, 1.2× the proposed one;
-//! 1.5× blows up) takes 25,000 steps and 1.77 s; ESDIRK34 216 steps, 1,037 residuals, 15
-//! Jacobians, 14 factorisations, 0.035 s (51× faster); TR-BDF2 517 steps, 0.051 s (35×); BDF
-//! 127,521 steps, 5.4 s (3× *slower* than RK4). BDF runs at order 4–5 with h ≈ 3–4e-5 s,
-//! 1.5 Newton iterations and 0.05 factorisations per step and 3% rejections: it is neither
-//! Newton- nor linear-algebra-bound but stability-bound. The tether's axial modes (10⁴ rad/s)
-//! are almost undamped, so their eigenvalues lie next to the imaginary axis, where BDF3–5 are
-//! unstable for hω of order one; the error test then holds h where these modes are resolved.
-//! Evidence: the step count does not change between rtol 1e-4 and 1e-6 (9.7k steps per 0.5 s),
-//! and raising the tether's Kelvin–Voigt damping from 10 to 10⁴ N·s cuts BDF's steps over 1 s
-//! from 23k to 2.5k while ESDIRK34 stays at 99. diffsol 0.19 offers no maximum order and no
-//! stability-limit detection (CVODE's STALD), and a larger step growth limit (5, 20) or PI
-//! control (kP = 0.4) did not help. ESDIRK34 and TR-BDF2 are L-stable and damp these modes; on
-//! the bodies' motion they stay within 1e-5 m and rad/s of RK4 over 5 s (the damped vibration
-//! shifts the slow motion slightly; BDF, which resolves it, within 1e-6). On the paper's
-//! single-tether case (ANCF 7 elements, 5 s, through slack and buckling) the opposite holds:
-//! BDF 0.23 s, ESDIRK34 0.84 s, TR-BDF2 0.90 s, RK4 0.83 s.
+//! The work–precision measurements are in the README (Performance), from
+//! `compare-integrators`. In short: on a lightly damped stiff tether (Kevlar) BDF needs
+//! `max_order = 2` (orders 3–5 are not A-stable next to the imaginary axis, where the almost
+//! undamped axial modes lie, and the error test then holds h at ~3e-5 s); the L-stable ESDIRKs
+//! damp what they do not resolve; on the paper's soft tether BDF is the fastest.
 //!
 //! # diffsol details this adapter works around
 //!
@@ -94,28 +98,20 @@ type Lu = FaerSparseLU<f64>;
 /// Solver settings beyond [`SolveOptions`], with the values [`integrate`] uses by default.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ImplicitTuning {
-    /// Rate (1/s) that turns the velocity tolerance into the tolerance on the accelerations
-    /// (and, times the lightest body mass, on the joint forces), see
-    /// [`TetherDae::absolute_tolerances`]. `f64::INFINITY` leaves the algebraic unknowns out of
-    /// the error test and the Newton convergence test altogether.
+    /// Rate (1/s) that turns the velocity tolerance into the Newton-test tolerance on the
+    /// accelerations (and, times the lightest body mass, on the joint forces), see
+    /// [`TetherDae::absolute_tolerances`]; the local error test leaves them out whatever this is.
+    /// `f64::INFINITY` leaves them out of the Newton test too (the behaviour before the vendored
+    /// `error_atol`). [`ImplicitTuning::for_dae`] (what [`integrate`] uses) sets the fundamental
+    /// axial rate ω₁; `Default` keeps ∞.
     ///
-    /// Default `f64::INFINITY`. An error e_a in an acceleration moves the velocity by about
-    /// h·e_a over a step, and that effect is already measured on v, so for this semi-explicit
-    /// index-1 DAE the algebraic unknowns need no error test of their own (the practice of
-    /// IDA's `IDASetSuppressAlg`); the caller's rtol and atols are then the only accuracy knobs.
-    /// A finite rate acts as a hidden, tighter tolerance. Measured (one run each, rtol 1e-6,
-    /// against small-step RK4):
-    /// - paper single tether, ANCF 4 elements, 0.1 s: rates 10, 10², 10³, ∞ give BDF 262, 205,
-    ///   154, 131 steps for position errors 5.6e-9, 2.5e-8, 1.0e-7, 9.1e-8 m; ESDIRK34 256, 146,
-    ///   94, 73 steps. Tightening rtol to 1e-7 at rate ∞ buys the same accuracy for the same
-    ///   work (BDF 187 steps, 1.2e-8 m), so a finite rate is no better than a tighter rtol.
-    ///   Without joints (lumped-mass) there are no algebraic unknowns and the rate has no effect.
-    /// - Kevlar, ANCF 20 elements, 5 s: ESDIRK34 takes 214 steps at rate ∞ and 3,872 at rate 10
-    ///   (TR-BDF2 517 and 29,305), because a finite rate makes them resolve the 10⁴ rad/s axial
-    ///   vibration in the accelerations instead of damping it. BDF takes ~135,000 steps either
-    ///   way (it is stability-limited there, see the module docs); at rate 10 its error against
-    ///   RK4 is 5 instead of 4,600 tolerance units, so for BDF on that case rate 10 is free
-    ///   accuracy.
+    /// Measured (`tests/implicit.rs`, `newton_weights_of_the_joint_forces_measurement`: taut
+    /// Kevlar start, 10 elements, 0.5 s, rtol 1e-6, against RK4 at h/4): weighting them at ω₁
+    /// instead of ∞ leaves the joint-force error where it is (0.7–1 % of max |λ| for BDF,
+    /// ESDIRK34, TR-BDF2, 0.3 % for ESDIRK436: the axial waves in λ the L-stable methods damp;
+    /// 3.4e-4 → 1.6e-4 for ESDIRK547), cuts the bodies' errors 1–20× (ESDIRK34 3.1e-7 → 8.3e-8 m,
+    /// 1.4e-6 → 1.6e-7 rad/s; ESDIRK547 1.9e-9 → 9.7e-11 m) and costs 60–70 % more Newton
+    /// iterations.
     pub algebraic_rate: f64,
     /// Newton iterations per nonlinear solve (diffsol default 10, kept: 4 changed nothing
     /// measurable).
