@@ -79,13 +79,14 @@ use diffsol::error::DiffsolError;
 use diffsol::op::OpStatistics;
 use diffsol::vector::VectorCommon;
 use diffsol::{
-    ConstantOp, FaerContext, FaerSparseLU, FaerSparseMat, FaerVec, LinearOp, Matrix, NonLinearOp,
+    ConstantOp, FaerContext, FaerSparseMat, FaerVec, LinearOp, Matrix, NonLinearOp,
     NonLinearOpJacobian, OdeBuilder, OdeEquations, OdeEquationsRef, OdeSolverMethod,
     OdeSolverOptions, OdeSolverProblem, OdeSolverState, OdeSolverStopReason, Op, Tableau,
     UnitCallable, Vector,
 };
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 
+use super::reduced_lu::{LayoutGuard, ReducedLu};
 use super::{Counters, DenseOutput, Observer, SolveOptions, StepFailure, StepObserver};
 use crate::config::{ErrorNorm, IntegratorKind};
 use crate::dae::TetherDae;
@@ -93,7 +94,11 @@ use crate::system::sparse::Pattern;
 
 type Mat = FaerSparseMat<f64>;
 type Vec64 = FaerVec<f64>;
-type Lu = FaerSparseLU<f64>;
+/// The Newton systems' linear solver: the position and velocity rows eliminated, the reduced
+/// (a, λ) system factored by faer's sparse LU ([`super::reduced_lu`]); diffsol's
+/// `FaerSparseLU` on the full matrix without joints, for the consistent-initialisation solve,
+/// and with [`ImplicitTuning::reduced_lu`] off.
+type Lu = ReducedLu;
 
 /// Solver settings beyond [`SolveOptions`], with the values [`integrate`] uses by default.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -126,6 +131,11 @@ pub struct ImplicitTuning {
     pub update_rhs_jacobian_after_steps: usize,
     /// Relative step change |h/h_J − 1| that refreshes M − c·J (diffsol default 0.3, kept).
     pub threshold_to_update_jacobian: f64,
+    /// Solve the Newton systems with the position and velocity rows eliminated
+    /// ([`super::reduced_lu`]; default true). Off: diffsol's `FaerSparseLU` on the full matrix.
+    /// Both solve the same systems to round-off; the reduced solve is the faster (measured on
+    /// the taut Kevlar case, see the module docs of [`super::reduced_lu`]).
+    pub reduced_lu: bool,
 }
 
 impl ImplicitTuning {
@@ -148,6 +158,7 @@ impl Default for ImplicitTuning {
             update_jacobian_after_steps: 50,
             update_rhs_jacobian_after_steps: 100,
             threshold_to_update_jacobian: 0.3,
+            reduced_lu: true,
         }
     }
 }
@@ -191,6 +202,8 @@ pub fn integrate_tuned(
 ) -> Result<Counters, (Counters, StepFailure)> {
     let fail = |time: f64, reason: String| (Counters::default(), StepFailure { time, reason });
     check_inputs(method, options, tuning, output_times).map_err(|r| fail(0.0, r))?;
+    // Every linear solver diffsol sets up during this run learns the layout from this guard.
+    let _layout = LayoutGuard::new(tuning.reduced_lu.then_some(dae.layout));
     let equations = Equations::new(dae).map_err(|r| fail(0.0, r))?;
     let problem =
         build_problem(equations, options, tuning, output_times).map_err(|e| fail(0.0, e))?;
@@ -253,6 +266,7 @@ pub fn diffsol_matrices(
     steps: usize,
 ) -> Result<DiffsolMatrices, StepFailure> {
     let fail = |time: f64, reason: String| StepFailure { time, reason };
+    let _layout = LayoutGuard::new(Some(dae.layout));
     let equations = Equations::new(dae).map_err(|r| fail(0.0, r))?;
     let times = [0.0, options.t_end];
     let problem = build_problem(equations, options, &ImplicitTuning::default(), &times)

@@ -6,6 +6,7 @@
 //! [`Counters`] and, on failure, a [`StepFailure`] saying when and why.
 
 pub mod implicit;
+pub mod reduced_lu;
 pub mod rk4;
 pub mod tableaus;
 
