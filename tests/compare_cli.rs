@@ -30,8 +30,8 @@ fn json_output_parses_and_reports_every_run() {
     ]);
     assert_eq!(code, 0, "{stderr}");
     let rows: Vec<serde_json::Value> = serde_json::from_str(&stdout).expect("JSON array");
-    // 2 RK4 runs + 3 implicit methods × 2 tolerances.
-    assert_eq!(rows.len(), 8, "{stdout}");
+    // 2 RK4 runs + 5 implicit methods × 2 tolerances.
+    assert_eq!(rows.len(), 12, "{stdout}");
     for r in &rows {
         for key in [
             "method",

@@ -287,7 +287,7 @@ fn work_of_fixed_runs_is_pinned() {
 /// Through the taut→slack event at 0.129 s and the buckling after it (Newton failures refresh
 /// the Jacobian often).
 const PIN_A: (usize, usize, usize) = (373, 245, 568);
-/// BDF capped at order 2 on the stiff Kevlar tether (uncapped it needs ~10,000 steps).
+/// BDF capped at order 2 on the stiff Kevlar tether (uncapped: 8,889 steps, measured).
 const PIN_B: (usize, usize, usize) = (96, 13, 28);
 const PIN_C: (usize, usize, usize) = (607, 19, 15);
 const PIN_D: (usize, usize, usize) = (803, 39, 48);

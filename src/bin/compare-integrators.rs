@@ -1,4 +1,4 @@
-//! `compare-integrators`: work–precision comparison of RK4, BDF, ESDIRK34 and TR-BDF2.
+//! `compare-integrators`: work–precision comparison of RK4 and the implicit methods.
 //!
 //! ```text
 //! compare-integrators [SCENARIO] [--t-end S] [--elements N] [--rtol a,b,..]
@@ -25,7 +25,7 @@ const DEFAULT_ELEMENTS: usize = 20;
 #[command(
     name = "compare-integrators",
     version,
-    about = "Work–precision comparison of the integrators (RK4 reference, BDF, ESDIRK34, TR-BDF2)"
+    about = "Work–precision comparison of the integrators (RK4 reference and baseline; BDF, ESDIRK34, TR-BDF2, ESDIRK436, ESDIRK547)"
 )]
 struct Cli {
     /// Scenario file (default: the built-in Kevlar and paper single-tether ANCF cases).
@@ -58,7 +58,7 @@ struct Cli {
     #[arg(long, default_value_t = 2)]
     rk4_runs: usize,
     /// Implicit methods to compare (RK4 always runs: reference and baseline).
-    #[arg(long, value_delimiter = ',', default_values_t = vec!["bdf".to_string(), "esdirk34".to_string(), "tr-bdf2".to_string()])]
+    #[arg(long, value_delimiter = ',', default_values_t = ["bdf", "esdirk34", "tr-bdf2", "esdirk436", "esdirk547"].map(String::from).to_vec())]
     methods: Vec<String>,
     /// Instead of the comparison: cost per simulated second of --scaling-method at the first
     /// tolerance against these ANCF element counts, with the fitted exponent.
