@@ -148,3 +148,60 @@ fn overstretched_start_is_rejected_before_solving() {
         "nothing is solved or written for a rejected scenario"
     );
 }
+
+#[test]
+fn tolerance_flags_reach_the_solver_and_bad_values_are_one_line_errors() {
+    // --rtol with atol following it, --max-order and --norm set what the run uses: the
+    // summary reports the located peak and the work, and a tighter rtol takes more steps.
+    let steps = |rtol: &str| {
+        let dir = temp_dir(&format!("rtol{rtol}"));
+        let (code, _, stderr) = tether(&[
+            "simulate",
+            "models/kevlar-tumbling-target.toml",
+            "--integrator",
+            "bdf",
+            "--ancf-elements",
+            "10",
+            "--t-end",
+            "0.2",
+            "--rtol",
+            rtol,
+            "--max-order",
+            "2",
+            "--norm",
+            "state",
+            "--out",
+            dir.to_str().unwrap(),
+        ]);
+        assert_eq!(code, 0, "{stderr}");
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
+                .unwrap();
+        let s = &summary["statistics"];
+        assert!(
+            s["peak_tension"]["value"].as_f64().unwrap()
+                >= s["min_tension"]["value"].as_f64().unwrap()
+        );
+        s["steps"].as_u64().unwrap()
+    };
+    assert!(steps("1e-8") > 2 * steps("1e-5"));
+    for (flag, value, field) in [
+        ("--max-order", "7", "solver.max_order (--max-order)"),
+        ("--norm", "energy", "solver.norm (--norm)"),
+        ("--rtol", "2", "solver.rtol (--rtol)"),
+        (
+            "--atol-velocity=-1",
+            "",
+            "solver.atol_velocity (--atol-velocity)",
+        ),
+    ] {
+        let mut args = vec!["simulate", "models/paper-single-tether.toml", flag];
+        if !value.is_empty() {
+            args.push(value);
+        }
+        let (code, _, stderr) = tether(&args);
+        assert_eq!(code, 1, "{flag} {value}: {stderr}");
+        assert_eq!(stderr.lines().count(), 1, "{stderr}");
+        assert!(stderr.contains(&format!("field `{field}`")), "{stderr}");
+    }
+}

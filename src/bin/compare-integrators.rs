@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::Parser;
+use tether_dae::cli::SolverFlags;
 use tether_dae::compare::{compare_case, fitted_exponent, scaling, table, write, Case, Settings};
 use tether_dae::config::IntegratorKind;
 use tether_dae::scenario::{load_with, Overrides};
@@ -42,18 +43,8 @@ struct Cli {
     /// scenario's (or --atol-position / --atol-velocity) scaled by rtol / the scenario's rtol.
     #[arg(long, alias = "tolerances", value_delimiter = ',', default_values_t = vec![1e-4, 1e-5, 1e-6, 1e-7, 1e-8])]
     rtol: Vec<f64>,
-    /// Absolute position tolerance at the scenario's rtol, m (overrides solver.atol_position).
-    #[arg(long, value_name = "M")]
-    atol_position: Option<f64>,
-    /// Absolute velocity tolerance at the scenario's rtol, m/s (overrides solver.atol_velocity).
-    #[arg(long, value_name = "M_PER_S")]
-    atol_velocity: Option<f64>,
-    /// BDF: largest order, 1–5 (overrides solver.max_order).
-    #[arg(long, value_name = "K")]
-    max_order: Option<usize>,
-    /// Error norm of the implicit methods: state or motion (overrides solver.norm).
-    #[arg(long, value_name = "NORM")]
-    norm: Option<String>,
+    #[command(flatten)]
+    solver: SolverFlags,
     /// Number of RK4 runs (largest stable step, then halvings).
     #[arg(long, default_value_t = 2)]
     rk4_runs: usize,
@@ -100,16 +91,12 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
                 elements: Option<usize>,
                 t_end: Option<f64>|
      -> Result<(Case, f64), tether_dae::Error> {
-        let ov = Overrides {
+        let ov = cli.solver.overrides(Overrides {
             model: Some("ancf".into()),
             ancf_elements: elements,
             t_end,
-            atol_position: cli.atol_position,
-            atol_velocity: cli.atol_velocity,
-            max_order: cli.max_order,
-            norm: cli.norm.clone(),
             ..Overrides::default()
-        };
+        });
         let config = load_with(path, &ov)?;
         let t = config.solver.t_end;
         Ok((

@@ -17,6 +17,7 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
+use tether_dae::cli::SolverFlags;
 use tether_dae::error::one_line;
 use tether_dae::integrate::SolveOptions;
 use tether_dae::output::run::write_run;
@@ -99,18 +100,8 @@ struct ToleranceArgs {
     /// given).
     #[arg(long, value_name = "R")]
     rtol: Option<f64>,
-    /// Absolute position tolerance, m (overrides solver.atol_position).
-    #[arg(long, value_name = "M")]
-    atol_position: Option<f64>,
-    /// Absolute velocity tolerance, m/s (overrides solver.atol_velocity).
-    #[arg(long, value_name = "M_PER_S")]
-    atol_velocity: Option<f64>,
-    /// BDF: largest order, 1–5 (overrides solver.max_order).
-    #[arg(long, value_name = "K")]
-    max_order: Option<usize>,
-    /// Error norm of the implicit methods: state or motion (overrides solver.norm).
-    #[arg(long, value_name = "NORM")]
-    norm: Option<String>,
+    #[command(flatten)]
+    solver: SolverFlags,
 }
 
 /// Discretisation overrides shared by the modal subcommands.
@@ -246,11 +237,10 @@ fn simulate(args: SimulateArgs) -> Result<(), Error> {
         t_end: args.t_end,
         step: args.step,
         rtol: args.tolerances.rtol,
-        atol_position: args.tolerances.atol_position,
-        atol_velocity: args.tolerances.atol_velocity,
-        max_order: args.tolerances.max_order,
-        norm: args.tolerances.norm,
-        ..args.discretisation.overrides()
+        ..args
+            .tolerances
+            .solver
+            .overrides(args.discretisation.overrides())
     };
     let config = scenario::load_with(&args.scenario, &overrides)?;
     let options = SolveOptions::from_config(&config);

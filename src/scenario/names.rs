@@ -35,33 +35,37 @@ pub fn lumping_name(lumping: Lumping) -> &'static str {
     }
 }
 
+/// The item of `all` whose name is `given`, or the error listing every name.
+fn by_name<K: Copy>(
+    what: &'static str,
+    all: &[K],
+    name: impl Fn(K) -> &'static str,
+    given: &str,
+) -> Result<K, UnknownName> {
+    all.iter()
+        .copied()
+        .find(|k| name(*k) == given)
+        .ok_or_else(|| UnknownName {
+            what,
+            given: given.to_string(),
+            allowed: all.iter().map(|k| name(*k)).collect(),
+        })
+}
+
 impl FromStr for ModelKind {
     type Err = UnknownName;
     /// `"dumbbell"`, `"lumped-mass"` or `"ancf"` (exact, case-sensitive).
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        ModelKind::ALL
-            .into_iter()
-            .find(|k| k.name() == s)
-            .ok_or_else(|| UnknownName {
-                what: "model",
-                given: s.to_string(),
-                allowed: ModelKind::ALL.iter().map(|k| k.name()).collect(),
-            })
+        by_name("model", &ModelKind::ALL, ModelKind::name, s)
     }
 }
 
 impl FromStr for IntegratorKind {
     type Err = UnknownName;
-    /// `"rk4"`, `"bdf"`, `"esdirk34"`, `"tr-bdf2"`, `"esdirk436"` or `"esdirk547"` (exact, case-sensitive).
+    /// `"rk4"`, `"bdf"`, `"esdirk34"`, `"tr-bdf2"`, `"esdirk436"` or `"esdirk547"` (exact,
+    /// case-sensitive).
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        IntegratorKind::ALL
-            .into_iter()
-            .find(|k| k.name() == s)
-            .ok_or_else(|| UnknownName {
-                what: "integrator",
-                given: s.to_string(),
-                allowed: IntegratorKind::ALL.iter().map(|k| k.name()).collect(),
-            })
+        by_name("integrator", &IntegratorKind::ALL, IntegratorKind::name, s)
     }
 }
 
@@ -69,14 +73,12 @@ impl FromStr for Lumping {
     type Err = UnknownName;
     /// `"paper"` or `"uniform"` (exact, case-sensitive).
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        [Lumping::Paper, Lumping::Uniform]
-            .into_iter()
-            .find(|l| lumping_name(*l) == s)
-            .ok_or_else(|| UnknownName {
-                what: "lumping",
-                given: s.to_string(),
-                allowed: LUMPING_NAMES.to_vec(),
-            })
+        by_name(
+            "lumping",
+            &[Lumping::Paper, Lumping::Uniform],
+            lumping_name,
+            s,
+        )
     }
 }
 
@@ -84,13 +86,6 @@ impl FromStr for ErrorNorm {
     type Err = UnknownName;
     /// `"state"` or `"motion"` (exact, case-sensitive).
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        ErrorNorm::ALL
-            .into_iter()
-            .find(|k| k.name() == s)
-            .ok_or_else(|| UnknownName {
-                what: "error norm",
-                given: s.to_string(),
-                allowed: ErrorNorm::ALL.iter().map(|k| k.name()).collect(),
-            })
+        by_name("error norm", &ErrorNorm::ALL, ErrorNorm::name, s)
     }
 }

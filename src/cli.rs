@@ -1,0 +1,37 @@
+//! Command-line flags shared by the binaries (`tether simulate`, `compare-integrators`): the
+//! solver settings a user sets per run. Each becomes a scenario [`Overrides`] field, validated
+//! like the file value it replaces.
+
+use crate::scenario::Overrides;
+
+/// Solver flags: absolute tolerances, the error norm and BDF's maximum order.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct SolverFlags {
+    /// Absolute position tolerance, m (overrides solver.atol_position; compare-integrators
+    /// scales it with rtol / the scenario's rtol).
+    #[arg(long, value_name = "M")]
+    pub atol_position: Option<f64>,
+    /// Absolute velocity tolerance, m/s (overrides solver.atol_velocity; scaled like
+    /// --atol-position).
+    #[arg(long, value_name = "M_PER_S")]
+    pub atol_velocity: Option<f64>,
+    /// BDF: largest order, 1–5 (overrides solver.max_order).
+    #[arg(long, value_name = "K")]
+    pub max_order: Option<usize>,
+    /// Error norm of the implicit methods: state or motion (overrides solver.norm).
+    #[arg(long, value_name = "NORM")]
+    pub norm: Option<String>,
+}
+
+impl SolverFlags {
+    /// `base` with these flags' overrides set.
+    pub fn overrides(&self, base: Overrides) -> Overrides {
+        Overrides {
+            atol_position: self.atol_position,
+            atol_velocity: self.atol_velocity,
+            max_order: self.max_order,
+            norm: self.norm.clone(),
+            ..base
+        }
+    }
+}
