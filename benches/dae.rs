@@ -1,7 +1,8 @@
 //! Criterion benches over the stiff Kevlar scenario (models/kevlar-tumbling-target.toml,
 //! Table 6 parameters, ANCF model):
 //! - residual evaluation and Jacobian assembly against the number of ANCF elements (10–400);
-//! - one full BDF, ESDIRK34 and RK4 (at its proposed stable step) solve of the same case over
+//! - one full BDF (the file's order cap 2), ESDIRK34, ESDIRK547 and RK4 (at its proposed stable
+//!   step) solve of the same case (20 elements, rtol 1e-6) over
 //!   a short horizon, so their ratio can be read from one run.
 //!
 //! Run: `cargo bench --bench dae` (add `-- residual` etc. to filter).
@@ -58,6 +59,7 @@ fn solves(c: &mut Criterion) {
     for method in [
         IntegratorKind::Bdf,
         IntegratorKind::Esdirk34,
+        IntegratorKind::Esdirk547,
         IntegratorKind::Rk4,
     ] {
         let mut options = SolveOptions::from_config(&config);
@@ -65,6 +67,8 @@ fn solves(c: &mut Criterion) {
         options.t_end = 0.2;
         options.output_interval = 0.01;
         options.rtol = 1e-6;
+        options.atol_position = 1e-8;
+        options.atol_velocity = 1e-6;
         group.bench_function(method.name(), |b| {
             b.iter(|| {
                 solve_system(System::new(&config).unwrap(), &options)

@@ -25,8 +25,12 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// The counter is global: the tests take turns so that one does not count the other's.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 #[test]
 fn residual_and_jacobian_allocate_nothing() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     for (name, config) in common::six_combinations(5, 4) {
         let dae = TetherDae::new(System::new(&config).unwrap());
         let y = dae.initial_state().unwrap();
@@ -45,6 +49,43 @@ fn residual_and_jacobian_allocate_nothing() {
             after - before,
             0,
             "{name}: {} allocations in 10 residual + Jacobian calls",
+            after - before
+        );
+    }
+}
+
+/// RK4's per-stage work — the acceleration-level solve (forces, one banded mass solve, the
+/// Schur complement on the joint forces with the precomputed tether columns), the position
+/// rates and the energy check — allocates nothing.
+#[test]
+fn rk4_stage_work_allocates_nothing() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    for (name, config) in common::six_combinations(5, 4) {
+        let system = System::new(&config).unwrap();
+        let (q, v) = system.initial_state();
+        let mut work = system.workspace();
+        let mut acc = vec![0.0; system.nv];
+        let mut lambda = vec![0.0; system.nc()];
+        let mut rates = vec![0.0; system.nq];
+        system
+            .accelerations(&q, &v, &mut work, &mut acc, &mut lambda)
+            .unwrap();
+        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let mut energy = 0.0;
+        for _ in 0..10 {
+            system
+                .accelerations(&q, &v, &mut work, &mut acc, &mut lambda)
+                .unwrap();
+            system.position_rates(&q, &v, &mut rates);
+            let (ke, pe) = system.energy(&q, &v);
+            energy += ke + pe;
+        }
+        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        assert!(energy.is_finite());
+        assert_eq!(
+            after - before,
+            0,
+            "{name}: {} allocations in 10 RK4 stages",
             after - before
         );
     }
