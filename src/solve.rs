@@ -75,7 +75,8 @@ pub struct Statistics {
     pub energy_drift: f64,
     /// Largest quaternion norm error over the samples.
     pub max_quaternion_norm_error: f64,
-    /// Time reached, s.
+    /// Time the integrator reached, s: t_end, or where it failed (which can lie after the
+    /// last output sample).
     pub t_reached: f64,
     /// Largest chaser-end tension on the solution (located on each step's dense output, not
     /// read from the output samples), N, and when, s.
@@ -408,7 +409,8 @@ pub fn solve_system_with(
             .iter()
             .map(|r| r.quaternion_norm_error)
             .fold(0.0, f64::max),
-        t_reached: trajectory.records.last().map(|r| r.t).unwrap_or(0.0),
+        // The integrator's time, not the last sample's: a failure between samples says where.
+        t_reached: failure.as_ref().map_or(options.t_end, |f| f.time),
         peak_tension: extrema.max(),
         min_tension: extrema.min(),
     };

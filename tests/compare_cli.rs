@@ -90,3 +90,23 @@ fn unknown_method_is_a_one_line_error() {
         "{stderr}"
     );
 }
+
+#[test]
+fn out_of_range_settings_are_one_line_errors_before_any_run() {
+    for args in [
+        ["--rtol=-1"],
+        ["--rtol=1"],
+        ["--rk4-runs=60"],
+        ["--scaling=0"],
+        ["--scaling=1000000"],
+    ] {
+        let mut all = vec!["models/paper-single-tether.toml"];
+        all.extend(args);
+        let (code, stdout, stderr) = compare(&all);
+        assert_eq!(code, 1, "{args:?}: {stderr}");
+        assert!(stdout.is_empty(), "{args:?}: nothing runs");
+        assert_eq!(stderr.lines().count(), 1, "{stderr}");
+        let flag = args[0].split('=').next().unwrap();
+        assert!(stderr.starts_with(&format!("error: {flag}: ")), "{stderr}");
+    }
+}

@@ -107,6 +107,17 @@ fn unstable_step_fails_in_one_line_and_keeps_the_partial_run() {
     assert_eq!(summary["status"], "failed");
     let reached = summary["statistics"]["t_reached"].as_f64().unwrap();
     assert!(reached > 0.0 && reached < 2.0);
+    // t_reached is the integrator's time in the error line, not the last sample's.
+    let said: f64 = lines[0]["error: integration stopped at t = ".len()..]
+        .split(' ')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        (reached - said).abs() <= 5e-7,
+        "{reached} vs the error's {said}"
+    );
     let rows = std::fs::read_to_string(dir.join("trajectory.csv"))
         .unwrap()
         .lines()

@@ -84,7 +84,34 @@ fn usage(message: &str) -> tether_dae::Error {
     }
 }
 
+/// Largest `--rk4-runs`: the reference runs at h / 2^runs, so each one doubles its cost.
+const MAX_RK4_RUNS: usize = 8;
+
 fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
+    if let Some(bad) = cli
+        .rtol
+        .iter()
+        .find(|r| !(r.is_finite() && **r > 0.0 && **r < 1.0))
+    {
+        return Err(usage(&format!("--rtol: {bad} must be in (0, 1)")));
+    }
+    if !(1..=MAX_RK4_RUNS).contains(&cli.rk4_runs) {
+        return Err(usage(&format!(
+            "--rk4-runs: {} must be in 1..={MAX_RK4_RUNS} (the reference step is h / 2^runs)",
+            cli.rk4_runs
+        )));
+    }
+    let max_count = tether_dae::scenario::MAX_COUNT as usize;
+    if let Some(bad) = cli
+        .scaling
+        .iter()
+        .flatten()
+        .find(|n| !(1..=max_count).contains(*n))
+    {
+        return Err(usage(&format!(
+            "--scaling: {bad} ANCF elements must be in 1..={max_count}"
+        )));
+    }
     let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
     let case = |path: &Path,
                 label: &str,
@@ -181,7 +208,7 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
         let settings = Settings {
             t_end: *t_end,
             tolerances: cli.rtol.clone(),
-            rk4_runs: cli.rk4_runs.max(1),
+            rk4_runs: cli.rk4_runs,
             output_interval: (t_end / 200.0).min(0.01),
             methods: methods.clone(),
         };
