@@ -424,10 +424,37 @@ struct Progress {
 
 impl Progress {
     fn observe(&mut self, observe: &mut Observer, t: f64, y: &[f64]) {
-        self.in_observer = true;
+        self.set_in_observer(true);
         observe(t, y);
-        self.in_observer = false;
+        self.set_in_observer(false);
     }
+
+    /// Control passes to the caller (whose panics print as usual) or back to the solver
+    /// (whose panics become errors, so the panic hook stays quiet).
+    fn set_in_observer(&mut self, yes: bool) {
+        self.in_observer = yes;
+        QUIET_PANICS.with(|q| q.set(!yes));
+    }
+}
+
+thread_local! {
+    /// Whether a panic on this thread is raised inside the solver, where [`guarded`] turns it
+    /// into an error message: the panic hook then prints nothing (the error says it all).
+    static QUIET_PANICS: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Wraps the process's panic hook once so that it stays silent for panics [`guarded`]
+/// reports as errors, and prints everything else as before.
+fn quiet_solver_panics() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if !QUIET_PANICS.with(Cell::get) {
+                previous(info);
+            }
+        }));
+    });
 }
 
 /// Runs `f`, turning a panic raised outside the caller's observer into an error message.
@@ -435,7 +462,11 @@ fn guarded(
     progress: &mut Progress,
     f: impl FnOnce(&mut Progress) -> Result<(), String>,
 ) -> Result<(), String> {
-    match catch_unwind(AssertUnwindSafe(|| f(progress))) {
+    quiet_solver_panics();
+    QUIET_PANICS.with(|q| q.set(true));
+    let outcome = catch_unwind(AssertUnwindSafe(|| f(progress)));
+    QUIET_PANICS.with(|q| q.set(false));
+    match outcome {
         Ok(result) => result,
         Err(payload) if progress.in_observer => resume_unwind(payload),
         Err(payload) => Err(format!("the solver panicked: {}", panic_message(&payload))),
@@ -536,7 +567,7 @@ where
         progress.t = solver.state().t;
         progress.solver = solver_counters(solver.get_statistics());
         let reason = reason.map_err(describe)?;
-        progress.in_observer = true;
+        progress.set_in_observer(true);
         on_step(&mut SolverDense {
             solver: &solver,
             t0,
@@ -545,7 +576,7 @@ where
             n: nqv,
             _eqn: std::marker::PhantomData,
         });
-        progress.in_observer = false;
+        progress.set_in_observer(false);
         while next < times.len() && times[next] <= progress.t {
             solver
                 .interpolate_inplace(times[next], &mut y)
