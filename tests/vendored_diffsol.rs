@@ -254,7 +254,7 @@ enum Method {
 fn dae_run(method: Method, atol: [f64; 6], error_atol: Option<[f64; 6]>) -> Run {
     let mut problem = chain_dae!(DAE_RTOL, atol);
     assert!(problem.error_atol.is_none(), "default must be None");
-    let ctx = problem.context().clone();
+    let ctx = *problem.context();
     problem.error_atol = error_atol.map(|e| V::from_vec(e.to_vec(), ctx));
     problem.ode_options.max_number_timesteps = 100_000;
     // BDF at orders 1-2 as tether-dae will run it (uncapped, case a below takes 6x the steps)
