@@ -216,3 +216,55 @@ fn tolerance_flags_reach_the_solver_and_bad_values_are_one_line_errors() {
         assert!(stderr.contains(&format!("field `{field}`")), "{stderr}");
     }
 }
+
+#[test]
+fn an_implicit_run_whose_joints_drift_apart_fails_instead_of_completing() {
+    // Without Baumgarte stabilisation and at rtol 0.1 the ANCF joints drift open; the implicit
+    // path used to report `completed` whatever the residual. It now watches the joint residual
+    // after every step, as RK4 does, and stops with one line (here at t ≈ 2.94 s with BDF,
+    // measured), keeping what it computed.
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("models/paper-single-tether.toml"),
+    )
+    .unwrap();
+    let start = text.find("\nbaumgarte = ").unwrap() + 1;
+    let end = start + text[start..].find('\n').unwrap();
+    let text = format!("{}baumgarte = 0.0{}", &text[..start], &text[end..]);
+    let dir = temp_dir("drift");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("unstabilised.toml");
+    std::fs::write(&file, text).unwrap();
+    let out = dir.join("out");
+    let (code, _, stderr) = tether(&[
+        "simulate",
+        file.to_str().unwrap(),
+        "--integrator",
+        "bdf",
+        "--rtol",
+        "0.1",
+        "--t-end",
+        "5",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 1, "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.starts_with("error: integration stopped at t = ")
+            && stderr.contains("the joint residual grew to"),
+        "{stderr}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["status"], "failed");
+    let reached = summary["statistics"]["t_reached"].as_f64().unwrap();
+    assert!(reached > 0.5 && reached < 5.0, "{reached}");
+    let rows = std::fs::read_to_string(out.join("trajectory.csv"))
+        .unwrap()
+        .lines()
+        .count();
+    assert!(
+        rows > 50,
+        "the samples before the failure are written: {rows}"
+    );
+}

@@ -567,6 +567,16 @@ where
         progress.t = solver.state().t;
         progress.solver = solver_counters(solver.get_statistics());
         let reason = reason.map_err(describe)?;
+        if dae.layout.constrained {
+            let (q, v) = dae.positions_velocities(slice(solver.state().y));
+            let (phi, _) = dae.system.constraint_violation(q, v);
+            let limit = dae.system.joint_drift_limit();
+            if !(phi <= limit) {
+                return Err(format!(
+                    "the joint residual grew to {phi:.3e} m (limit {limit:.3e} m, 1 % of the larger body's half-diagonal): the solution is not accurate; tighten rtol"
+                ));
+            }
+        }
         progress.set_in_observer(true);
         on_step(&mut SolverDense {
             solver: &solver,

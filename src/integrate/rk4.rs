@@ -110,11 +110,6 @@ pub fn integrate(
         ke + pe
     };
     let e0 = energy(&x);
-    let length_scale = sys
-        .bodies
-        .iter()
-        .map(|b| b.half_extents.norm())
-        .fold(0.0, f64::max);
 
     // Derivative of (q, v): (N(q) v, a(q, v)); also fills `acc` and `lambda`.
     let mut derivative = |x: &[f64],
@@ -244,7 +239,7 @@ pub fn integrate(
                 ));
             }
             let (phi, _) = sys.constraint_violation(&x[..nq], &x[nq..]);
-            if phi > 0.01 * length_scale {
+            if phi > sys.joint_drift_limit() {
                 return Err((
                     counters,
                     fail(

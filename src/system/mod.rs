@@ -835,6 +835,17 @@ impl System {
         }
     }
 
+    /// Joint residual |Φ|∞ (m) beyond which an integration is declared failed: 1 % of the
+    /// larger body's half-diagonal. Baumgarte stabilisation keeps an accurate run orders of
+    /// magnitude below it (≤ 1e-6 m in the regression tests).
+    pub fn joint_drift_limit(&self) -> f64 {
+        0.01 * self
+            .bodies
+            .iter()
+            .map(|b| b.half_extents.norm())
+            .fold(0.0, f64::max)
+    }
+
     /// Position-level joint residuals Φ and velocity-level Φ̇, as max-norms (m, m/s).
     pub fn constraint_violation(&self, q: &[f64], v: &[f64]) -> (f64, f64) {
         let frames = self.frames(q, v);
