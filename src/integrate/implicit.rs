@@ -571,7 +571,7 @@ where
             let (q, v) = dae.positions_velocities(slice(solver.state().y));
             let (phi, _) = dae.system.constraint_violation(q, v);
             let limit = dae.system.joint_drift_limit();
-            if !(phi <= limit) {
+            if phi > limit || phi.is_nan() {
                 return Err(format!(
                     "the joint residual grew to {phi:.3e} m (limit {limit:.3e} m, 1 % of the larger body's half-diagonal): the solution is not accurate; tighten rtol"
                 ));
