@@ -679,14 +679,6 @@ impl System {
         out
     }
 
-    /// out = M·x.
-    pub fn mass_mul(&self, x: &[f64], out: &mut [f64]) {
-        out.iter_mut().for_each(|o| *o = 0.0);
-        for &(i, j, m) in &self.mass_entries {
-            out[i] += m * x[j];
-        }
-    }
-
     /// x ← M⁻¹ x.
     pub fn mass_solve(&self, x: &mut [f64]) {
         self.mass_solver.solve(self, x);
