@@ -144,7 +144,6 @@ pub fn integrate(
         observe(output_times[next_out], &y);
         next_out += 1;
     }
-    let mut step_index: usize = 0;
     while next_out < output_times.len() {
         if counters.steps >= max_steps {
             return Err((
@@ -159,7 +158,7 @@ pub fn integrate(
         }
         // t_{n+1} = (n + 1) h, not a running sum, so that no rounding accumulates; the last step
         // may pass t_end (the samples up to t_end are interpolated).
-        let t_new = (step_index + 1) as f64 * h;
+        let t_new = (counters.steps + 1) as f64 * h;
         for s in 1..4 {
             let c = [0.0, 0.5, 0.5, 1.0][s];
             let (done, rest) = k.split_at_mut(s);
@@ -215,7 +214,6 @@ pub fn integrate(
             next_out += 1;
         }
         t = t_new;
-        step_index += 1;
         std::mem::swap(&mut x, &mut x_new);
         k.swap(0, 4);
         if t >= t_end && next_out < output_times.len() {

@@ -224,20 +224,18 @@ fn point_state(
     (p.position(frames, q), p.velocity(frames, v))
 }
 
-/// The points where the main tether starts and ends at t = 0 (the chaser's attachment, and
-/// the target's attachment or the junction P) and the sub-tethers' anchors, inertial frame.
-fn tether_ends(
-    config: &Config,
-    frames: &[BodyFrame],
-) -> (Vector3<f64>, Vector3<f64>, Vec<Vector3<f64>>) {
-    let at = |body: usize, local: Vector3<f64>| Point::Body { body, local }.position(frames, &[]);
-    let start = at(0, config.chaser.attachment);
+/// The body points the tethers attach to: the main tether's start (the chaser's attachment)
+/// and end (the target's attachment, or the junction P placed from the target), and the
+/// sub-tethers' anchors on the target.
+fn tether_points(config: &Config) -> (Point, Point, Vec<Point>) {
+    let on = |body: usize, local: Vector3<f64>| Point::Body { body, local };
+    let start = on(0, config.chaser.attachment);
     match &config.configuration {
-        Configuration::Single => (start, at(1, config.target.attachment), Vec::new()),
+        Configuration::Single => (start, on(1, config.target.attachment), Vec::new()),
         Configuration::SubTether(g) => (
             start,
-            at(1, g.junction),
-            g.anchors.iter().map(|a| at(1, *a)).collect(),
+            on(1, g.junction),
+            g.anchors.iter().map(|a| on(1, *a)).collect(),
         ),
     }
 }
@@ -252,7 +250,10 @@ fn add_assembly_rotation(config: &Config, bodies: &[RigidBody], q: &[f64], v: &m
         return;
     }
     let frames = body_frames(bodies, q, v);
-    let (start, end, anchors) = tether_ends(config, &frames);
+    let (start, end, anchors) = tether_points(config);
+    let at = |p: &Point| p.position(&frames, q);
+    let (start, end) = (at(&start), at(&end));
+    let anchors: Vec<Vector3<f64>> = anchors.iter().map(at).collect();
     let mu = config.tether.material.mass_per_length();
     let mut masses: Vec<(f64, Vector3<f64>)> = bodies
         .iter()
@@ -323,24 +324,10 @@ impl System {
         }
         add_assembly_rotation(config, &bodies, &q, &mut v);
         let frames0 = body_frames(&bodies, &q, &v);
-        let chaser_point = Point::Body {
-            body: 0,
-            local: config.chaser.attachment,
-        };
-        // Tether runs: (start, end, natural length). Junction P (if any) is placed from the target.
+        let (chaser_point, target_end, anchor_points) = tether_points(config);
         let sub = match &config.configuration {
             Configuration::Single => None,
             Configuration::SubTether(g) => Some(g.clone()),
-        };
-        let target_end = match &sub {
-            None => Point::Body {
-                body: 1,
-                local: config.target.attachment,
-            },
-            Some(g) => Point::Body {
-                body: 1,
-                local: g.junction,
-            },
         };
         let (p_start, v_start) = point_state(&chaser_point, &frames0, &q, &v);
         let (p_end, v_end) = point_state(&target_end, &frames0, &q, &v);
@@ -358,18 +345,13 @@ impl System {
             }
         };
         check_strain("the main tether", &p_start, &p_end, config.tether.length)?;
-        let anchors: Vec<(Point, Vector3<f64>, Vector3<f64>)> = match &sub {
-            None => Vec::new(),
-            Some(g) => g
-                .anchors
-                .iter()
-                .map(|a| {
-                    let p = Point::Body { body: 1, local: *a };
-                    let (x, xd) = point_state(&p, &frames0, &q, &v);
-                    (p, x, xd)
-                })
-                .collect(),
-        };
+        let anchors: Vec<(Point, Vector3<f64>, Vector3<f64>)> = anchor_points
+            .into_iter()
+            .map(|p| {
+                let (x, xd) = point_state(&p, &frames0, &q, &v);
+                (p, x, xd)
+            })
+            .collect();
         if let Some(g) = &sub {
             for (i, (_, x, _)) in anchors.iter().enumerate() {
                 check_strain(&format!("sub-tether {}", i + 1), &p_end, x, g.length)?;
