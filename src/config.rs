@@ -82,6 +82,36 @@ pub struct TetherMaterial {
     pub damping_ea: f64,
     /// Bending stiffness E·I, N·m² (default E·π d⁴/64).
     pub bending_stiffness: f64,
+    /// The ANCF cable's axial strain measure (`[tether] strain`, default engineering). The
+    /// spring–damper models always use the engineering strain.
+    pub strain: StrainMeasure,
+    /// Whether the ANCF cable's axial force is tension-only (`[tether] tension_only`, default
+    /// true). The spring–damper models are always tension-only.
+    pub tension_only: bool,
+}
+
+/// The axial strain measure of the ANCF cable, in terms of the slope r′ = ∂r/∂x.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum StrainMeasure {
+    /// ε = |r′| − 1, N = EA ε: a linear-elastic tether (Kevlar, Dyneema), the strain of the
+    /// spring–damper models. The force along the tangent is EA ε.
+    #[default]
+    Engineering,
+    /// ε_G = ½(r′ᵀr′ − 1), N = EA ε_G (paper Eq. 12). The force along the tangent is then
+    /// N|r′| = EA ε(1 + ε/2)(1 + ε) ≈ (1 + 3ε/2) EA ε in the engineering strain ε.
+    Green,
+}
+
+impl StrainMeasure {
+    /// All measures.
+    pub const ALL: [StrainMeasure; 2] = [StrainMeasure::Engineering, StrainMeasure::Green];
+    /// The name used in scenario files.
+    pub fn name(self) -> &'static str {
+        match self {
+            StrainMeasure::Engineering => "engineering",
+            StrainMeasure::Green => "green",
+        }
+    }
 }
 
 impl TetherMaterial {

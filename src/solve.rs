@@ -22,9 +22,13 @@ pub struct Record {
     pub target_omega_norm: f64,
     /// Chaser centre of mass, inertial frame, m.
     pub chaser_position: [f64; 3],
-    /// Axial force in the tether at the chaser end, N (ANCF: may be negative).
+    /// Magnitude of the force the tether exerts on the chaser at its attachment, N: the
+    /// spring tension (dumbbell, lumped mass), the joint force |λ| (ANCF).
     pub tension_chaser: f64,
-    /// Axial force of each sub-tether at its target anchor, N.
+    /// The tether's own axial force at its chaser end, N: the spring tension, or the ANCF
+    /// element's N at ξ = 0 (negative where a cable that carries compression is compressed).
+    pub axial_force_chaser: f64,
+    /// Magnitude of the force each sub-tether exerts on the target at its anchor, N.
     pub sub_tensions: Vec<f64>,
     /// Kinetic energy, J.
     pub kinetic_energy: f64,
@@ -296,18 +300,19 @@ pub fn record(system: &System, t: f64, q: &[f64], v: &[f64]) -> Record {
     let (ke, pe) = system.energy(q, v);
     let (p, h) = system.momentum(q, v);
     let arr = |x: Vector3<f64>| [x.x, x.y, x.z];
+    let mut probes = vec![system.chaser_tension, system.chaser_axial_force];
+    probes.extend_from_slice(&system.sub_tensions);
+    let mut tensions = vec![0.0; probes.len()];
+    system.tensions(&probes, q, v, &mut tensions);
     Record {
         t,
         target_position: arr(target.r),
         target_omega: arr(target.omega),
         target_omega_norm: target.omega.norm(),
         chaser_position: arr(chaser.r),
-        tension_chaser: system.tension(&system.chaser_tension, q, v),
-        sub_tensions: system
-            .sub_tensions
-            .iter()
-            .map(|p| system.tension(p, q, v))
-            .collect(),
+        tension_chaser: tensions[0],
+        axial_force_chaser: tensions[1],
+        sub_tensions: tensions[2..].to_vec(),
         kinetic_energy: ke,
         elastic_energy: pe,
         energy: ke + pe,

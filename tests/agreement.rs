@@ -5,7 +5,7 @@
 mod common;
 
 use common::{scenario, spin_assembly};
-use tether_dae::config::IntegratorKind;
+use tether_dae::config::{IntegratorKind, StrainMeasure};
 use tether_dae::integrate::SolveOptions;
 use tether_dae::solve::Record;
 use tether_dae::{solve_dae, Config};
@@ -50,52 +50,66 @@ fn three_models(file: &str, spin: Option<f64>, t_end: f64) -> Vec<(&'static str,
 }
 
 #[test]
-fn paper_single_tether_models_agree_until_the_tether_first_goes_slack() {
+fn paper_start_models_agree_over_five_seconds_with_the_tension_only_cable() {
     // Paper-like start (bodies at rest, 1 cm stretch, target spinning at 0.3 rad/s): the
-    // tension reaches zero at t ≈ 0.129 s (FACTS.md). Up to 0.12 s the three models differ by
-    // at most 2.9e-5 m and 3.1e-5 rad/s (measured); tolerance 1e-4 for both.
+    // tension reaches zero at t ≈ 0.129 s (FACTS.md), and the tether then goes slack and taut
+    // again. With the default ANCF cable (engineering strain, tension-only) the three models
+    // carry the same axial law. Measured up to 0.12 s: at most 8.4e-6 m and 2.6e-5 rad/s
+    // (tolerance 1e-4 for both). Over 5 s: dumbbell vs lumped mass 2.4e-4 m and 3.2e-4 rad/s,
+    // dumbbell vs ANCF 3.0e-4 m and 1.4e-4 rad/s, of the order of the tether-to-target mass
+    // ratio (0.019/3.5 = 5e-3) times the motion; tolerance 1e-3 m and 1e-3 rad/s, inside the
+    // issue's bar (|ω| within 1 % ≈ 3e-3 rad/s, position within 2 cm).
     let runs = three_models("paper-single-tether.toml", None, 5.0);
     for i in 0..3 {
         for j in i + 1..3 {
             let (dp, dw) = differences(&runs[i].1, &runs[j].1, 0.12);
+            let (dp5, dw5) = differences(&runs[i].1, &runs[j].1, 5.0);
             eprintln!(
-                "{} vs {} up to 0.12 s: position {dp:.2e} m, |ω| {dw:.2e} rad/s",
+                "{} vs {}: up to 0.12 s {dp:.2e} m, {dw:.2e} rad/s; over 5 s {dp5:.2e} m, {dw5:.2e} rad/s",
                 runs[i].0, runs[j].0
             );
             assert!(
                 dp < 1e-4 && dw < 1e-4,
-                "{} vs {}: {dp} m, {dw} rad/s",
+                "{} vs {} to 0.12 s: {dp} m, {dw} rad/s",
+                runs[i].0,
+                runs[j].0
+            );
+            assert!(
+                dp5 < 1e-3 && dw5 < 1e-3,
+                "{} vs {} over 5 s: {dp5} m, {dw5} rad/s",
                 runs[i].0,
                 runs[j].0
             );
         }
     }
-    // The tension-only models agree over the whole run: 2.4e-4 m and 3.2e-4 rad/s measured,
-    // of the order of the tether-to-target mass ratio (0.019/3.5 = 5e-3) times the motion;
-    // tolerance 1e-3 for both.
-    let (dp, dw) = differences(&runs[0].1, &runs[1].1, 5.0);
-    eprintln!("dumbbell vs lumped-mass over 5 s: position {dp:.2e} m, |ω| {dw:.2e} rad/s");
-    assert!(dp < 1e-3 && dw < 1e-3, "{dp} m, {dw} rad/s");
-    // The ANCF cable carries compression once the bodies rebound (min force < 0; the paper's
-    // Fig. 12 notes the same), and buckles: it departs from the tension-only models by 0.26 m
-    // and 0.08 rad/s over 5 s. Assert that difference is real (> 0.05 m), so that the README's
-    // statement stays true.
-    let (dp, dw) = differences(&runs[0].1, &runs[2].1, 5.0);
-    eprintln!("dumbbell vs ANCF over 5 s: position {dp:.2e} m, |ω| {dw:.2e} rad/s");
-    assert!(dp > 0.05 && dw > 0.01, "{dp} m, {dw} rad/s");
-    let min_ancf = runs[2]
-        .1
-        .iter()
-        .map(|r| r.tension_chaser)
-        .fold(f64::INFINITY, f64::min);
-    let min_springs = runs[..2]
-        .iter()
-        .flat_map(|(_, r)| r.iter().map(|x| x.tension_chaser))
-        .fold(f64::INFINITY, f64::min);
-    assert!(
-        min_ancf < 0.0 && min_springs >= 0.0,
-        "ANCF min {min_ancf} N, springs min {min_springs} N"
+}
+
+#[test]
+fn the_compression_carrying_green_cable_departs_from_the_tension_only_models() {
+    // The paper's own cable (Green strain, Eq. 12, no tension-only law) carries compression
+    // once the bodies rebound, and buckles: measured over 5 s its chaser-end axial force
+    // falls to −2.6 N at the 0.01 s samples (1,000× its Euler load) and the target departs from the dumbbell
+    // by 0.26 m and 0.08 rad/s. Assert that the difference is real (> 0.05 m, > 0.01 rad/s)
+    // and that the force does go negative, so that the README's account stays true.
+    let dumbbell = run(
+        &scenario("paper-single-tether.toml", "dumbbell", 10, 7),
+        5.0,
     );
+    let mut c = scenario("paper-single-tether.toml", "ancf", 10, 7);
+    c.tether.material.strain = StrainMeasure::Green;
+    c.tether.material.tension_only = false;
+    let green = run(&c, 5.0);
+    let (dp, dw) = differences(&dumbbell, &green, 5.0);
+    let min_axial = green
+        .iter()
+        .map(|r| r.axial_force_chaser)
+        .fold(f64::INFINITY, f64::min);
+    eprintln!(
+        "dumbbell vs compression-carrying Green ANCF over 5 s: {dp:.2e} m, {dw:.2e} rad/s; \
+         least chaser-end axial force {min_axial:.3} N"
+    );
+    assert!(dp > 0.05 && dw > 0.01, "{dp} m, {dw} rad/s");
+    assert!(min_axial < -1.0, "{min_axial} N");
 }
 
 #[test]
@@ -130,28 +144,62 @@ fn models_agree_over_the_run_when_the_tether_stays_taut() {
 }
 
 #[test]
-fn ancf_tension_matches_a_spring_damper_in_the_static_limit() {
-    // At t = 0 the tether is straight, at rest relative to its ends, stretched by 1 cm over
-    // 2.25 m (ε = 4.444e-3): the ANCF axial force is EA·ε_G with the Green strain
-    // ε_G = ε + ε²/2, the spring–damper's is EA·ε; they differ by ε/2 = 0.22 %.
-    let c = scenario("paper-single-tether.toml", "ancf", 10, 7);
+fn the_force_on_the_chaser_is_the_joint_force_and_follows_the_strain_law() {
+    // At t = 0 of the paper start the tether is straight, at rest, stretched by 1 cm over
+    // 2.25 m (ε = 4.444e-3). The chaser feels only the joint force λ, so its momentum rate
+    // m_c·a_c (from the index-1 solve) must equal the reported `tension_chaser` to round-off
+    // (1e-12 relative). The element's own axial force at that end is EA·ε (engineering) or
+    // EA·ε_G = EA(ε + ε²/2) (Green, Eq. 12), to 1e-9 (the file's positions carry 12 digits).
+    // The force on the body carries the |r′| = 1 + ε factor of the Green law: EA·ε(1 + 3ε/2)
+    // to first order, 0.667 % above EA·ε, while the engineering cable transmits EA·ε; both up
+    // to the tether's consistent-mass inertia at the end node, measured 2e-5 relative
+    // (tolerance 1e-4 of EA·ε, against the 6.7e-3 that separates the laws).
+    use tether_dae::system::System;
+    let eps: f64 = 0.01 / 2.25;
+    for strain in [StrainMeasure::Engineering, StrainMeasure::Green] {
+        let mut c = scenario("paper-single-tether.toml", "ancf", 10, 7);
+        c.tether.material.strain = strain;
+        let ea = c.tether.material.ea();
+        let system = System::new(&c).unwrap();
+        let (q, v) = system.initial_state();
+        let r = tether_dae::solve::record(&system, 0.0, &q, &v);
+        let mut work = system.workspace();
+        let (mut acc, mut lambda) = (vec![0.0; system.nv], vec![0.0; system.nc()]);
+        system
+            .accelerations(&q, &v, &mut work, &mut acc, &mut lambda)
+            .unwrap();
+        let chaser = &system.bodies[0];
+        let momentum_rate = chaser.mass
+            * (0..3)
+                .map(|i| acc[chaser.voff + i].powi(2))
+                .sum::<f64>()
+                .sqrt();
+        let (axial, on_body) = match strain {
+            StrainMeasure::Engineering => (ea * eps, ea * eps),
+            StrainMeasure::Green => {
+                let green = ea * (eps + 0.5 * eps * eps);
+                (green, green * (1.0 + eps))
+            }
+        };
+        eprintln!(
+            "{}: force on the chaser {:.6} N (m·a {momentum_rate:.6} N), {:+.4} % of EA·ε; \
+             axial force {:.6} N against {axial:.6} N",
+            strain.name(),
+            r.tension_chaser,
+            100.0 * (r.tension_chaser / (ea * eps) - 1.0),
+            r.axial_force_chaser
+        );
+        assert!((momentum_rate - r.tension_chaser).abs() < 1e-12 * momentum_rate);
+        assert!((r.axial_force_chaser - axial).abs() < 1e-9 * axial);
+        assert!((r.tension_chaser - on_body).abs() < 1e-4 * ea * eps);
+    }
+    // The spring–damper (dumbbell) transmits EA·ε exactly.
+    let c = scenario("paper-single-tether.toml", "dumbbell", 10, 7);
+    let system = tether_dae::system::System::new(&c).unwrap();
+    let (q, v) = system.initial_state();
+    let spring = tether_dae::solve::record(&system, 0.0, &q, &v).tension_chaser;
     let ea = c.tether.material.ea();
-    let eps = 0.01 / 2.25;
-    let ancf = run(&c, 0.01)[0].tension_chaser;
-    let spring = run(
-        &scenario("paper-single-tether.toml", "dumbbell", 10, 7),
-        0.01,
-    )[0]
-    .tension_chaser;
-    let green = ea * (eps + 0.5 * eps * eps);
-    eprintln!(
-        "t = 0: ANCF {ancf:.6} N, EA·ε_G {green:.6} N, spring–damper {spring:.6} N, EA·ε {:.6} N",
-        ea * eps
-    );
-    // The positions in the file are printed to 1e-12 m: relative error < 1e-9.
-    assert!((ancf - green).abs() < 1e-9 * green);
     assert!((spring - ea * eps).abs() < 1e-9 * spring);
-    assert!(((ancf - spring) / spring - eps / 2.0).abs() < 1e-6);
 }
 
 #[test]
@@ -197,12 +245,13 @@ fn spring_models_run_the_paper_sub_tether_case_for_five_seconds() {
 fn ancf_tension_follows_a_spring_damper_quasi_statically() {
     // Taut start (assembly spinning at 1 rad/s): the load changes at the 1.95 Hz system mode,
     // far below the tether's own first axial mode (71.6 Hz), so the ANCF tether is loaded
-    // quasi-statically. Its chaser-end axial force must then equal, at every sample, the force
-    // of a single spring–damper spanning the two attachment points with the same (Green) strain
-    // measure: N = EA·(λ² − 1)/2 + ηA·λ·λ̇ with λ = ℓ/L₀. Measured over 2 s: within 0.0052 N of
-    // a 10.2 N peak (0.05 %; the rest is the tether's 0.019 kg inertia and its axial ringing);
-    // tolerance 0.2 % of the peak. A spring with engineering strain differs by 0.062 N (ε/2 at
-    // ε ≈ 1.1 %), which the tolerance excludes, so the check does tell the two apart.
+    // quasi-statically. The force it exerts on the chaser must then equal, at every sample,
+    // the force of a single spring–damper spanning the two attachment points with the same
+    // (engineering) strain: N = EA(λ − 1) + ηA·λ̇ with λ = ℓ/L₀. Measured over 2 s: within
+    // 0.0052 N of a 10.3 N peak (0.05 %; the rest is the tether's 0.019 kg inertia and its axial
+    // ringing); tolerance 0.2 % of the peak. The Green law's force on the body,
+    // EA(λ² − 1)/2·λ + ηA·λ²·λ̇, differs by 0.18 N (3ε/2 at ε ≈ 1.1 %), which the tolerance
+    // excludes, so the check does tell the two apart.
     use tether_dae::system::{point::Point, System};
     let mut c = scenario("paper-single-tether.toml", "ancf", 10, 7);
     spin_assembly(&mut c, 1.0);
@@ -234,13 +283,16 @@ fn ancf_tension_follows_a_spring_damper_quasi_statically() {
         let w = pb.velocity(&f, v) - pa.velocity(&f, v);
         let (l, ldot) = (d.norm(), d.dot(&w) / d.norm());
         let stretch = l / l0;
-        let green = ea * 0.5 * (stretch * stretch - 1.0) + eta * stretch * ldot / l0;
+        let green = (ea * 0.5 * (stretch * stretch - 1.0) + eta * stretch * ldot / l0) * stretch;
         let engineering = ea * (stretch - 1.0) + eta * ldot / l0;
         green_err = green_err.max((r.tension_chaser - green).abs());
         engineering_err = engineering_err.max((r.tension_chaser - engineering).abs());
         peak = peak.max(r.tension_chaser);
     }
     eprintln!("ANCF vs quasi-static spring: Green {green_err:.4} N, engineering {engineering_err:.4} N, peak {peak:.3} N");
-    assert!(green_err < 2e-3 * peak, "{green_err} N of {peak} N");
-    assert!(engineering_err > 2e-3 * peak, "{engineering_err} N");
+    assert!(
+        engineering_err < 2e-3 * peak,
+        "{engineering_err} N of {peak} N"
+    );
+    assert!(green_err > 2e-3 * peak, "{green_err} N");
 }

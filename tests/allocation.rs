@@ -1,20 +1,30 @@
 //! The residual and Jacobian kernels allocate nothing per call: counted with a global
-//! allocator that tallies every allocation made by this test binary.
+//! allocator that tallies the allocations of the calling thread (the test harness's own
+//! threads allocate while a test counts, e.g. to print another test's result).
 
 mod common;
 
 use std::alloc::{GlobalAlloc, Layout, System as Heap};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use tether_dae::dae::TetherDae;
 use tether_dae::system::System;
 
 struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+thread_local! {
+    /// This thread's allocations (const-initialised: reading it allocates nothing).
+    static THREAD_ALLOCATIONS: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+/// Allocations made so far by the calling thread.
+fn allocations() -> usize {
+    THREAD_ALLOCATIONS.with(|c| c.get())
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        // `try_with`: the thread-local may be gone while a thread exits.
+        let _ = THREAD_ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
         unsafe { Heap.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
@@ -25,12 +35,8 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-/// The counter is global: the tests take turns so that one does not count the other's.
-static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
 #[test]
 fn residual_and_jacobian_allocate_nothing() {
-    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     for (name, config) in common::six_combinations(5, 4) {
         let dae = TetherDae::new(System::new(&config).unwrap());
         let y = dae.initial_state().unwrap();
@@ -39,12 +45,12 @@ fn residual_and_jacobian_allocate_nothing() {
         // Warm up once (nothing lazily initialised should remain), then count.
         dae.residual(&y, &mut out);
         dae.jacobian_values(&y, &mut values);
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let before = allocations();
         for _ in 0..10 {
             dae.residual(&y, &mut out);
             dae.jacobian_values(&y, &mut values);
         }
-        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        let after = allocations();
         assert_eq!(
             after - before,
             0,
@@ -59,7 +65,6 @@ fn residual_and_jacobian_allocate_nothing() {
 /// rates and the energy check — allocates nothing.
 #[test]
 fn rk4_stage_work_allocates_nothing() {
-    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     for (name, config) in common::six_combinations(5, 4) {
         let system = System::new(&config).unwrap();
         let (q, v) = system.initial_state();
@@ -70,7 +75,7 @@ fn rk4_stage_work_allocates_nothing() {
         system
             .accelerations(&q, &v, &mut work, &mut acc, &mut lambda)
             .unwrap();
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let before = allocations();
         let mut energy = 0.0;
         for _ in 0..10 {
             system
@@ -80,7 +85,7 @@ fn rk4_stage_work_allocates_nothing() {
             let (ke, pe) = system.energy(&q, &v);
             energy += ke + pe;
         }
-        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        let after = allocations();
         assert!(energy.is_finite());
         assert_eq!(
             after - before,

@@ -48,12 +48,11 @@ fn reduction(r: &Run) -> f64 {
 }
 
 #[test]
-fn spring_forces_are_never_negative_and_the_ancf_force_can_be() {
-    // Paper 4.1 / Fig. 12. Files' start, 0.5 s: the tether first goes slack at t ≈ 0.13 s and
-    // the ANCF cable is compressed around t ≈ 0.2 s. The spring–dampers clamp at exactly 0 N
-    // (assert ≥ 0, and that most samples after the slack are exactly 0); the ANCF minimum is
-    // -2.71 N sampled every 2 ms (-2.58 N every 10 ms): assert below -1 N, well clear of 0
-    // whatever the sampling.
+fn every_model_goes_slack_at_the_same_time_and_carries_no_force_while_slack() {
+    // Paper 4.1 / Fig. 12. Files' start, 0.5 s: the tether first goes slack at t ≈ 0.13 s.
+    // All three models are tension-only (the ANCF cable by default; its compression-carrying
+    // Green variant is `tests/agreement.rs::the_compression_carrying_green_cable_departs_from_
+    // the_tension_only_models`): their axial force is exactly 0 on most samples after it.
     let runs = three(Layout::Single, Variation::Scenario, 0.5);
     for r in &runs {
         eprintln!(
@@ -64,17 +63,11 @@ fn spring_forces_are_never_negative_and_the_ancf_force_can_be() {
             100.0 * r.zero_force_fraction()
         );
     }
-    for r in &runs[..2] {
-        assert!(r.min_force() >= 0.0, "{:?}: {}", r.model, r.min_force());
-        // 0.13 s of 0.5 s taut: about 74 % of the samples at exactly zero.
+    for r in &runs {
+        // 0.13 s of 0.5 s taut: about 74 % of the samples at exactly zero (the tension-only
+        // ANCF cable included: below its switch band its axial force is exactly 0).
         assert!(r.zero_force_fraction() > 0.6, "{:?}", r.model);
     }
-    assert!(
-        runs[2].min_force() < -1.0,
-        "ANCF min {}",
-        runs[2].min_force()
-    );
-    assert_eq!(runs[2].zero_force_fraction(), 0.0);
     // First slack at 0.130 s in all three (FACTS.md: 0.129 s); sampled every 2 ms.
     for r in &runs {
         let t = r.first_slack().expect("the tether goes slack");
@@ -270,9 +263,10 @@ fn sweep_settings() -> SweepSettings {
 #[test]
 fn impact_force_grows_nonlinearly_with_the_initial_angular_velocity() {
     // Paper 4.4 / Fig. 18, reduced: Kevlar system, 0.5 s (the first tension peak comes at
-    // 0.04–0.14 s), 10 lumped points / 10 ANCF elements, four rates. Measured: peaks
-    // 6.03 / 7.04 / 6.51 N at 0.05 rad/s and 217.1 / 254.2 / 234.3 N at 0.3 rad/s
-    // (dumbbell / lumped mass / ANCF), log–log slopes 2.0000 / 2.0017 / 1.9997.
+    // 0.04–0.15 s), 10 lumped points / 10 ANCF elements, four rates. Measured: peaks
+    // 6.03 / 6.77 / 6.77 N at 0.05 rad/s and 217.1 / 243.9 / 243.3 N at 0.3 rad/s
+    // (dumbbell / lumped mass / tension-only engineering-strain ANCF), log–log slopes
+    // 2.0000 / 2.0007 / 1.9995.
     let s = sweep_settings();
     let cases: Vec<SweepCase> = s
         .models

@@ -9,9 +9,11 @@
 use std::f64::consts::PI;
 
 use nalgebra::{DMatrix, Matrix3, Matrix4, Rotation3, Unit, Vector3};
-use tether_dae::config::{Lumping, TetherMaterial};
+use tether_dae::config::{Lumping, StrainMeasure, TetherMaterial};
 use tether_dae::math::gauss::{gauss_legendre, GaussRule, MAX_POINTS};
-use tether_dae::model::ancf::{AXIAL_GAUSS_POINTS, BENDING_GAUSS_POINTS};
+use tether_dae::model::ancf::{
+    tension_ramp, AXIAL_GAUSS_POINTS, BENDING_GAUSS_POINTS, TENSION_ONLY_WIDTH,
+};
 use tether_dae::model::{
     node_masses, node_masses_into, AncfCable, AncfEval, ElementMatrix, ElementVector, SpringDamper,
 };
@@ -72,16 +74,37 @@ fn paper_material() -> TetherMaterial {
         density: 429.3,
         damping_ea: 0.1 * 2.25,
         bending_stiffness: e * PI * d.powi(4) / 64.0,
+        strain: StrainMeasure::Green,
+        tension_only: false,
     }
 }
 
 /// Paper length of one of 7 elements.
 const L7: f64 = 2.25 / 7.0;
 
+/// The four axial laws: (strain measure, tension-only).
+const LAWS: [(StrainMeasure, bool); 4] = [
+    (StrainMeasure::Green, false),
+    (StrainMeasure::Green, true),
+    (StrainMeasure::Engineering, false),
+    (StrainMeasure::Engineering, true),
+];
+
+fn law_name(strain: StrainMeasure, tension_only: bool) -> String {
+    let kind = if tension_only {
+        "tension-only"
+    } else {
+        "compression"
+    };
+    format!("{}/{kind}", strain.name())
+}
+
 /// Cables used by the force and tangent checks: the paper's tether (bending ~1e−6 of axial),
 /// a pure-bending cable (so the bending terms are checked on their own), and one whose
-/// bending, axial and damping terms are of similar size.
-fn test_cables() -> Vec<(&'static str, AncfCable)> {
+/// bending, axial and damping terms are of similar size; the first and last under each of the
+/// four axial laws. The random states below are stretched, with some quadrature points
+/// compressed, so the tension-only cables are checked on both sides of the switch.
+fn test_cables() -> Vec<(String, AncfCable)> {
     let paper = AncfCable::from_material(&paper_material(), L7);
     let bending = AncfCable {
         ea: 0.0,
@@ -93,11 +116,30 @@ fn test_cables() -> Vec<(&'static str, AncfCable)> {
         damping_ea: 0.2 * paper.ea,
         ..paper
     };
-    vec![
-        ("paper", paper),
-        ("bending", bending),
-        ("balanced", balanced),
-    ]
+    let mut out = vec![("bending".to_string(), bending)];
+    for (base, cable) in [("paper", paper), ("balanced", balanced)] {
+        for (strain, tension_only) in LAWS {
+            out.push((
+                format!("{base} {}", law_name(strain, tension_only)),
+                AncfCable {
+                    strain,
+                    tension_only,
+                    ..cable
+                },
+            ));
+        }
+    }
+    out
+}
+
+/// The balanced cable (bending, axial and damping terms of similar size), Green strain,
+/// carrying compression.
+fn balanced_cable() -> AncfCable {
+    test_cables()
+        .into_iter()
+        .find(|(n, _)| n == "balanced green/compression")
+        .expect("fixture")
+        .1
 }
 
 /// A stretched and bent state: a straight element stretched 0.5–5 % in a random direction,
@@ -592,13 +634,16 @@ fn tangents_match_finite_differences_of_the_force() {
             } else {
                 assert!(c_fd.amax() <= 1e-12 * out.stiffness.amax());
             }
-            // f is linear in ė: f(e, ė) − f(e, 0) = C ė up to rounding.
-            let df = out.force - cable.internal_force(&e, &zero);
-            let cv = out.damping * edot;
-            assert!(
-                (df - cv).amax() <= 1e-12 * out.force.amax().max(1e-300),
-                "{name}"
-            );
+            // Carrying compression, f is linear in ė: f(e, ė) − f(e, 0) = C ė up to rounding
+            // (the tension-only law is not: ė moves points across the switch).
+            if !cable.tension_only {
+                let df = out.force - cable.internal_force(&e, &zero);
+                let cv = out.damping * edot;
+                assert!(
+                    (df - cv).amax() <= 1e-12 * out.force.amax().max(1e-300),
+                    "{name}"
+                );
+            }
         }
         println!("{name}: K vs FD (ė = 0) {wk0:.2e}, K vs FD (ė ≠ 0) {wk1:.2e}, C vs FD {wc:.2e}");
         // Same error model as the force check, one derivative higher (|K|/|∂K| ~ l₀):
@@ -620,11 +665,12 @@ fn elastic_tangent_and_damping_are_symmetric() {
             // The two halves are computed by different products of the same terms: round-off.
             assert!(asym < 1e-13, "{name}: K asymmetry {asym:e}");
             assert_eq!(out.damping, out.damping.transpose());
-            // With ė ≠ 0 the damping part ηA aȧᵀ makes K unsymmetric (when ηA ≠ 0).
-            if cable.damping_ea > 0.0 {
-                let out = eval(&cable, &e, &random_rate(&mut rng));
+            // With ė ≠ 0 the damping part ηA aȧᵀ makes K unsymmetric (when ηA ≠ 0 and some
+            // point is taut, i.e. C ≠ 0).
+            let out = eval(&cable, &e, &random_rate(&mut rng));
+            if out.damping.amax() > 0.0 {
                 let asym = (out.stiffness - out.stiffness.transpose()).amax();
-                assert!(asym > 1e-6 * out.stiffness.amax());
+                assert!(asym > 1e-6 * out.stiffness.amax(), "{name}");
             }
         }
     }
@@ -648,14 +694,31 @@ fn rigid_motion_of_a_stress_free_element_gives_zero_force_and_energy() {
             edot.fixed_rows_mut::<3>(9).copy_from(&wt);
             let out = eval(&cable, &e, &edot);
             // ε = ½(|t|² − 1) is a rounding of |t|² ≈ 1: ~2e−16, times EA and the shape-function
-            // scale (1/l₀ ≈ 3): |f| ≲ 1e−12 EA. ε̇ = t·(ω×t) is 0 up to rounding.
+            // scale (1/l₀ ≈ 3): |f| ≲ 1e−12 EA. ε̇ = t·(ω×t) is 0 up to rounding. A
+            // tension-only cable at N = 0 sits mid-switch and carries the ramp's δ/8 (δ = EA·
+            // TENSION_ONLY_WIDTH) as ∓(δ/8)·t on the node position rows, energy δ²/(48 EA) per
+            // metre.
             let scale = cable.ea.max(cable.ei / (cable.length * cable.length));
+            let delta = cable.ea * TENSION_ONLY_WIDTH;
+            let (f_mid, u_mid) = if cable.tension_only {
+                (
+                    delta / 8.0 * t.amax(),
+                    delta * delta / (48.0 * cable.ea) * cable.length,
+                )
+            } else {
+                (0.0, 0.0)
+            };
             assert!(
-                out.force.amax() <= 1e-12 * scale,
+                (out.force.amax() - f_mid).abs() <= 1e-12 * scale,
                 "{name}: |f| = {:e}",
                 out.force.amax()
             );
-            assert!(cable.strain_energy(&e) <= 1e-25 * scale, "{name}");
+            // Mid-switch the energy density (EA ε + δ/2)³/(6δ EA) moves by 3·EA·Δε/(δ/2) of
+            // itself for a rounding Δε ≈ 1e−15 of ε: 6e−6 of u_mid; bound 1e−4.
+            assert!(
+                (cable.strain_energy(&e) - u_mid).abs() <= 1e-25 * scale + 1e-4 * u_mid,
+                "{name}"
+            );
         }
     }
 }
@@ -701,36 +764,210 @@ fn energy_and_force_are_invariant_under_rigid_motion_of_a_deformed_element() {
 }
 
 #[test]
-fn uniform_stretch_gives_ea_times_green_strain() {
-    let cable = AncfCable::from_material(&paper_material(), L7);
+fn uniform_stretch_gives_ea_times_the_strain_of_each_law() {
     let mut rng = Lcg(8);
-    for _ in 0..5 {
-        let stretch = rng.uniform(-0.02, 0.2);
-        let dir = rng.unit();
-        let p0 = rng.vector(1.0);
-        let p1 = p0 + dir * (cable.length * (1.0 + stretch));
-        let e = AncfCable::straight(&p0, &p1, cable.length);
-        let green = 0.5 * ((1.0 + stretch) * (1.0 + stretch) - 1.0);
-        let n = cable.ea * green;
-        for &xi in &[0.0, 0.2, 0.5, 0.9, 1.0] {
-            // r′ = (p1 − p0)/l₀ is formed by a few roundings: ε to ~1e−15 absolute.
-            let eps = cable.axial_strain(&e, xi);
-            assert!((eps - green).abs() <= 1e-14, "ε {eps} vs {green}");
-            let nx = cable.axial_force(&e, &ElementVector::zeros(), xi);
-            assert!((nx - n).abs() <= 1e-14 * cable.ea, "N {nx} vs {n}");
-            assert!(cable.curvature(&e, xi) <= 1e-12);
+    for (strain, tension_only) in LAWS {
+        let name = law_name(strain, tension_only);
+        let cable = AncfCable {
+            strain,
+            tension_only,
+            ..AncfCable::from_material(&paper_material(), L7)
+        };
+        for _ in 0..6 {
+            let stretch = rng.uniform(-0.02, 0.2);
+            let dir = rng.unit();
+            let p0 = rng.vector(1.0);
+            let p1 = p0 + dir * (cable.length * (1.0 + stretch));
+            let e = AncfCable::straight(&p0, &p1, cable.length);
+            let eps = match strain {
+                StrainMeasure::Green => 0.5 * ((1.0 + stretch) * (1.0 + stretch) - 1.0),
+                StrainMeasure::Engineering => stretch,
+            };
+            // |ε| ≥ 1e−6 here (checked), far outside the switch's band of 1e−9: exact law.
+            assert!(eps.abs() > 1e-6);
+            let slack = tension_only && eps < 0.0;
+            let n = if slack { 0.0 } else { cable.ea * eps };
+            for &xi in &[0.0, 0.2, 0.5, 0.9, 1.0] {
+                // r′ = (p1 − p0)/l₀ is formed by a few roundings: ε to ~1e−15 absolute.
+                let got = cable.axial_strain(&e, xi);
+                assert!((got - eps).abs() <= 1e-14, "{name}: ε {got} vs {eps}");
+                let nx = cable.axial_force(&e, &ElementVector::zeros(), xi);
+                assert!((nx - n).abs() <= 1e-14 * cable.ea, "{name}: N {nx} vs {n}");
+                assert!(cable.curvature(&e, xi) <= 1e-12);
+            }
+            // Nodal force of a uniform bar: ∫ N S′ ε_a dx gives [−N ε_a, 0, N ε_a, 0] with
+            // ε_a = r′ (Green) or r′/|r′| (engineering): the engineering cable pulls its ends
+            // with EA ε, the Green cable with EA ε_G (1 + stretch).
+            let f = cable.internal_force(&e, &ElementVector::zeros());
+            let a = (p1 - p0) / cable.length;
+            let eps_a = match strain {
+                StrainMeasure::Green => a,
+                StrainMeasure::Engineering => a.normalize(),
+            };
+            let mut exp = AncfCable::straight(&(-eps_a * n), &(eps_a * n), 1.0);
+            exp.fixed_rows_mut::<3>(3).fill(0.0);
+            exp.fixed_rows_mut::<3>(9).fill(0.0);
+            assert!(
+                (f - exp).amax() <= 1e-12 * cable.ea,
+                "{name}: {f:?} vs {exp:?}"
+            );
+            // Energy ½ EA ε² l₀ (ε is constant along the element, so every rule is exact), 0
+            // when slack; the tension-only law adds δ²/(24 EA) per metre above its band.
+            let u = cable.strain_energy(&e);
+            let delta = cable.ea * TENSION_ONLY_WIDTH;
+            let expected = match (slack, tension_only) {
+                (true, _) => 0.0,
+                (false, false) => 0.5 * cable.ea * eps * eps * cable.length,
+                (false, true) => {
+                    (0.5 * cable.ea * eps * eps + delta * delta / (24.0 * cable.ea)) * cable.length
+                }
+            };
+            // Rounding: the strain's 1e−14 (above) moves U by EA·l₀·|ε|·1e−14; 1e−25 EA·l₀
+            // absolute covers a slack straight element's bending energy from rounded slopes.
+            let rounding = cable.ea * cable.length * (eps.abs() * 1e-14 + 1e-25);
+            assert!(
+                (u - expected).abs() <= 1e-13 * u + rounding,
+                "{name}: U {u} vs {expected}"
+            );
         }
-        // Nodal force of a uniform bar: ∫ N S′ a dx gives [−N a, 0, N a, 0] with a = r′.
-        let f = cable.internal_force(&e, &ElementVector::zeros());
-        let a = (p1 - p0) / cable.length;
-        let expected = AncfCable::straight(&(-a * n), &(a * n), 1.0);
-        let mut exp = expected;
-        exp.fixed_rows_mut::<3>(3).fill(0.0);
-        exp.fixed_rows_mut::<3>(9).fill(0.0);
-        assert!((f - exp).amax() <= 1e-12 * cable.ea, "{f:?} vs {exp:?}");
-        // Energy ½ EA ε² l₀ (the quadrature is exact for the polynomial integrand).
-        let u = cable.strain_energy(&e);
-        assert!((u - 0.5 * cable.ea * green * green * cable.length).abs() <= 1e-13 * u.max(1e-30));
+    }
+}
+
+#[test]
+fn tension_ramp_is_continuous_with_its_slope_and_never_negative() {
+    // N⁺ = N above δ/2, (N + δ/2)²/(2δ) inside, 0 below: values and slopes meet at ±δ/2, the
+    // slope is the derivative of the value (central difference, exact for the quadratic up
+    // to rounding), and N⁺ ≥ max(N, 0) with N⁺ − max(N, 0) ≤ δ/8.
+    let delta = 2.0;
+    for &(n, value, slope) in &[
+        (-5.0, 0.0, 0.0),
+        (-1.0, 0.0, 0.0),
+        (0.0, 0.25, 0.5),
+        (1.0, 1.0, 1.0),
+        (5.0, 5.0, 1.0),
+    ] {
+        assert_eq!(tension_ramp(n, delta), (value, slope), "N = {n}");
+    }
+    let h = 1e-6;
+    for k in 0..=400 {
+        let n = -2.0 + 0.01 * k as f64;
+        let (v, d) = tension_ramp(n, delta);
+        let fd = (tension_ramp(n + h, delta).0 - tension_ramp(n - h, delta).0) / (2.0 * h);
+        assert!((fd - d).abs() < 1e-6, "N = {n}: slope {d} vs FD {fd}");
+        assert!(
+            v >= n.max(0.0) && v - n.max(0.0) <= delta / 8.0 + 1e-15,
+            "N = {n}: {v}"
+        );
+    }
+}
+
+#[test]
+fn tension_only_tangents_match_finite_differences_at_the_switch() {
+    // An element whose uniform axial strain puts every quadrature point at N/δ ∈ {−2, −0.4,
+    // 0, 0.3, 2}: below, inside and above the switch's band of width δ = EA·1e−9 (axial law
+    // alone, EI = 0: bending does not switch and is checked above). The finite-difference
+    // step must stay inside one branch: h = 1e−12 m changes the strain by ~3e−12, 3e−3 of
+    // the band. The strain is rounded to ~1e−16 absolute, so the difference quotient of the
+    // force carries ~1e−16/3e−12 = 3e−5 of relative noise (measured ≤ 2.6e−5); tolerance
+    // 1e−3 of max|K|.
+    for strain in [StrainMeasure::Green, StrainMeasure::Engineering] {
+        let cable = AncfCable {
+            strain,
+            tension_only: true,
+            damping_ea: 0.0,
+            ei: 0.0,
+            ..AncfCable::from_material(&paper_material(), L7)
+        };
+        for position in [-2.0, -0.4, 0.0, 0.3, 2.0] {
+            let eps = position * TENSION_ONLY_WIDTH;
+            let stretch = match strain {
+                StrainMeasure::Engineering => eps,
+                StrainMeasure::Green => (1.0 + 2.0 * eps).sqrt() - 1.0,
+            };
+            let p0 = Vector3::new(0.1, -0.2, 0.3);
+            let p1 = p0 + Vector3::x() * (cable.length * (1.0 + stretch));
+            // Rotating the slopes by ±1e−7 about z makes the element slightly curved (the
+            // strain moves by ~1e−14, 1e−5 of the band).
+            let mut e = AncfCable::straight(&p0, &p1, cable.length);
+            let tilt = Rotation3::from_axis_angle(&Vector3::z_axis(), 1e-7);
+            let s0 = tilt * e.fixed_rows::<3>(3).into_owned();
+            let s1 = tilt.inverse() * e.fixed_rows::<3>(9).into_owned();
+            e.fixed_rows_mut::<3>(3).copy_from(&s0);
+            e.fixed_rows_mut::<3>(9).copy_from(&s1);
+            let zero = ElementVector::zeros();
+            let out = eval(&cable, &e, &zero);
+            // Central differences over the steps actually taken ((x + h) − x is h only to
+            // the ulp of x, 5e−17 on 0.3: 5e−4 of h).
+            let mut k_fd = ElementMatrix::zeros();
+            for i in 0..12 {
+                let (mut ep, mut em) = (e, e);
+                ep[i] += 1e-12;
+                em[i] -= 1e-12;
+                let df = cable.internal_force(&ep, &zero) - cable.internal_force(&em, &zero);
+                k_fd.set_column(i, &(df / (ep[i] - em[i])));
+            }
+            // Below the band (slack) the axial law contributes nothing: K = 0 and so is its FD.
+            let err = if position < -0.5 {
+                assert_eq!(out.stiffness, ElementMatrix::zeros());
+                k_fd.amax()
+            } else {
+                (out.stiffness - k_fd).amax() / out.stiffness.amax()
+            };
+            let n_mid = cable.axial_force(&e, &zero, 0.5);
+            eprintln!(
+                "{} at N/δ = {position}: N⁺(ξ = ½) = {n_mid:.3e} N, K vs FD {err:.1e}",
+                strain.name()
+            );
+            assert!(err < 1e-3, "{} at {position}: {err:e}", strain.name());
+        }
+    }
+}
+
+#[test]
+fn a_slack_tension_only_cable_resists_only_bending() {
+    // Compressed by 1–3 % and bent: every point is far below the switch, so the force and the
+    // tangents are those of the same cable with EA = ηA = 0 (bending alone), to rounding;
+    // the compression-carrying cable's force differs by its axial part.
+    let mut rng = Lcg(77);
+    for strain in [StrainMeasure::Green, StrainMeasure::Engineering] {
+        let cable = AncfCable {
+            strain,
+            tension_only: true,
+            ..AncfCable::from_material(&paper_material(), L7)
+        };
+        let bending_only = AncfCable {
+            ea: 0.0,
+            damping_ea: 0.0,
+            ..cable
+        };
+        for _ in 0..5 {
+            let p0 = rng.vector(1.0);
+            let p1 = p0 + rng.unit() * (cable.length * (1.0 - rng.uniform(0.01, 0.03)));
+            let e = AncfCable::straight(&p0, &p1, cable.length) + rng.element_vector(1e-4, 1e-3);
+            let edot = rng.element_vector(1e-3, 1e-3);
+            let (a, b) = (eval(&cable, &e, &edot), eval(&bending_only, &e, &edot));
+            let scale = b.force.amax();
+            assert!(
+                (a.force - b.force).amax() <= 1e-12 * scale,
+                "{}",
+                strain.name()
+            );
+            assert!((a.stiffness - b.stiffness).amax() <= 1e-12 * b.stiffness.amax());
+            assert_eq!(a.damping, ElementMatrix::zeros());
+            for &xi in &[0.0, 0.5, 1.0] {
+                assert_eq!(cable.axial_force(&e, &edot, xi), 0.0);
+            }
+            let carrying = AncfCable {
+                tension_only: false,
+                ..cable
+            };
+            let c = eval(&carrying, &e, &edot);
+            assert!(
+                (c.force - b.force).amax() > 1e3 * scale,
+                "{}",
+                strain.name()
+            );
+        }
     }
 }
 
@@ -1010,7 +1247,7 @@ fn bending_quadrature_convergence() {
 fn fused_pass_equals_separate_axial_and_bending_passes() {
     // evaluate() runs the axial and bending integrals in one pass over the 5 shared points;
     // the same sums computed separately (EI = 0, then EA = ηA = 0) must agree to round-off.
-    let cable = test_cables()[2].1;
+    let cable = balanced_cable();
     let axial_only = AncfCable { ei: 0.0, ..cable };
     let bending_only = AncfCable {
         ea: 0.0,
@@ -1038,7 +1275,7 @@ fn fused_pass_equals_separate_axial_and_bending_passes() {
 
 #[test]
 fn evaluate_without_tangent_leaves_matrices_untouched_and_force_identical() {
-    let cable = test_cables()[2].1;
+    let cable = balanced_cable();
     let mut rng = Lcg(4);
     let e = random_state(&mut rng, cable.length);
     let edot = random_rate(&mut rng);

@@ -284,11 +284,12 @@ fn work_of_fixed_runs_is_pinned() {
     assert!(failures.is_empty(), "{failures:#?}");
 }
 
-/// Through the taut→slack event at 0.129 s and the buckling after it (Newton failures refresh
-/// the Jacobian often).
-const PIN_A: (usize, usize, usize) = (373, 245, 568);
+/// Through the taut→slack event at 0.129 s. The tension-only cable goes slack without
+/// buckling; the compression-carrying Green cable took (373, 245, 568) here, measured, its
+/// Newton failures on the buckled cable refreshing the Jacobian often.
+const PIN_A: (usize, usize, usize) = (99, 18, 35);
 /// BDF capped at order 2 on the stiff Kevlar tether (uncapped: 8,889 steps, measured).
-const PIN_B: (usize, usize, usize) = (96, 13, 28);
+const PIN_B: (usize, usize, usize) = (117, 18, 37);
 const PIN_C: (usize, usize, usize) = (607, 19, 15);
 const PIN_D: (usize, usize, usize) = (803, 39, 48);
 
@@ -348,9 +349,11 @@ fn the_motion_norm_takes_fewer_steps_and_converges_with_rtol() {
         }
         errors.push(omega_error(&motion));
     }
-    // Measured: 1.3e-4, 2.2e-5, 3.0e-5, 9.1e-6, 5.2e-7 at rtol 1e-5 … 1e-9: the damped axial
-    // waves leave a plateau near 1e-5 until rtol resolves them; over four decades the error
-    // falls 250×.
+    // Measured with the tension-only engineering-strain cable: 7.9e-5, 2.0e-5, 3.4e-5, 2.0e-6,
+    // 1.3e-6 at rtol 1e-5 … 1e-9: the damped axial waves leave a plateau near 2e-5 until rtol
+    // resolves them; over four decades the error falls 60× (the tether starts at its natural
+    // length, on the tension-only switch). The compression-carrying Green cable measured
+    // 1.3e-4 … 5.2e-7, 250×. Tolerances: 10× over three decades, 30× over four.
     assert!(errors[3] < errors[0] / 10.0, "{errors:?}");
-    assert!(errors[4] < errors[0] / 100.0, "{errors:?}");
+    assert!(errors[4] < errors[0] / 30.0, "{errors:?}");
 }

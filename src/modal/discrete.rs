@@ -55,6 +55,17 @@ use crate::model::lumping::node_masses;
 use crate::model::spring::SpringDamper;
 use crate::Error;
 
+/// The element of length `l` whose tangent the modal analysis uses: the taut tether's. At the
+/// unstretched state a tension-only cable sits on its switch; the linearisation is that of the
+/// taut side, i.e. of the same cable carrying compression (both strain measures also have the
+/// same tangent there, EA a aᵀ with |a| = 1).
+fn taut_cable(tether: &TetherConfig, l: f64) -> AncfCable {
+    AncfCable {
+        tension_only: false,
+        ..AncfCable::from_material(&tether.material, l)
+    }
+}
+
 /// Largest number of axial coordinates of a discrete model: 1500 lumped-mass nodes
 /// (N ≤ 1498 interior points) or 749 ANCF elements. The dense eigensolver takes about 5 s per
 /// problem at this size on one core (`tether modes` solves two); the paper's models have 102
@@ -207,7 +218,7 @@ impl AncfAssembly {
             });
         }
         let l = tether.length / elements as f64;
-        let cable = AncfCable::from_material(&tether.material, l);
+        let cable = taut_cable(tether, l);
         let element_mass = cable.mass_matrix();
         let size = ANCF_NODE_COORDINATES * (elements + 1);
         let mut stiffness = DMatrix::zeros(size, size);
@@ -335,7 +346,7 @@ pub fn ancf(
         elements.saturating_add(1).saturating_mul(2),
     )?;
     let l = tether.length / elements as f64;
-    let cable = AncfCable::from_material(&tether.material, l);
+    let cable = taut_cable(tether, l);
     let element_mass = cable.mass_matrix();
     let size = 2 * (elements + 1);
     let mut stiffness = DMatrix::zeros(size, size);

@@ -20,8 +20,25 @@
 //!
 //! # Elastic energy (Eqs. 11–13)
 //!
-//! U = U_la + U_lb, U_la = ½ ∫ EA ε² dx with the Green strain ε = ½(aᵀa − 1) (Eq. 12) and
-//! U_lb = ½ ∫ EI κ² dx with κ = |a × b|/|a|³ (Eq. 13; Eq. 11 prints dκ, the integral is over x).
+//! U = U_la + U_lb, U_la = ½ ∫ EA ε² dx and U_lb = ½ ∫ EI κ² dx with κ = |a × b|/|a|³
+//! (Eq. 13; Eq. 11 prints dκ, the integral is over x). The axial strain ε is one of
+//! ([`StrainMeasure`], `[tether] strain`):
+//!
+//! - **engineering** (default), ε = |a| − 1, ε̇ = âᵀȧ with â = a/|a|: a linear-elastic tether
+//!   (Kevlar, Dyneema) whose force along the tangent is EA ε, the strain of the spring–damper
+//!   models, so that the lumped-mass chain converges onto this cable under refinement;
+//! - **green**, ε = ½(aᵀa − 1), ε̇ = aᵀȧ (paper Eq. 12). The force along the tangent is then
+//!   N|a| = EA ε_e(1 + ε_e/2)(1 + ε_e) ≈ (1 + 3ε_e/2)·EA ε_e in the engineering strain ε_e:
+//!   stiffer by 0.6–1.8 % at the paper's strains of 0.4–1.2 %.
+//!
+//! With `tension_only` (`[tether] tension_only`, default true) the axial force at a point is
+//! N⁺ = ramp(EA ε + ηA ε̇) ≥ 0 ([`tension_ramp`]): the Kelvin–Voigt force where it pulls, zero
+//! where it would push, switched smoothly over a band of width δ = EA·[`TENSION_ONLY_WIDTH`]
+//! around N = 0 (force error ≤ δ/8 there, exact outside). The energy density is the integral
+//! of the ramped elastic force over ε, so that the elastic force stays the exact gradient of
+//! the energy. Bending is unchanged: a slack cable still resists bending. The tangents below
+//! carry the ramp's slope dN⁺/dN on the terms from ∂N/∂e (continuous across the switch).
+//!
 //! Written without the cross product, κ² = g(a, b) = p/q³ with p = |a|²|b|² − (a·b)² and
 //! q = |a|². Its derivatives, used for the force and the tangent:
 //!
@@ -33,39 +50,46 @@
 //! g_bb = q⁻³ [2|a|² I − 2aaᵀ].
 //! ```
 //!
-//! Where |r′| < 10⁻⁶ (an element squeezed to a point, κ undefined) the bending integrand is
-//! taken as zero.
+//! Where |r′| < 10⁻⁶ (an element squeezed to a point, κ and â undefined) the bending
+//! integrand, and the engineering-strain axial integrand, are taken as zero.
 //!
 //! # Internal force and tangents (Eq. 14)
 //!
 //! The equations of motion are M ë + f(e, ė) = Q_ext with the internal generalised force
 //!
 //! ```text
-//! f = (∂U/∂e)ᵀ + ∫ ηA ε̇ (∂ε/∂e)ᵀ dx,          ε̇ = aᵀȧ,
-//! fₖ = ∫ N Sₖ′ a dx + ½ EI ∫ (Sₖ′ g_a + Sₖ″ g_b) dx,   N = EA ε + ηA ε̇,
+//! f = (∂U/∂e)ᵀ + ∫ ηA ε̇ (∂ε/∂e)ᵀ dx,
+//! fₖ = ∫ N Sₖ′ ε_a dx + ½ EI ∫ (Sₖ′ g_a + Sₖ″ g_b) dx,   N = EA ε + ηA ε̇,
 //! ```
 //!
-//! N being the axial force (tension positive; the ANCF cable, unlike the spring–damper, also
-//! takes compression). Eq. (14) is the elastic part (the paper's Q_e, with the sign convention
-//! of the equation of motion here). The Kelvin–Voigt damping ηA acts on the axial strain rate
-//! only; bending is undamped. The 3 × 3 blocks of the tangents K = ∂f/∂e and C = ∂f/∂ė are
+//! N being the axial force (tension positive) and ε_a = ∂ε/∂a (a for the Green strain, â for
+//! the engineering strain). Eq. (14) is the elastic part (the paper's Q_e, with the sign
+//! convention of the equation of motion here). The Kelvin–Voigt damping ηA acts on the axial
+//! strain rate only; bending is undamped. The 3 × 3 blocks of the tangents K = ∂f/∂e and
+//! C = ∂f/∂ė are
 //!
 //! ```text
-//! K_km = ∫ Sₖ′Sₘ′ (EA aaᵀ + N I + ηA aȧᵀ) dx
+//! K_km = ∫ Sₖ′Sₘ′ H_a dx
 //!      + ½ EI ∫ (Sₖ′Sₘ′ g_aa + Sₖ′Sₘ″ g_ab + Sₖ″Sₘ′ g_abᵀ + Sₖ″Sₘ″ g_bb) dx,
-//! C_km = ∫ Sₖ′Sₘ′ ηA aaᵀ dx.
+//! C_km = ∫ Sₖ′Sₘ′ ηA ε_a ε_aᵀ dx,
+//! green:        H_a = EA aaᵀ + N I + ηA aȧᵀ,
+//! engineering:  H_a = EA ââᵀ + (N/|a|) P + (ηA/|a|) â (Pȧ)ᵀ,   P = I − ââᵀ,
 //! ```
 //!
-//! The first line is Eq. (33) with the damping terms added; the term ηA aȧᵀ makes K
-//! unsymmetric when ė ≠ 0. C and the elastic K (ė = 0) are symmetric.
+//! (tension-only: N → N⁺ and the EA and ηA terms times dN⁺/dN). The Green line is Eq. (33) with the damping
+//! terms added; the damping term makes K unsymmetric when ė ≠ 0. C and the elastic K (ė = 0)
+//! are symmetric.
 //!
 //! # Quadrature
 //!
 //! Integrals over the element are Gauss–Legendre sums, ∫₀^{l₀} F dx ≈ l₀ Σᵢ wᵢ F(ξᵢ).
 //!
-//! - **Axial: 5 points, exact.** a is quadratic in ξ, so ε, ε̇ and N are quartic and the axial
-//!   energy density ε², the force integrand N Sₖ′ a and the tangent integrands are polynomials
-//!   of degree 8: the 5-point rule (exact to degree 9) integrates them exactly. The test
+//! - **Axial: 5 points, exact for the Green strain.** a is quadratic in ξ, so ε_G, ε̇ and N are
+//!   quartic and the axial energy density ε², the force integrand N Sₖ′ a and the tangent
+//!   integrands are polynomials of degree 8: the 5-point rule (exact to degree 9) integrates
+//!   them exactly. The engineering strain |a| − 1 is not polynomial (nor is a tension-only
+//!   integrand across a switch); the same 5 points are used, the energy and force staying
+//!   each other's exact gradient under the rule. The test
 //!   `axial_quadrature_is_exact_with_five_points` shows 5 and 8 points agree to round-off
 //!   (worst relative difference 1.5e−15 over energy, force, K and C on strongly deformed
 //!   states) while 4 points miss by 1e−2.
@@ -106,7 +130,7 @@
 
 use nalgebra::{Matrix3, Matrix4, SMatrix, SVector, Vector3};
 
-use crate::config::TetherMaterial;
+use crate::config::{StrainMeasure, TetherMaterial};
 use crate::math::gauss::{gauss_legendre, GaussRule};
 
 /// The 12 nodal coordinates e = [r₁, r₁ₓ, r₂, r₂ₓ] of one element (m, –, m, –), or a force /
@@ -120,6 +144,29 @@ pub const AXIAL_GAUSS_POINTS: usize = 5;
 /// Gauss points for the bending integrals (rational integrand): chosen on the measured
 /// convergence given in the module documentation.
 pub const BENDING_GAUSS_POINTS: usize = 5;
+
+/// Width δ of the tension-only cable's smoothed switch, as a strain: δ = EA × 1e−9
+/// ([`tension_ramp`]). Outside ±δ/2 of N = 0 the law is exact; inside, the force is at most
+/// δ/8 above max(N, 0): 1.1e−7 N for the paper's tether (EA = 875 N), 0.032 N for the Kevlar
+/// tether (EA = 2.6e8 N, whose smallest impact peaks in the Fig. 18 sweep are 6 N).
+pub const TENSION_ONLY_WIDTH: f64 = 1e-9;
+
+/// The tension-only law: the axial force N ↦ (N⁺, dN⁺/dN), a C¹ ramp of width δ around
+/// N = 0: N⁺ = N for N ≥ δ/2, (N + δ/2)²/(2δ) for |N| < δ/2, 0 for N ≤ −δ/2. Never negative,
+/// exact outside the band, continuous slope, so Newton's iteration and the finite-difference
+/// Jacobian see the same smooth law on both sides of the switch.
+#[inline(always)]
+pub fn tension_ramp(n: f64, width: f64) -> (f64, f64) {
+    let half = 0.5 * width;
+    if n >= half {
+        (n, 1.0)
+    } else if n > -half {
+        let t = n + half;
+        (t * t / (2.0 * width), t / width)
+    } else {
+        (0.0, 0.0)
+    }
+}
 
 /// Below this value of |r′|² the bending integrand is taken as zero (curvature undefined).
 const MIN_SLOPE_SQUARED: f64 = 1e-12;
@@ -137,6 +184,20 @@ pub struct AncfCable {
     pub mass_per_length: f64,
     /// Kelvin–Voigt axial damping ηA, N·s (axial force per unit strain rate).
     pub damping_ea: f64,
+    /// The axial strain measure.
+    pub strain: StrainMeasure,
+    /// Whether the axial force is tension-only (N ≥ 0 at every point).
+    pub tension_only: bool,
+}
+
+/// The axial terms at one point (module documentation): the axial force N, the force
+/// coefficient N ε_a of Sₖ′ and, with tangents, H_a and ηA ε_a ε_aᵀ (times dN⁺/dN).
+#[derive(Debug, Clone, Copy, Default)]
+struct AxialPoint {
+    n: f64,
+    force: Vector3<f64>,
+    h_a: Matrix3<f64>,
+    c_a: Matrix3<f64>,
 }
 
 /// The result of [`AncfCable::evaluate`]: internal force and, on request, its tangents.
@@ -199,6 +260,8 @@ impl AncfCable {
             ei: material.bending_stiffness,
             mass_per_length: material.mass_per_length(),
             damping_ea: material.damping_ea,
+            strain: material.strain,
+            tension_only: material.tension_only,
         }
     }
 
@@ -302,21 +365,99 @@ impl AncfCable {
         m
     }
 
-    /// Green axial strain ε = ½(r′ᵀr′ − 1) at ξ (Eq. 12).
+    /// Axial strain at ξ: |r′| − 1 (engineering) or ½(r′ᵀr′ − 1) (Green, Eq. 12).
     #[inline]
     pub fn axial_strain(&self, e: &ElementVector, xi: f64) -> f64 {
-        let a = self.slope(e, xi);
-        0.5 * (a.norm_squared() - 1.0)
+        self.strain_of(&self.slope(e, xi))
     }
 
-    /// Axial force N = EA ε + ηA ε̇ at ξ, N, with ε̇ = r′ᵀṙ′. Tension positive; negative values
-    /// (compression) are allowed.
+    #[inline(always)]
+    fn strain_of(&self, a: &Vector3<f64>) -> f64 {
+        match self.strain {
+            StrainMeasure::Engineering => a.norm() - 1.0,
+            StrainMeasure::Green => 0.5 * (a.norm_squared() - 1.0),
+        }
+    }
+
+    /// Axial force N at ξ, N: EA ε + ηA ε̇ (ε̇ = ∂ε/∂a · ṙ′), through [`tension_ramp`] for a
+    /// tension-only cable. Tension positive; with `tension_only = false` also compression.
     #[inline]
     pub fn axial_force(&self, e: &ElementVector, edot: &ElementVector, xi: f64) -> f64 {
         let s1 = self.shape_derivatives(xi);
-        let a = combine(e, &s1);
-        let adot = combine(edot, &s1);
-        self.ea * 0.5 * (a.norm_squared() - 1.0) + self.damping_ea * a.dot(&adot)
+        self.axial_point(&combine(e, &s1), &combine(edot, &s1), false)
+            .n
+    }
+
+    /// The axial terms at a point with slope a and slope rate ȧ (module documentation).
+    #[inline(always)]
+    fn axial_point(&self, a: &Vector3<f64>, adot: &Vector3<f64>, tangent: bool) -> AxialPoint {
+        let (ea, eta) = (self.ea, self.damping_ea);
+        // ε_a = ∂ε/∂a, the strain rate ε̇ = ε_aᵀȧ, and for the tangent ∂ε_a/∂a and ∂ε̇/∂a.
+        let (eps, eps_a, rate, len) = match self.strain {
+            StrainMeasure::Green => (0.5 * (a.norm_squared() - 1.0), *a, a.dot(adot), 1.0),
+            StrainMeasure::Engineering => {
+                let q = a.norm_squared();
+                if q < MIN_SLOPE_SQUARED {
+                    return AxialPoint::default();
+                }
+                let len = q.sqrt();
+                let unit = a / len;
+                (len - 1.0, unit, unit.dot(adot), len)
+            }
+        };
+        let raw = ea * eps + eta * rate;
+        let (n, slope) = if self.tension_only {
+            tension_ramp(raw, ea * TENSION_ONLY_WIDTH)
+        } else {
+            (raw, 1.0)
+        };
+        if n == 0.0 && slope == 0.0 {
+            return AxialPoint::default();
+        }
+        let mut p = AxialPoint {
+            n,
+            force: eps_a * n,
+            ..AxialPoint::default()
+        };
+        if tangent {
+            let outer = eps_a * eps_a.transpose();
+            match self.strain {
+                StrainMeasure::Green => {
+                    p.h_a =
+                        (outer * ea + a * adot.transpose() * eta) * slope + Matrix3::identity() * n;
+                }
+                StrainMeasure::Engineering => {
+                    let projector = Matrix3::identity() - outer;
+                    let inv_len = 1.0 / len;
+                    p.h_a = (outer * ea + eps_a * (projector * adot).transpose() * (eta * inv_len))
+                        * slope
+                        + projector * (n * inv_len);
+                }
+            }
+            p.c_a = outer * (eta * slope);
+        }
+        p
+    }
+
+    /// The axial strain-energy density per unit length, J/m: ½EA ε², or for a tension-only
+    /// cable the integral of the ramped force ([`tension_ramp`]) over ε (damping aside):
+    /// ½EA ε² + δ²/(24 EA) above the band, (EA ε + δ/2)³/(6δ EA) in it, 0 below.
+    #[inline(always)]
+    fn axial_energy_density(&self, eps: f64) -> f64 {
+        let ea = self.ea;
+        let n = ea * eps;
+        if !self.tension_only {
+            return 0.5 * n * eps;
+        }
+        let width = ea * TENSION_ONLY_WIDTH;
+        if n >= 0.5 * width {
+            0.5 * n * eps + width * width / (24.0 * ea)
+        } else if n > -0.5 * width {
+            let t = n + 0.5 * width;
+            t * t * t / (6.0 * width * ea)
+        } else {
+            0.0
+        }
     }
 
     /// Curvature κ = |r′ × r″|/|r′|³ at ξ (Eq. 13), 1/m; 0 where |r′| < 10⁻⁶.
@@ -349,11 +490,8 @@ impl AncfCable {
 
     /// U_la with a given rule (quadrature studies).
     pub fn axial_energy_with_rule(&self, e: &ElementVector, rule: &GaussRule) -> f64 {
-        let sum = rule.integrate(|xi| {
-            let eps = self.axial_strain(e, xi);
-            eps * eps
-        });
-        0.5 * self.ea * self.length * sum
+        let sum = rule.integrate(|xi| self.axial_energy_density(self.axial_strain(e, xi)));
+        self.length * sum
     }
 
     /// U_lb with a given rule (quadrature studies).
@@ -463,17 +601,11 @@ impl AncfCable {
             let mut c_aa = Matrix3::zeros();
             let mut s2 = [0.0; 4];
             if axial {
-                let adot = combine(edot, &s1);
-                let eps = 0.5 * (q - 1.0);
-                let n = self.ea * eps + self.damping_ea * a.dot(&adot);
-                fa += a * (wt * n);
+                let p = self.axial_point(&a, &combine(edot, &s1), tangent);
+                fa += p.force * wt;
                 if tangent {
-                    let aat = a * a.transpose();
-                    h_aa += aat * (wt * self.ea) + a * adot.transpose() * (wt * self.damping_ea);
-                    for d in 0..3 {
-                        h_aa[(d, d)] += wt * n;
-                    }
-                    c_aa = aat * (wt * self.damping_ea);
+                    h_aa += p.h_a * wt;
+                    c_aa = p.c_a * wt;
                 }
             }
             let bending_here = bending && q >= MIN_SLOPE_SQUARED;

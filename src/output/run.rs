@@ -29,7 +29,7 @@ pub const CSV_COLUMNS: [&str; 14] = [
 ];
 
 /// Extra columns after the sub-tether tensions.
-pub const CSV_EXTRA_COLUMNS: [&str; 9] = [
+pub const CSV_EXTRA_COLUMNS: [&str; 10] = [
     "kinetic_energy",
     "elastic_energy",
     "momentum_x",
@@ -39,6 +39,7 @@ pub const CSV_EXTRA_COLUMNS: [&str; 9] = [
     "angular_momentum_y",
     "angular_momentum_z",
     "quaternion_norm_error",
+    "axial_force_chaser",
 ];
 
 /// Contents of `summary.json`.
@@ -58,7 +59,7 @@ pub struct Summary<'a> {
     pub target_omega_end: f64,
     /// Largest chaser-end tension on the solution (located between samples), N.
     pub peak_tension_chaser: f64,
-    /// Smallest chaser-end tension on the solution, N (negative: compression, ANCF only).
+    /// Smallest chaser-end tension on the solution, N.
     pub min_tension_chaser: f64,
 }
 
@@ -95,7 +96,7 @@ pub fn write_csv(path: &Path, records: &[Record]) -> Result<(), Error> {
         row.extend([r.kinetic_energy, r.elastic_energy]);
         row.extend_from_slice(&r.linear_momentum);
         row.extend_from_slice(&r.angular_momentum);
-        row.push(r.quaternion_norm_error);
+        row.extend([r.quaternion_norm_error, r.axial_force_chaser]);
         w.write_record(row.iter().map(|x| format!("{x:.12e}")))
             .map_err(csv_err)?;
     }

@@ -244,11 +244,12 @@ impl Run {
         self.records.last().map_or(0.0, |r| r.t)
     }
 
-    /// Smallest chaser-end tether force, N (negative: compression).
+    /// Smallest axial force of the tether at its chaser end, N (negative: compression, only
+    /// for an ANCF cable that carries it).
     pub fn min_force(&self) -> f64 {
         self.records
             .iter()
-            .map(|r| r.tension_chaser)
+            .map(|r| r.axial_force_chaser)
             .fold(f64::INFINITY, f64::min)
     }
 
@@ -263,15 +264,18 @@ impl Run {
             )
     }
 
-    /// Smallest chaser-end tether force, N, and its time, s.
+    /// Smallest axial force of the tether at its chaser end, N, and its time, s.
     pub fn min_force_at(&self) -> (f64, f64) {
-        self.records.iter().map(|r| (r.tension_chaser, r.t)).fold(
-            (f64::INFINITY, f64::NAN),
-            |a, b| if b.0 < a.0 { b } else { a },
-        )
+        self.records
+            .iter()
+            .map(|r| (r.axial_force_chaser, r.t))
+            .fold(
+                (f64::INFINITY, f64::NAN),
+                |a, b| if b.0 < a.0 { b } else { a },
+            )
     }
 
-    /// Largest chaser-end tether force, N, and its time, s.
+    /// Largest force of the tether on the chaser, N, and its time, s.
     pub fn peak_force(&self) -> (f64, f64) {
         self.records.iter().map(|r| (r.tension_chaser, r.t)).fold(
             (f64::NEG_INFINITY, f64::NAN),
@@ -279,22 +283,23 @@ impl Run {
         )
     }
 
-    /// First sample time after t = 0 at which the chaser-end force is ≤ 0 (slack, or
-    /// compression for the ANCF cable), s.
+    /// First sample time after t = 0 at which the tether's axial force at the chaser end is
+    /// ≤ 0 (slack, or compression for an ANCF cable that carries it), s.
     pub fn first_slack(&self) -> Option<f64> {
         self.records
             .iter()
             .skip(1)
-            .find(|r| r.tension_chaser <= 0.0)
+            .find(|r| r.axial_force_chaser <= 0.0)
             .map(|r| r.t)
     }
 
-    /// Fraction of the samples at which the chaser-end force is exactly zero.
+    /// Fraction of the samples at which the tether's axial force at the chaser end is exactly
+    /// zero (slack).
     pub fn zero_force_fraction(&self) -> f64 {
         let n = self.records.len().max(1) as f64;
         self.records
             .iter()
-            .filter(|r| r.tension_chaser == 0.0)
+            .filter(|r| r.axial_force_chaser == 0.0)
             .count() as f64
             / n
     }

@@ -3,7 +3,7 @@
 
 use std::str::FromStr;
 
-use crate::config::{ErrorNorm, IntegratorKind, Lumping, ModelKind};
+use crate::config::{ErrorNorm, IntegratorKind, Lumping, ModelKind, StrainMeasure};
 
 /// A name that is not one of the allowed names. `Display`:
 /// ``unknown model `foo`: must be one of "dumbbell", "lumped-mass", "ancf"``.
@@ -87,5 +87,18 @@ impl FromStr for ErrorNorm {
     /// `"state"` or `"motion"` (exact, case-sensitive).
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         by_name("error norm", &ErrorNorm::ALL, ErrorNorm::name, s)
+    }
+}
+
+impl FromStr for StrainMeasure {
+    type Err = UnknownName;
+    /// `"engineering"` or `"green"` (exact, case-sensitive).
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        by_name(
+            "strain measure",
+            &StrainMeasure::ALL,
+            StrainMeasure::name,
+            s,
+        )
     }
 }

@@ -102,6 +102,12 @@ pub struct TetherTable {
     /// Bending stiffness E·I, N·m²; default E·π d⁴/64.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bending_stiffness: Option<f64>,
+    /// ANCF cable strain measure: `"engineering"` (default) or `"green"` (paper Eq. 12).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub strain: Option<String>,
+    /// Whether the ANCF cable's axial force is tension-only; default true.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tension_only: Option<bool>,
 }
 
 /// `[configuration]`: topology of the connection.

@@ -13,8 +13,8 @@ use super::table::{
 use super::{Overrides, ScenarioError};
 use crate::config::{
     BodyConfig, Config, Configuration, ErrorNorm, InitialConfig, IntegratorKind, Lumping,
-    ModelConfig, ModelKind, OutputConfig, SolverConfig, SubTetherGeometry, TetherConfig,
-    TetherMaterial,
+    ModelConfig, ModelKind, OutputConfig, SolverConfig, StrainMeasure, SubTetherGeometry,
+    TetherConfig, TetherMaterial,
 };
 
 /// Largest accepted count of lumped points or ANCF elements (per tether). Far beyond what can
@@ -423,6 +423,16 @@ impl Checker<'_> {
             None => youngs_modulus * std::f64::consts::PI * diameter.powi(4) / 64.0,
             Some(ei) => self.non_negative("tether.bending_stiffness", ei, "N·m²")?,
         };
+        let strain = match table.strain.as_deref() {
+            None => StrainMeasure::default(),
+            Some(name) => name.parse().map_err(|e: UnknownName| {
+                self.invalid(
+                    "tether.strain",
+                    format!("{name:?}"),
+                    allowed_sentence(&e.allowed),
+                )
+            })?,
+        };
         Ok(TetherConfig {
             material: TetherMaterial {
                 youngs_modulus,
@@ -431,6 +441,8 @@ impl Checker<'_> {
                 density,
                 damping_ea: damping * length,
                 bending_stiffness,
+                strain,
+                tension_only: table.tension_only.unwrap_or(true),
             },
             length,
         })

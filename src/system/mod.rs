@@ -119,6 +119,9 @@ pub struct SphereJoint {
 pub enum TensionProbe {
     /// The tension of spring link i.
     Spring(usize),
+    /// The magnitude |λ_j| of the force joint j transmits (N): for a joint between a body
+    /// and a tether end, the force the tether exerts on the body.
+    Joint(usize),
     /// The axial force of element `element` of ANCF tether `tether` at ξ.
     Ancf {
         /// Tether index.
@@ -166,9 +169,14 @@ pub struct System {
     pub nq: usize,
     /// Number of velocity coordinates.
     pub nv: usize,
-    /// Tension in the tether at the chaser end.
+    /// The force the tether exerts on the chaser, at its attachment: the spring tension
+    /// (springs), the joint force |λ| (ANCF).
     pub chaser_tension: TensionProbe,
-    /// Tension of each sub-tether at its target anchor (sub-tether configuration).
+    /// The tether's own axial force at its chaser end: the spring tension (springs), the ANCF
+    /// element's N at ξ = 0.
+    pub chaser_axial_force: TensionProbe,
+    /// The force each sub-tether exerts on the target at its anchor (sub-tether
+    /// configuration), as [`System::chaser_tension`].
     pub sub_tensions: Vec<TensionProbe>,
     /// Baumgarte ω_b, 1/s.
     pub baumgarte: f64,
@@ -182,6 +190,18 @@ pub struct System {
     translational: Vec<(usize, usize, usize)>,
     initial_q: Vec<f64>,
     initial_v: Vec<f64>,
+    joint_force_work: JointForceCache,
+}
+
+/// Buffers for reading the joint forces λ at a state (`System::joint_forces`), made on first
+/// use and kept; a clone starts empty.
+#[derive(Debug, Default)]
+struct JointForceCache(std::sync::Mutex<Option<(Workspace, Vec<f64>)>>);
+
+impl Clone for JointForceCache {
+    fn clone(&self) -> Self {
+        Self::default()
+    }
 }
 
 /// Offsets of the Jacobian blocks in the caller's matrix.
@@ -370,6 +390,7 @@ impl System {
                 v.extend_from_slice(xd.as_slice());
             };
         let chaser_tension;
+        let chaser_axial_force;
         match config.model.kind {
             ModelKind::Dumbbell => {
                 let end = match &sub {
@@ -389,6 +410,7 @@ impl System {
                     b: end,
                 });
                 chaser_tension = TensionProbe::Spring(0);
+                chaser_axial_force = chaser_tension;
                 if let Some(g) = &sub {
                     for (anchor, _, _) in &anchors {
                         sub_tensions.push(TensionProbe::Spring(springs.len()));
@@ -465,6 +487,7 @@ impl System {
                     config.tether.length,
                 );
                 chaser_tension = TensionProbe::Spring(first);
+                chaser_axial_force = chaser_tension;
                 if let (Some(g), Some((index, junction))) = (&sub, junction) {
                     let mut junction_mass = main_ends[1];
                     for (anchor, x, xd) in &anchors {
@@ -521,7 +544,8 @@ impl System {
                     a: chaser_point,
                     b: main.node(0),
                 });
-                chaser_tension = TensionProbe::Ancf {
+                chaser_tension = TensionProbe::Joint(joints.len() - 1);
+                chaser_axial_force = TensionProbe::Ancf {
                     tether: 0,
                     element: 0,
                     xi: 0.0,
@@ -551,11 +575,7 @@ impl System {
                                 a: t.node(t.elements),
                                 b: *anchor,
                             });
-                            sub_tensions.push(TensionProbe::Ancf {
-                                tether: ancf.len(),
-                                element: t.elements - 1,
-                                xi: 1.0,
-                            });
+                            sub_tensions.push(TensionProbe::Joint(joints.len() - 1));
                             ancf.push(t);
                         }
                     }
@@ -575,6 +595,7 @@ impl System {
             nq: b.nq,
             nv: b.nv,
             chaser_tension,
+            chaser_axial_force,
             sub_tensions,
             baumgarte: config.solver.baumgarte,
             main_tether_stiffness: mat.ea() / config.tether.length,
@@ -584,6 +605,7 @@ impl System {
             translational: Vec::new(),
             initial_q: q,
             initial_v: v,
+            joint_force_work: JointForceCache::default(),
         };
         system.mass_entries = system.assemble_mass();
         system.translational = system.find_translational_blocks();
@@ -961,6 +983,7 @@ impl System {
             .collect();
         Workspace {
             f: vec![0.0; self.nv],
+            acc: vec![0.0; self.nv],
             zeros: vec![0.0; self.nv],
             col,
             unit,
@@ -1036,28 +1059,69 @@ impl System {
         (p, h)
     }
 
-    /// Tension read by a probe, N (an ANCF cable's axial force may be negative: compression).
+    /// Tension read by a probe, N (the axial force of an ANCF cable that carries compression
+    /// may be negative). A [`TensionProbe::Joint`] solves for the joint forces at (q, v)
+    /// ([`System::joint_forces`]); read several at one state with [`System::tensions`].
     pub fn tension(&self, probe: &TensionProbe, q: &[f64], v: &[f64]) -> f64 {
-        match *probe {
-            TensionProbe::Spring(i) => {
-                let frames = self.frames(q, v);
-                let s = &self.springs[i];
-                let d = s.b.position(&frames, q) - s.a.position(&frames, q);
-                let w = s.b.velocity(&frames, v) - s.a.velocity(&frames, v);
-                s.element.evaluate(&d, &w).tension
-            }
-            TensionProbe::Ancf {
-                tether,
-                element,
-                xi,
-            } => {
-                let t = &self.ancf[tether];
-                let (oq, ov) = (t.q + 6 * element, t.v + 6 * element);
-                let e = ElementVector::from_column_slice(&q[oq..oq + 12]);
-                let ed = ElementVector::from_column_slice(&v[ov..ov + 12]);
-                t.element.axial_force(&e, &ed, xi)
-            }
+        let mut out = [0.0];
+        self.tensions(std::slice::from_ref(probe), q, v, &mut out);
+        out[0]
+    }
+
+    /// The tensions of `probes` at (q, v) into `out`, solving for the joint forces at most
+    /// once. NaN for a joint probe where the joint forces cannot be solved for.
+    pub fn tensions(&self, probes: &[TensionProbe], q: &[f64], v: &[f64], out: &mut [f64]) {
+        let joints = probes.iter().any(|p| matches!(p, TensionProbe::Joint(_)));
+        let mut cache = self
+            .joint_force_work
+            .0
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        let (work, lambda) = cache.get_or_insert_with(|| (self.workspace(), vec![0.0; self.nc()]));
+        if joints && self.joint_forces(q, v, work, lambda).is_err() {
+            lambda.iter_mut().for_each(|l| *l = f64::NAN);
         }
+        for (probe, out) in probes.iter().zip(out) {
+            *out = match *probe {
+                TensionProbe::Joint(j) => {
+                    Vector3::from_column_slice(&lambda[3 * j..3 * j + 3]).norm()
+                }
+                TensionProbe::Spring(i) => {
+                    let frames = self.frames(q, v);
+                    let s = &self.springs[i];
+                    let d = s.b.position(&frames, q) - s.a.position(&frames, q);
+                    let w = s.b.velocity(&frames, v) - s.a.velocity(&frames, v);
+                    s.element.evaluate(&d, &w).tension
+                }
+                TensionProbe::Ancf {
+                    tether,
+                    element,
+                    xi,
+                } => {
+                    let t = &self.ancf[tether];
+                    let (oq, ov) = (t.q + 6 * element, t.v + 6 * element);
+                    let e = ElementVector::from_column_slice(&q[oq..oq + 12]);
+                    let ed = ElementVector::from_column_slice(&v[ov..ov + 12]);
+                    t.element.axial_force(&e, &ed, xi)
+                }
+            };
+        }
+    }
+
+    /// The joint forces λ (length nc, N) at (q, v): those of [`System::accelerations`], the
+    /// index-1 system's consistent values. Joint j applies −λ_j at its point a and +λ_j at
+    /// its point b.
+    pub fn joint_forces(
+        &self,
+        q: &[f64],
+        v: &[f64],
+        work: &mut Workspace,
+        lambda: &mut [f64],
+    ) -> Result<(), String> {
+        let mut acc = std::mem::take(&mut work.acc);
+        let result = self.accelerations(q, v, work, &mut acc, lambda);
+        work.acc = acc;
+        result
     }
 
     /// Angular frequency (rad/s) of the tethered system's fundamental axial mode, estimated as
@@ -1143,6 +1207,7 @@ fn solve_in_place(a: &mut DMatrix<f64>, b: &mut [f64]) -> Result<(), ()> {
 #[derive(Debug, Clone)]
 pub struct Workspace {
     f: Vec<f64>,
+    acc: Vec<f64>,
     zeros: Vec<f64>,
     col: Vec<f64>,
     unit: Vec<f64>,
