@@ -102,20 +102,64 @@ pub struct Extremum {
 pub const EXTREMA_SAMPLES_PER_STEP: usize = 3;
 
 /// The largest and smallest value of a tension probe over the solution, located on every
-/// step's dense output: the probe is evaluated at the step's end and at
-/// [`EXTREMA_SAMPLES_PER_STEP`] interior points; every local extremum of these samples is then
-/// refined by golden-section search on the interpolant between its neighbouring samples (an
-/// end sample only when the interpolant turns back just inside the step, so that a peak at a
-/// step boundary is refined from both sides by the two steps that share it). Output sampling
-/// does not enter.
+/// step's dense output. For steps that follow the solution's accuracy (the implicit methods)
+/// the probe is evaluated at the step's end and at [`EXTREMA_SAMPLES_PER_STEP`] interior
+/// points; every local extremum of these samples is then refined by golden-section search on
+/// the interpolant between its neighbouring samples (an end sample only when the interpolant
+/// turns back just inside the step, so that a peak at a step boundary is refined from both
+/// sides by the two steps that share it). Where the step ends suffice
+/// ([`DenseOutput::ends_suffice`]: RK4, whose stability-limited step is far below the time
+/// scale of the motion) a local extremum of the step-end values is refined by the parabola
+/// through it and its two neighbours (error O(h³) in the value). A joint-force probe reads the
+/// integrator's own λ ([`DenseOutput::joint_forces_at`]): RK4's at its step ends cost nothing.
+/// Output sampling does not enter.
 #[derive(Debug, Clone)]
 pub struct Extrema {
     probe: TensionProbe,
     max: Extremum,
     min: Extremum,
-    /// (t, value) at the end of the last step.
+    /// (t, value) at the end of the last step, and of the one before (step-end mode).
     last: Option<(f64, f64)>,
+    before_last: Option<(f64, f64)>,
     qv: Vec<f64>,
+    lambda: Vec<f64>,
+}
+
+/// The probe's value at t on a step's dense output.
+fn probe_value(
+    system: &System,
+    probe: &TensionProbe,
+    dense: &mut dyn DenseOutput,
+    t: f64,
+    qv: &mut [f64],
+    lambda: &mut [f64],
+) -> f64 {
+    if let TensionProbe::Joint(j) = *probe {
+        dense.joint_forces_at(t, lambda);
+        return Vector3::from_column_slice(&lambda[3 * j..3 * j + 3]).norm();
+    }
+    dense.state_at(t, qv);
+    let (q, v) = qv.split_at(system.nq);
+    system.tension(probe, q, v)
+}
+
+/// The vertex (t, value) of the parabola through three samples, when it is an extremum of
+/// `sign` (a maximum for +1) lying between the outer two.
+fn parabola_vertex(a: (f64, f64), b: (f64, f64), c: (f64, f64), sign: f64) -> Option<(f64, f64)> {
+    let (u0, u2) = (a.0 - b.0, c.0 - b.0);
+    let (d0, d2) = (a.1 - b.1, c.1 - b.1);
+    if !(u0 < 0.0 && u2 > 0.0) {
+        return None;
+    }
+    let r = (d2 / u2 - d0 / u0) / (u2 - u0);
+    let p = d2 / u2 - r * u2;
+    if !(sign * r < 0.0) {
+        return None;
+    }
+    let u = -p / (2.0 * r);
+    (u0..=u2)
+        .contains(&u)
+        .then(|| (b.0 + u, b.1 - p * p / (4.0 * r)))
 }
 
 impl Extrema {
@@ -128,7 +172,9 @@ impl Extrema {
             max: start,
             min: start,
             last: Some((0.0, value)),
+            before_last: None,
             qv: vec![0.0; q.len() + v.len()],
+            lambda: vec![0.0; system.nc()],
         }
     }
 
@@ -148,14 +194,48 @@ impl Extrema {
         if t1 <= t0 {
             return;
         }
-        let nq = system.nq;
         let probe = self.probe;
         let mut qv = std::mem::take(&mut self.qv);
-        let mut value = |t: f64| {
-            dense.state_at(t, &mut qv);
-            let (q, v) = qv.split_at(nq);
-            system.tension(&probe, q, v)
-        };
+        let mut lambda = std::mem::take(&mut self.lambda);
+        if dense.ends_suffice() {
+            let end = (
+                t1,
+                probe_value(system, &probe, dense, t1, &mut qv, &mut lambda),
+            );
+            if let (Some(a), Some(b)) = (self.before_last, self.last) {
+                if b.0 == t0 {
+                    for sign in [1.0, -1.0] {
+                        if sign * b.1 >= sign * a.1 && sign * b.1 >= sign * end.1 {
+                            if let Some(v) = parabola_vertex(a, b, end, sign) {
+                                self.offer(v, sign);
+                            }
+                        }
+                    }
+                }
+            }
+            for sign in [1.0, -1.0] {
+                self.offer(end, sign);
+            }
+            self.before_last = self.last;
+            self.last = Some(end);
+        } else {
+            self.step_sampled(system, dense, &mut qv, &mut lambda);
+        }
+        self.qv = qv;
+        self.lambda = lambda;
+    }
+
+    /// [`Extrema::step`] with interior samples and golden-section refinement.
+    fn step_sampled(
+        &mut self,
+        system: &System,
+        dense: &mut dyn DenseOutput,
+        qv: &mut [f64],
+        lambda: &mut [f64],
+    ) {
+        let (t0, t1) = dense.interval();
+        let probe = self.probe;
+        let mut value = |t: f64| probe_value(system, &probe, dense, t, qv, lambda);
         let m = EXTREMA_SAMPLES_PER_STEP + 1;
         let dt = (t1 - t0) / m as f64;
         let mut samples = [(0.0, 0.0); EXTREMA_SAMPLES_PER_STEP + 2];
@@ -225,7 +305,6 @@ impl Extrema {
                 self.offer((t, s), sign);
             }
         }
-        self.qv = qv;
     }
 
     fn offer(&mut self, (time, value): (f64, f64), sign: f64) {
@@ -292,8 +371,20 @@ pub enum SolveError {
     },
 }
 
-/// Derived quantities of one state.
+/// Derived quantities of one state; the joint forces are solved for at (q, v).
 pub fn record(system: &System, t: f64, q: &[f64], v: &[f64]) -> Record {
+    record_with(system, t, q, v, None)
+}
+
+/// Derived quantities of one state with its joint forces λ when they are known (the
+/// integrator's), else solved for at (q, v).
+pub fn record_with(
+    system: &System,
+    t: f64,
+    q: &[f64],
+    v: &[f64],
+    lambda: Option<&[f64]>,
+) -> Record {
     let frames = system.frames(q, v);
     let target = &frames[1];
     let chaser = &frames[0];
@@ -303,7 +394,7 @@ pub fn record(system: &System, t: f64, q: &[f64], v: &[f64]) -> Record {
     let mut probes = vec![system.chaser_tension, system.chaser_axial_force];
     probes.extend_from_slice(&system.sub_tensions);
     let mut tensions = vec![0.0; probes.len()];
-    system.tensions(&probes, q, v, &mut tensions);
+    system.tensions(&probes, q, v, lambda, &mut tensions);
     Record {
         t,
         target_position: arr(target.r),
@@ -365,9 +456,11 @@ pub fn solve_system_with(
     let (q0, v0) = dae.system.initial_state();
     let mut extrema = Extrema::new(&dae.system, dae.system.chaser_tension, &q0, &v0);
     let result = {
+        let layout = dae.layout;
         let mut observe = |t: f64, y: &[f64]| {
             let (q, v) = (&y[..nq], &y[nq..nq + nv]);
-            let r = record(&dae.system, t, q, v);
+            let lambda = layout.constrained.then(|| &y[layout.lambda()..]);
+            let r = record_with(&dae.system, t, q, v, lambda);
             on_sample(&r);
             trajectory.records.push(r);
             trajectory.states.push((q.to_vec(), v.to_vec()));

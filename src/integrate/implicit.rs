@@ -584,6 +584,11 @@ where
             t1: progress.t,
             buffer: &mut dense_buffer,
             n: nqv,
+            lambda: if dae.layout.constrained {
+                dae.layout.lambda()
+            } else {
+                dae.layout.n()
+            },
             _eqn: std::marker::PhantomData,
         });
         progress.set_in_observer(false);
@@ -607,7 +612,24 @@ struct SolverDense<'s, 'a, Eqn, S> {
     t1: f64,
     buffer: &'s mut Vec64,
     n: usize,
+    /// Offset of λ in y (y's length when there are no joints).
+    lambda: usize,
     _eqn: std::marker::PhantomData<&'a Eqn>,
+}
+
+impl<'a, Eqn, S> SolverDense<'_, 'a, Eqn, S>
+where
+    Eqn: OdeEquations<T = f64, V = Vec64, M = Mat, C = FaerContext> + 'a,
+    S: OdeSolverMethod<'a, Eqn>,
+{
+    fn interpolate(&mut self, t: f64) -> &[f64] {
+        let t = t.clamp(self.t0, self.t1);
+        if self.solver.interpolate_inplace(t, self.buffer).is_err() {
+            // Only a time outside the step can fail, and t is clamped into it.
+            self.buffer.copy_from(self.solver.state().y);
+        }
+        slice(self.buffer)
+    }
 }
 
 impl<'a, Eqn, S> DenseOutput for SolverDense<'_, 'a, Eqn, S>
@@ -620,12 +642,13 @@ where
     }
 
     fn state_at(&mut self, t: f64, qv: &mut [f64]) {
-        let t = t.clamp(self.t0, self.t1);
-        if self.solver.interpolate_inplace(t, self.buffer).is_err() {
-            // Only a time outside the step can fail, and t is clamped into it.
-            self.buffer.copy_from(self.solver.state().y);
-        }
-        qv.copy_from_slice(&slice(self.buffer)[..self.n]);
+        let n = self.n;
+        qv.copy_from_slice(&self.interpolate(t)[..n]);
+    }
+
+    fn joint_forces_at(&mut self, t: f64, lambda: &mut [f64]) {
+        let at = self.lambda;
+        lambda.copy_from_slice(&self.interpolate(t)[at..]);
     }
 }
 

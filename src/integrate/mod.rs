@@ -108,6 +108,16 @@ pub trait DenseOutput {
     fn interval(&self) -> (f64, f64);
     /// Positions and velocities (q, v) at t ∈ [t₀, t₁] into `qv` (length nq + nv).
     fn state_at(&mut self, t: f64, qv: &mut [f64]);
+    /// The joint forces λ (length nc, N) at t ∈ [t₀, t₁] into `lambda`: the integrator's own
+    /// (the implicit methods' algebraic unknowns, interpolated; RK4's at the step's ends, and
+    /// solved for from the interpolated state inside the step).
+    fn joint_forces_at(&mut self, t: f64, lambda: &mut [f64]);
+    /// True when the steps are short enough beside the motion that extrema are located from
+    /// the values at the step ends (RK4 at its stability limit), so that nothing needs to be
+    /// evaluated inside a step; false for steps that follow the solution's accuracy.
+    fn ends_suffice(&self) -> bool {
+        false
+    }
 }
 
 /// Receives every accepted step's dense output, in order (for quantities located on the

@@ -29,19 +29,42 @@ pub fn proposed_step(dae: &TetherDae) -> f64 {
 /// error; a factor 10 over the initial value is far beyond any accurate step.
 pub const ENERGY_GROWTH_LIMIT: f64 = 10.0;
 
-/// Cubic Hermite interpolant of one step: x(t) from (x₀, ẋ₀) at t₀ and (x₁, ẋ₁) at t₁.
-struct Hermite<'a> {
+/// Cubic Hermite interpolant of one step: x(t) from (x₀, ẋ₀) at t₀ and (x₁, ẋ₁) at t₁, with
+/// the joint forces λ₀, λ₁ of the two ends (and the means to solve for them inside).
+struct Hermite<'a, 'b> {
     t0: f64,
     t1: f64,
     x0: &'a [f64],
     f0: &'a [f64],
     x1: &'a [f64],
     f1: &'a [f64],
+    lambda0: &'a [f64],
+    lambda1: &'a [f64],
+    /// Solves for λ at an interpolated state x (into the last argument).
+    solve: &'a mut (dyn FnMut(&[f64], &mut [f64]) + 'b),
+    sample: &'a mut [f64],
 }
 
-impl DenseOutput for Hermite<'_> {
+impl DenseOutput for Hermite<'_, '_> {
     fn interval(&self) -> (f64, f64) {
         (self.t0, self.t1)
+    }
+
+    fn ends_suffice(&self) -> bool {
+        true
+    }
+
+    fn joint_forces_at(&mut self, t: f64, lambda: &mut [f64]) {
+        if t <= self.t0 {
+            lambda.copy_from_slice(self.lambda0);
+        } else if t >= self.t1 {
+            lambda.copy_from_slice(self.lambda1);
+        } else {
+            let x = std::mem::take(&mut self.sample);
+            self.state_at(t, x);
+            (self.solve)(x, lambda);
+            self.sample = x;
+        }
     }
 
     fn state_at(&mut self, t: f64, out: &mut [f64]) {
@@ -94,6 +117,19 @@ pub fn integrate(
     let mut acc = vec![0.0; nv];
     let mut lambda = vec![0.0; l.nc];
     let (mut acc_s, mut lambda_s) = (acc.clone(), lambda.clone());
+    // λ at the step's start (the previous step's end), and what solves for λ inside a step.
+    let mut lambda0 = lambda.clone();
+    let (mut dense_work, mut dense_acc) = (sys.workspace(), acc.clone());
+    let mut dense_sample = vec![0.0; n];
+    let mut solve_inside = |x: &[f64], lambda: &mut [f64]| {
+        let (q, v) = x.split_at(nq);
+        if sys
+            .accelerations(q, v, &mut dense_work, &mut dense_acc, lambda)
+            .is_err()
+        {
+            lambda.iter_mut().for_each(|l| *l = f64::NAN);
+        }
+    };
     // k[0] holds f(x_n) on entry to a step; k[4] receives f(x_{n+1}).
     let mut k = [
         vec![0.0; n],
@@ -159,6 +195,7 @@ pub fn integrate(
         // t_{n+1} = (n + 1) h, not a running sum, so that no rounding accumulates; the last step
         // may pass t_end (the samples up to t_end are interpolated).
         let t_new = (counters.steps + 1) as f64 * h;
+        lambda0.copy_from_slice(&lambda);
         for s in 1..4 {
             let c = [0.0, 0.5, 0.5, 1.0][s];
             let (done, rest) = k.split_at_mut(s);
@@ -190,6 +227,10 @@ pub fn integrate(
             f0,
             x1: &x_new,
             f1,
+            lambda0: &lambda0,
+            lambda1: &lambda,
+            solve: &mut solve_inside,
+            sample: &mut dense_sample,
         };
         on_step(&mut dense);
         while next_out < output_times.len() && output_times[next_out] <= t_new * (1.0 + 1e-14) {

@@ -1064,23 +1064,38 @@ impl System {
     /// ([`System::joint_forces`]); read several at one state with [`System::tensions`].
     pub fn tension(&self, probe: &TensionProbe, q: &[f64], v: &[f64]) -> f64 {
         let mut out = [0.0];
-        self.tensions(std::slice::from_ref(probe), q, v, &mut out);
+        self.tensions(std::slice::from_ref(probe), q, v, None, &mut out);
         out[0]
     }
 
-    /// The tensions of `probes` at (q, v) into `out`, solving for the joint forces at most
-    /// once. NaN for a joint probe where the joint forces cannot be solved for.
-    pub fn tensions(&self, probes: &[TensionProbe], q: &[f64], v: &[f64], out: &mut [f64]) {
+    /// The tensions of `probes` at (q, v) into `out`. Joint probes read `lambda` when given
+    /// (the integrator's joint forces at this state), else the joint forces are solved for,
+    /// once; NaN where they cannot be.
+    pub fn tensions(
+        &self,
+        probes: &[TensionProbe],
+        q: &[f64],
+        v: &[f64],
+        lambda: Option<&[f64]>,
+        out: &mut [f64],
+    ) {
         let joints = probes.iter().any(|p| matches!(p, TensionProbe::Joint(_)));
         let mut cache = self
             .joint_force_work
             .0
             .lock()
             .unwrap_or_else(|e| e.into_inner());
-        let (work, lambda) = cache.get_or_insert_with(|| (self.workspace(), vec![0.0; self.nc()]));
-        if joints && self.joint_forces(q, v, work, lambda).is_err() {
-            lambda.iter_mut().for_each(|l| *l = f64::NAN);
-        }
+        let lambda = match lambda {
+            Some(l) => l,
+            None => {
+                let (work, solved) =
+                    cache.get_or_insert_with(|| (self.workspace(), vec![0.0; self.nc()]));
+                if joints && self.joint_forces(q, v, work, solved).is_err() {
+                    solved.iter_mut().for_each(|l| *l = f64::NAN);
+                }
+                solved
+            }
+        };
         for (probe, out) in probes.iter().zip(out) {
             *out = match *probe {
                 TensionProbe::Joint(j) => {
