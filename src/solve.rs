@@ -153,7 +153,8 @@ fn parabola_vertex(a: (f64, f64), b: (f64, f64), c: (f64, f64), sign: f64) -> Op
     }
     let r = (d2 / u2 - d0 / u0) / (u2 - u0);
     let p = d2 / u2 - r * u2;
-    if !(sign * r < 0.0) {
+    // NaN curvature (a NaN sample) goes here too.
+    if sign * r >= 0.0 || r.is_nan() {
         return None;
     }
     let u = -p / (2.0 * r);
