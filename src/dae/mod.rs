@@ -64,6 +64,19 @@ impl Layout {
     }
 }
 
+/// What [`TetherDae::check_jacobian_writes`] found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WriteCheck {
+    /// Writes the assembly made.
+    pub writes: usize,
+    /// Slots the pattern recorded (one per write of the recording assembly).
+    pub slots: usize,
+    /// Writes not at the (row, column) of their recorded slot, or beyond the last slot.
+    pub misplaced: usize,
+    /// The first misplaced write: (index, row, column).
+    pub first_misplaced: Option<(usize, usize, usize)>,
+}
+
 /// The DAE of an assembled [`System`].
 #[derive(Debug)]
 pub struct TetherDae {
@@ -191,6 +204,34 @@ impl TetherDae {
         let mut sink = Sink::fill(values, &self.pattern);
         self.assemble_jacobian(y, &mut sink);
         debug_assert_eq!(sink.writes(), self.pattern.slots.len());
+    }
+
+    /// Replays the Jacobian assembly at `y` through a checking sink (no values): every write
+    /// must land in the slot recorded for it when the pattern was built, which holds only if the
+    /// assembly makes the same writes in the same order at every state. Costs one assembly; the
+    /// tests call it, [`TetherDae::jacobian_values`] does not.
+    pub fn check_jacobian_writes(&self, y: &[f64]) -> WriteCheck {
+        let mut sink = Sink::Check {
+            pattern: &self.pattern,
+            k: 0,
+            misplaced: 0,
+            first: None,
+        };
+        self.assemble_jacobian(y, &mut sink);
+        match sink {
+            Sink::Check {
+                k,
+                misplaced,
+                first,
+                ..
+            } => WriteCheck {
+                writes: k,
+                slots: self.pattern.slots.len(),
+                misplaced,
+                first_misplaced: first,
+            },
+            _ => unreachable!("the sink was made in check mode"),
+        }
     }
 
     fn assemble_jacobian(&self, y: &[f64], sink: &mut Sink) {

@@ -61,6 +61,16 @@ impl Pattern {
         }
     }
 
+    /// Whether the k-th recorded write's slot holds entry (row, col).
+    pub fn slot_is_at(&self, k: usize, row: usize, col: usize) -> bool {
+        let Some(&slot) = self.slots.get(k) else {
+            return false;
+        };
+        col < self.ncols
+            && (self.col_ptr[col]..self.col_ptr[col + 1]).contains(&slot)
+            && self.row_idx[slot] == row
+    }
+
     /// Number of stored entries.
     pub fn nnz(&self) -> usize {
         self.row_idx.len()
@@ -89,6 +99,19 @@ pub enum Sink<'a> {
         /// Writes so far.
         k: usize,
     },
+    /// Check each write against the pattern instead of storing it: the k-th write must be at
+    /// the (row, column) of `slots[k]`. Used by tests ([`crate::dae::TetherDae::check_jacobian_writes`]),
+    /// never on the hot path.
+    Check {
+        /// The pattern the writes are checked against.
+        pattern: &'a Pattern,
+        /// Writes so far.
+        k: usize,
+        /// Writes beyond the pattern's slots or not at their slot's (row, column).
+        misplaced: usize,
+        /// The first misplaced write: (k, row, column).
+        first: Option<(usize, usize, usize)>,
+    },
 }
 
 impl<'a> Sink<'a> {
@@ -109,6 +132,18 @@ impl<'a> Sink<'a> {
             Sink::Record(w) => w.push((row, col)),
             Sink::Fill { values, slots, k } => {
                 values[slots[*k]] += value;
+                *k += 1;
+            }
+            Sink::Check {
+                pattern,
+                k,
+                misplaced,
+                first,
+            } => {
+                if !pattern.slot_is_at(*k, row, col) {
+                    *misplaced += 1;
+                    first.get_or_insert((*k, row, col));
+                }
                 *k += 1;
             }
         }
@@ -138,7 +173,7 @@ impl<'a> Sink<'a> {
     pub fn writes(&self) -> usize {
         match self {
             Sink::Record(w) => w.len(),
-            Sink::Fill { k, .. } => *k,
+            Sink::Fill { k, .. } | Sink::Check { k, .. } => *k,
         }
     }
 }
@@ -160,5 +195,38 @@ mod tests {
             sink.add(r, c, k as f64 + 1.0);
         }
         assert_eq!(values, vec![2.0, 4.0, 4.0]);
+    }
+
+    #[test]
+    fn check_sink_reports_writes_out_of_order_and_beyond_the_pattern() {
+        // The recorded order (2,1), (0,0), (2,1), (1,1) replayed: no misplaced write. Swapping
+        // the first two writes misplaces both; a fifth write has no slot.
+        let writes = vec![(2, 1), (0, 0), (2, 1), (1, 1)];
+        let p = Pattern::build(3, 2, &writes);
+        let replay = |w: &[(usize, usize)]| {
+            let mut sink = Sink::Check {
+                pattern: &p,
+                k: 0,
+                misplaced: 0,
+                first: None,
+            };
+            for &(r, c) in w {
+                sink.add(r, c, 1.0);
+            }
+            match sink {
+                Sink::Check {
+                    k,
+                    misplaced,
+                    first,
+                    ..
+                } => (k, misplaced, first),
+                _ => unreachable!(),
+            }
+        };
+        assert_eq!(replay(&writes), (4, 0, None));
+        let swapped = [(0, 0), (2, 1), (2, 1), (1, 1)];
+        assert_eq!(replay(&swapped), (4, 2, Some((0, 0, 0))));
+        let longer = [(2, 1), (0, 0), (2, 1), (1, 1), (1, 1)];
+        assert_eq!(replay(&longer), (5, 1, Some((4, 1, 1))));
     }
 }
