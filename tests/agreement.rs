@@ -83,19 +83,77 @@ fn paper_single_tether_models_agree_until_the_tether_first_goes_slack() {
     let (dp, dw) = differences(&runs[0].1, &runs[2].1, 5.0);
     eprintln!("dumbbell vs ANCF over 5 s: position {dp:.2e} m, |ω| {dw:.2e} rad/s");
     assert!(dp > 0.05 && dw > 0.01, "{dp} m, {dw} rad/s");
+    // (The springs' force cannot go below 0 N by construction; whether their zeros are real
+    // slack is `spring_force_is_zero_exactly_where_the_unclamped_law_is_negative`.)
     let min_ancf = runs[2]
         .1
         .iter()
         .map(|r| r.tension_chaser)
         .fold(f64::INFINITY, f64::min);
-    let min_springs = runs[..2]
-        .iter()
-        .flat_map(|(_, r)| r.iter().map(|x| x.tension_chaser))
-        .fold(f64::INFINITY, f64::min);
-    assert!(
-        min_ancf < 0.0 && min_springs >= 0.0,
-        "ANCF min {min_ancf} N, springs min {min_springs} N"
-    );
+    assert!(min_ancf < 0.0, "ANCF min {min_ancf} N");
+}
+
+#[test]
+fn spring_force_is_zero_exactly_where_the_unclamped_law_is_negative() {
+    // Paper Fig. 12: the spring models' force "is zero when the tether is not at tension". The
+    // code clamps (T = k(l − l₀) + c·l̇ when that is positive and l > l₀, else 0), so "T ≥ 0"
+    // cannot fail; whether the zeros are real slack can. At every 10 ms sample of the 5 s
+    // paper run from the files' start (single tether, dumbbell and 10-point lumped mass), the
+    // chaser-end segment's length l and rate l̇ are recomputed from the sampled state (its end
+    // points' positions and velocities), and the unclamped Kelvin–Voigt value
+    // N_u = EA/l₀·(l − l₀) + ηA/l₀·l̇ from the scenario's EA and ηA (README, Damping). Asserted:
+    // - the sampled chaser-end force equals max(N_u, 0) (0 where l ≤ l₀) within 1e-9 N + 1e-9
+    //   of N_u (the same arithmetic in another order; measured: equal to the last bit);
+    // - N_u < 0 at more than 90 % of the samples (measured 97 %: the tether is slack from
+    //   0.13 s on, FACTS.md 0.129 s) and its minimum is below −1 N (measured −161 N dumbbell, −219 N lumped mass): the zeros
+    //   are where the unclamped law would push, not a force that happens to be small.
+    for model in ["dumbbell", "lumped-mass"] {
+        let config = scenario("paper-single-tether.toml", model, 10, 7);
+        let system = tether_dae::system::System::new(&config).unwrap();
+        let mut o = SolveOptions::from_config(&config);
+        o.integrator = IntegratorKind::Rk4;
+        o.t_end = 5.0;
+        o.output_interval = 0.01;
+        let solution = solve_dae(&config, &o).expect("RK4 at the proposed step is stable");
+        let tether_dae::system::TensionProbe::Spring(i) = system.chaser_tension else {
+            panic!("{model}: the chaser-end tension is read from a spring");
+        };
+        let s = &system.springs[i];
+        let l0 = s.element.rest_length;
+        let (k, c) = (
+            config.tether.material.ea() / l0,
+            config.tether.material.damping_ea / l0,
+        );
+        let (mut worst, mut negative, mut min_unclamped) = (0.0f64, 0usize, f64::INFINITY);
+        let t = &solution.trajectory;
+        for (record, (q, v)) in t.records.iter().zip(&t.states) {
+            let frames = system.frames(q, v);
+            let d = s.b.position(&frames, q) - s.a.position(&frames, q);
+            let w = s.b.velocity(&frames, v) - s.a.velocity(&frames, v);
+            let l = d.norm();
+            let unclamped = k * (l - l0) + c * d.dot(&w) / l;
+            let law = if l > l0 { unclamped.max(0.0) } else { 0.0 };
+            let err = (record.tension_chaser - law).abs();
+            assert!(
+                err <= 1e-9 + 1e-9 * unclamped.abs(),
+                "{model} t = {}: force {} N, clamped law {law} N (l − l₀ = {} m)",
+                record.t,
+                record.tension_chaser,
+                l - l0
+            );
+            worst = worst.max(err);
+            negative += usize::from(unclamped < 0.0);
+            min_unclamped = min_unclamped.min(unclamped);
+        }
+        let fraction = negative as f64 / t.records.len() as f64;
+        eprintln!(
+            "{model}: {} samples, force − clamped law ≤ {worst:.1e} N, unclamped law negative at {:.1} % (min {min_unclamped:.2} N)",
+            t.records.len(),
+            100.0 * fraction
+        );
+        assert!(fraction > 0.9, "{model}: {fraction}");
+        assert!(min_unclamped < -1.0, "{model}: {min_unclamped} N");
+    }
 }
 
 #[test]

@@ -48,12 +48,14 @@ fn reduction(r: &Run) -> f64 {
 }
 
 #[test]
-fn spring_forces_are_never_negative_and_the_ancf_force_can_be() {
+fn spring_forces_vanish_once_slack_and_the_ancf_force_goes_negative() {
     // Paper 4.1 / Fig. 12. Files' start, 0.5 s: the tether first goes slack at t ≈ 0.13 s and
-    // the ANCF cable is compressed around t ≈ 0.2 s. The spring–dampers clamp at exactly 0 N
-    // (assert ≥ 0, and that most samples after the slack are exactly 0); the ANCF minimum is
-    // -2.71 N sampled every 2 ms (-2.58 N every 10 ms): assert below -1 N, well clear of 0
-    // whatever the sampling.
+    // the ANCF cable is compressed around t ≈ 0.2 s. The spring–dampers' force is clamped at
+    // 0 N, so its sign cannot fail here (that the zeros are real slack, the unclamped law
+    // negative, is tests/agreement.rs `spring_force_is_zero_exactly_where_the_unclamped_law_is_negative`);
+    // asserted: most samples after the slack are exactly 0 N; the ANCF minimum is -2.71 N
+    // sampled every 2 ms (-2.58 N every 10 ms): below -1 N, well clear of 0 whatever the
+    // sampling.
     let runs = three(Layout::Single, Variation::Scenario, 0.5);
     for r in &runs {
         eprintln!(
@@ -65,7 +67,6 @@ fn spring_forces_are_never_negative_and_the_ancf_force_can_be() {
         );
     }
     for r in &runs[..2] {
-        assert!(r.min_force() >= 0.0, "{:?}: {}", r.model, r.min_force());
         // 0.13 s of 0.5 s taut: about 74 % of the samples at exactly zero.
         assert!(r.zero_force_fraction() > 0.6, "{:?}", r.model);
     }
@@ -128,8 +129,11 @@ fn tension_only_models_overlap_over_the_paper_run() {
 #[test]
 fn files_start_does_not_give_the_papers_omega_but_a_separating_start_does() {
     // Paper 4.1: "|ω| decreases from 0.3 rad/s to around 0.21 rad/s in 5 s". From the files'
-    // start (bodies at rest, 1 cm stretch) the dumbbell ends at 0.2896 rad/s (FACTS/README):
-    // assert within 1e-3 of that and more than 0.05 above the paper's 0.21.
+    // start (bodies at rest, 1 cm stretch) the dumbbell ends at 0.2896 rad/s: this code's own
+    // value (validation/REPORT.md, Section 4.1 table; README "0.290 rad/s"), pinned as a
+    // regression within 1e-3 rad/s (0.3 % of ω₀, the report's plotting resolution; FACTS.md
+    // has no value for this start). The claim itself: more than 0.05 rad/s above the paper's
+    // 0.21.
     let files = run(
         Layout::Single,
         ModelKind::Dumbbell,

@@ -1,5 +1,6 @@
 //! `compare-integrators` on a small case: the JSON parses and holds one row per run with the
-//! documented fields, and the scaling study fits an exponent.
+//! documented fields, and the scaling study reports the rows asked for and their fitted
+//! exponent.
 
 use std::process::Command;
 
@@ -63,7 +64,7 @@ fn json_output_parses_and_reports_every_run() {
 }
 
 #[test]
-fn scaling_study_fits_an_exponent() {
+fn scaling_study_reports_its_rows_and_their_fitted_exponent() {
     let (code, stdout, stderr) = compare(&[
         "models/kevlar-tumbling-target.toml",
         "--t-end",
@@ -76,8 +77,53 @@ fn scaling_study_fits_an_exponent() {
     ]);
     assert_eq!(code, 0, "{stderr}");
     let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
-    assert_eq!(v["rows"].as_array().unwrap().len(), 2);
-    assert!(v["fitted_exponent"].as_f64().unwrap().is_finite(), "{v}");
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    // The rows are the element counts asked for, and each run's DAE has the unknowns of its
+    // layout: two bodies (position and quaternion, 7 coordinates each, in q: nq = 14; velocity and angular velocity, 6 each, in v: nv = 12), n + 1 ANCF nodes of six
+    // coordinates in q and v, accelerations for v, and two sphere joints (nc = 6):
+    // n_unknowns = nq + 2 nv + nc = 14 + 6(n + 1) + 2·(12 + 6(n + 1)) + 6 → 134 and 206.
+    for (row, n) in rows.iter().zip([4usize, 8]) {
+        assert_eq!(row["elements"].as_u64(), Some(n as u64), "{row}");
+        assert_eq!(row["status"], "ok", "{row}");
+        let nodes = 6 * (n + 1);
+        let expected = 14 + nodes + 2 * (12 + nodes) + 6;
+        assert_eq!(row["unknowns"].as_u64(), Some(expected as u64), "{row}");
+    }
+    // The reported exponent is the least-squares slope of log(wall per simulated second) over
+    // log(elements) of these rows; with two rows that is ln(w₈/w₄)/ln 2 exactly (to round-off,
+    // 1e-12). No band is asserted on its value: each run takes ~2 ms of wall time, which varies
+    // by 3× between runs on a shared 2-core machine (measured exponents −1.5 to 0.17), so the
+    // value says nothing about the cost law at this size; the exponent recovered from rows of
+    // a known law is tested below (`fitted_exponent_recovers_a_known_power_law`).
+    let w = |k: usize| rows[k]["wall_per_simulated_second"].as_f64().unwrap();
+    let slope = (w(1) / w(0)).ln() / 2f64.ln();
+    let p = v["fitted_exponent"].as_f64().unwrap();
+    assert!(
+        (p - slope).abs() <= 1e-12 * slope.abs().max(1.0),
+        "{p} vs {slope}: {v}"
+    );
+}
+
+#[test]
+fn fitted_exponent_recovers_a_known_power_law() {
+    // Rows of wall = 3·n^0.81 s/s (the README's measured ESDIRK547 law) at 10..1000 elements
+    // give 0.81 to round-off (1e-12); a failed row, whatever its time, is left out.
+    use tether_dae::compare::{fitted_exponent, ScalingRow};
+    let row = |n: usize, wall: f64, status: &str| ScalingRow {
+        elements: n,
+        unknowns: 0,
+        steps: 0,
+        wall_per_simulated_second: wall,
+        status: status.to_string(),
+    };
+    let mut rows: Vec<ScalingRow> = [10, 25, 50, 100, 1000]
+        .iter()
+        .map(|&n| row(n, 3.0 * (n as f64).powf(0.81), "ok"))
+        .collect();
+    rows.push(row(400, 1e6, "failed: step too small"));
+    let p = fitted_exponent(&rows);
+    assert!((p - 0.81).abs() < 1e-12, "{p}");
 }
 
 #[test]

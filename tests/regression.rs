@@ -89,6 +89,13 @@ fn implicit_methods_match_rk4_on_the_stiff_kevlar_case() {
     let (reference, rs) = run(&config, IntegratorKind::Rk4, 0.5, 1e-6, Some(h));
     let chaser_disp =
         reference.last().unwrap().chaser_position[0] - reference[0].chaser_position[0];
+    let target_disp = reference
+        .iter()
+        .map(|r| (r.target_position[0] - reference[0].target_position[0]).abs())
+        .fold(0.0, f64::max);
+    eprintln!(
+        "Kevlar RK4: target moves by up to {target_disp:.2e} m, chaser by {chaser_disp:.2e} m"
+    );
     for method in [
         IntegratorKind::Bdf,
         IntegratorKind::Esdirk34,
@@ -111,9 +118,12 @@ fn implicit_methods_match_rk4_on_the_stiff_kevlar_case() {
             stats.counters.steps,
             rs.counters.steps
         );
-        // The target (8 t) moves by ~1e-4 m in 0.5 s and spins at 0.1 rad/s; the chaser (500 kg)
-        // is tugged by ~3e-3 m. Bounds: 1e-6 m and 1e-6 rad/s on the target (rtol 1e-6 of its
-        // motion and of |ω|), 2 % of the chaser's displacement.
+        // The target (8 t, centre at x = 103.75 m) moves by up to 2.8e-4 m in 0.5 s and spins at
+        // 0.1 rad/s; the chaser (500 kg) is tugged by 2.9e-3 m. Bounds on the target: 1e-6 m,
+        // 0.35 % of its displacement and 1e-8 of its coordinate (far tighter than the
+        // rtol 1e-6 · 103.75 m = 1e-4 m per step the error test allows on that coordinate;
+        // measured 0.8–4.2e-7 m), and 1e-6 rad/s, 1e-5 of |ω| (measured 1.5–5.4e-7 rad/s);
+        // on the chaser 2 % of its displacement (measured 0.03–0.17 %).
         assert!(
             dp < 1e-6 && dw < 1e-6 && dc < 2e-2 * chaser_disp.abs(),
             "{}: {dp} m, {dw} rad/s, chaser {dc} m",
