@@ -56,7 +56,8 @@ fn residual_and_jacobian_allocate_nothing() {
 
 /// RK4's per-stage work — the acceleration-level solve (forces, one banded mass solve, the
 /// Schur complement on the joint forces with the precomputed tether columns), the position
-/// rates and the energy check — allocates nothing.
+/// rates — and its instability checks every 64 steps (energy, joint drift) allocate nothing:
+/// the calls `integrate::rk4` makes, one by one.
 #[test]
 fn rk4_stage_work_allocates_nothing() {
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
@@ -79,13 +80,15 @@ fn rk4_stage_work_allocates_nothing() {
             system.position_rates(&q, &v, &mut rates);
             let (ke, pe) = system.energy(&q, &v);
             energy += ke + pe;
+            let (phi, _) = system.constraint_violation(&q, &v);
+            energy += phi;
         }
         let after = ALLOCATIONS.load(Ordering::SeqCst);
         assert!(energy.is_finite());
         assert_eq!(
             after - before,
             0,
-            "{name}: {} allocations in 10 RK4 stages",
+            "{name}: {} allocations in 10 RK4 stages and checks",
             after - before
         );
     }
