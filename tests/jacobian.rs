@@ -144,15 +144,15 @@ fn compare(dae: &TetherDae, y: &[f64], jac: &[Vec<f64>], d: &Differences) -> (Ve
     let n = dae.n();
     let mut out = Vec::new();
     let mut worst: f64 = 0.0;
-    for r in 0..n {
-        let linear: f64 = (0..n).map(|c| jac[r][c].abs() * y[c].abs()).sum();
+    for (r, row) in jac.iter().enumerate().take(n) {
+        let linear: f64 = row.iter().zip(y).map(|(j, yc)| j.abs() * yc.abs()).sum();
         let s_r = d.size[r].max(linear);
-        for c in 0..n {
+        for (c, &j_rc) in row.iter().enumerate().take(n) {
             let fd = d.at_h[c][r];
             let round_off = ROUND_OFF_FACTOR * f64::EPSILON * s_r / d.h[c];
             let truncation = (fd - d.at_2h[c][r]).abs();
-            let bound = RTOL * jac[r][c].abs() + round_off + truncation;
-            let err = (fd - jac[r][c]).abs();
+            let bound = RTOL * j_rc.abs() + round_off + truncation;
+            let err = (fd - j_rc).abs();
             if bound > 0.0 {
                 worst = worst.max(err / bound);
             }
@@ -160,7 +160,7 @@ fn compare(dae: &TetherDae, y: &[f64], jac: &[Vec<f64>], d: &Differences) -> (Ve
                 out.push(Violation {
                     row: r,
                     col: c,
-                    analytic: jac[r][c],
+                    analytic: j_rc,
                     fd,
                     bound,
                 });

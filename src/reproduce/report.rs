@@ -35,6 +35,33 @@ fn pct(x: f64) -> String {
     f(100.0 * x, 1)
 }
 
+/// "About 0.21 rad/s" read as within this of the paper's value, rad/s.
+const CLOSE_OMEGA: f64 = 0.01;
+
+/// Two models "agree" in the Kevlar sweep when their values differ by less than this,
+/// relative to the larger (10 %: the paper's Figs. 18–19 are log-free line plots read by eye).
+const SWEEP_AGREE: f64 = 0.1;
+
+/// A reduction of |ω| "falls back" when it ends more than this fraction below its maximum
+/// over the run (the target spun up again after its slowest moment).
+const FALL_BACK: f64 = 0.1;
+
+/// What the strain law of the ANCF cable measures as, from the chaser-end forces at t = 0 of
+/// the ANCF and dumbbell runs on the same 1 cm stretch: the Green strain ½(r′ᵀr′ − 1) makes
+/// the ANCF force larger by ε/2 (to first order), an engineering strain |r′| − 1 by nothing.
+/// `excess` is F_ANCF/F_dumbbell − 1, `half_strain` ε/2.
+fn strain_law(excess: f64, half_strain: f64) -> &'static str {
+    if !(excess.is_finite() && half_strain > 0.0) {
+        "not measured"
+    } else if (excess - half_strain).abs() <= 0.1 * half_strain {
+        "as the Green strain ½(r′ᵀr′ − 1) of Eq. (12) gives"
+    } else if excess.abs() <= 0.1 * half_strain {
+        "as an engineering strain |r′| − 1 gives (the springs' measure)"
+    } else {
+        "as neither the Green strain (ε/2 more) nor an engineering strain (no difference) gives"
+    }
+}
+
 fn fig(text: &mut String, file: &str, alt: &str) {
     let _ = writeln!(text, "\n![{alt}](figures/{file})\n");
 }
@@ -122,9 +149,9 @@ fn step_sentence(r: &Results, files_start: bool) -> String {
     }
     // Converged at plotting resolution: 1e-3 rad/s in |ω| (0.3 % of 0.3 rad/s).
     let verdict = match (c.early_omega < 1e-3, c.whole_omega < 1e-3) {
-        (true, true) => "the ANCF curves are converged in the step over the whole run at plotting resolution (1e-3 rad/s): their departure from the springs is the model's, not the integration's",
-        (true, false) => "the first part is converged, the buckled motion after it is not — it is sensitive to every perturbation, so the trajectory there is one sample, not a prediction",
-        _ => "not even the first part is converged at plotting resolution",
+        (true, true) => "the ANCF run is converged in the step over the whole run at plotting resolution (1e-3 rad/s in |ω|)",
+        (true, false) => "the first part is converged at plotting resolution (1e-3 rad/s in |ω|), the rest is not: the trajectory there is one sample of a motion that halving the step changes, not a prediction",
+        _ => "not even the first part is converged at plotting resolution (1e-3 rad/s in |ω|)",
     };
     format!(
         " Halving the RK4 step (h = {} s → {} s) moves the ANCF run by at most {} rad/s in |ω| and {} N in the force up to t = {} s, and by {} rad/s, {} N and {} m (target x) over the {} s run (|ω|(end) = {} rad/s with half the step): {verdict}.",
@@ -222,6 +249,47 @@ fn difference_table(text: &mut String, runs: &[Run], layout: Layout, t_end: f64,
     }
 }
 
+/// Largest |Δ|ω|(t_end)| between the damping-ratio probes and the same model's run from the
+/// files' start, rad/s, with its layout.
+fn damping_effect(r: &Results) -> Option<(f64, Layout)> {
+    r.investigation
+        .damping
+        .iter()
+        .filter_map(|p| {
+            let base = find(&r.paper_runs, p.layout, p.model)?.omega_end();
+            let d = (p.omega_end - base).abs();
+            d.is_finite().then_some((d, p.layout))
+        })
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+}
+
+/// F_ANCF(0)/F_dumbbell(0) − 1 of the single-tether runs from the files' start (the same 1 cm
+/// stretch): the measured difference between the two strain laws.
+fn initial_force_excess(r: &Results) -> f64 {
+    let at0 = |m| {
+        find(&r.paper_runs, Layout::Single, m)
+            .and_then(|x| x.records.first())
+            .map_or(f64::NAN, |x| x.tension_chaser)
+    };
+    at0(ModelKind::Ancf) / at0(ModelKind::Dumbbell) - 1.0
+}
+
+/// The initial engineering strain of the single-tether file's tether (its 1 cm stretch).
+fn initial_strain(r: &Results) -> f64 {
+    let (a, b) = super::simulations::main_tether_ends(&r.single);
+    (b - a).norm() / r.single.tether.length - 1.0
+}
+
+/// Smallest chaser-end force of the ANCF runs (both starts, both layouts), N.
+fn ancf_min_force(r: &Results) -> f64 {
+    r.paper_runs
+        .iter()
+        .chain(&r.matching_runs)
+        .filter(|x| x.model == ModelKind::Ancf)
+        .map(Run::min_force)
+        .fold(f64::INFINITY, f64::min)
+}
+
 fn assumptions(text: &mut String, r: &Results) {
     let c = &r.single;
     let m = &c.tether.material;
@@ -229,24 +297,57 @@ fn assumptions(text: &mut String, r: &Results) {
     let euler = std::f64::consts::PI.powi(2) * m.bending_stiffness / c.tether.length.powi(2);
     let _ = writeln!(text, "## What the paper leaves open, and what we assumed\n");
     let _ = writeln!(text, "Every item below is a choice the paper does not state; the scenario files in `models/` carry them with comments.\n");
+    let worst_table = r
+        .tables
+        .iter()
+        .map(|t| t.worst_deviation().0)
+        .fold(0.0, f64::max);
     let _ = writeln!(
         text,
-        "1. **Tether density** (Table 1 omits it): ρ = {} kg/m³, the value that reproduces Tables 4–5 to their printed digits (the printed f₁ = 71.59 Hz alone brackets ρ to [429.29, 429.41] kg/m³). Kevlar (Table 6): ρ = {} kg/m³ (Kevlar 49), not given either.",
-        m.density, k.tether.material.density
+        "1. **Tether density** (Table 1 omits it): ρ = {} kg/m³, with which Tables 4–5 come out within {} units of their last printed digit (claims 5–6; FACTS.md: the printed f₁ = 71.59 Hz alone brackets ρ to [429.29, 429.41] kg/m³). Kevlar (Table 6): ρ = {} kg/m³ (Kevlar 49), not given either.",
+        m.density,
+        f(worst_table, 2),
+        k.tether.material.density
     );
+    let damping = match damping_effect(r) {
+        Some((d, layout)) => format!(
+            " The alternative reading as a damping ratio is probed below: it changes |ω|(5 s) by up to {} rad/s ({}).",
+            f(d, 4),
+            layout.name()
+        ),
+        None => String::new(),
+    };
     let _ = writeln!(
         text,
-        "2. **Damping.** Table 1 lists c = 0.1 as dimensionless and Eq. (5)'s 2ζ√mᵢ ṙ is not a force. We read c as the N·s/m of Eq. (1) for the whole main tether and implement it as Kelvin–Voigt strain-rate damping ηA = c·L₀ = {} N·s shared by all three models (a segment of length l has ηA/l, i.e. c·N for N segments, like the stiffness). The alternative reading as a damping ratio ζ = 0.1 is probed below (it changes |ω|(5 s) by less than 0.003 rad/s).",
+        "2. **Damping.** Table 1 lists c = 0.1 as dimensionless and Eq. (5)'s 2ζ√mᵢ ṙ is not a force. We read c as the N·s/m of Eq. (1) for the whole main tether and implement it as Kelvin–Voigt strain-rate damping ηA = c·L₀ = {} N·s shared by all three models (a segment of length l has ηA/l, i.e. c·N for N segments, like the stiffness).{damping}",
         f(m.damping_ea, 4)
     );
+    let half = 0.5 * initial_strain(r);
+    let excess = initial_force_excess(r);
     let _ = writeln!(
         text,
-        "3. **Strain measure.** Eq. (1) divides the elongation by the current length, Eq. (5) by l₀; the dumbbell and lumped-mass models here both use the engineering strain (l − l₀)/l₀, so the dumbbell is the one-segment chain and its stiffness is EA/L₀ of the modal analysis. The ANCF cable uses the Green strain ½(r′ᵀr′ − 1) of Eq. (12): at the 1 cm initial stretch its force is larger by ε/2 = {} % (measured below).",
-        f(50.0 * 0.01 / c.tether.length, 3)
+        "3. **Strain measure.** Eq. (1) divides the elongation by the current length, Eq. (5) by l₀; the dumbbell and lumped-mass models here both use the engineering strain (l − l₀)/l₀, so the dumbbell is the one-segment chain and its stiffness is EA/L₀ of the modal analysis. Measured at the initial stretch ε = {}: the ANCF cable's chaser-end force is {} % larger than the dumbbell's, {} (ε/2 = {} %).",
+        e(2.0 * half, 3),
+        f(100.0 * excess, 3),
+        strain_law(excess, half),
+        f(100.0 * half, 3)
     );
+    let amin = ancf_min_force(r);
+    let compression = if amin < 0.0 {
+        format!(
+            "the ANCF runs below are compressed down to {} N at the chaser end, {}× that load, so the straight cable cannot hold the compression statically",
+            f(amin, 3),
+            f(-amin / euler, 0)
+        )
+    } else {
+        format!(
+            "the ANCF runs below carry no compression at the chaser end (smallest force {} N)",
+            f(amin, 3)
+        )
+    };
     let _ = writeln!(
         text,
-        "4. **Bending stiffness** of the ANCF cable: EI = E·πd⁴/64 = {} N·m² (the paper gives d but not EI). Its Euler load over the whole tether, π²EI/L₀² = {} N, is negligible: the cable takes compression only dynamically, then buckles.",
+        "4. **Bending stiffness** of the ANCF cable: EI = E·πd⁴/64 = {} N·m² (the paper gives d but not EI). Its Euler load over the whole tether is π²EI/L₀² = {} N; {compression}.",
         e(m.bending_stiffness, 3),
         e(euler, 2)
     );
@@ -270,8 +371,16 @@ fn assumptions(text: &mut String, r: &Results) {
     );
     let _ = writeln!(
         text,
-        "8. **Initial conditions** (not given beyond the spin): \"axis of largest inertia\" does not pick an axis for a cube (equal principal moments), so the target spins at {} rad/s about its body z axis, normal to the tether (along +x). Both bodies start at rest, the tether straight and stretched by 1 cm, attached at the centres of facing faces. This start does not reproduce the paper's |ω| curve; what does is investigated below.",
-        f(c.target.angular_velocity.norm(), 2)
+        "8. **Initial conditions** (not given beyond the spin): \"axis of largest inertia\" does not pick an axis for a cube (equal principal moments), so the target spins at {} rad/s about its body z axis, normal to the tether (along +x). Both bodies start at rest, the tether straight and stretched by 1 cm, attached at the centres of facing faces. {}",
+        f(c.target.angular_velocity.norm(), 2),
+        if ModelKind::ALL.iter().any(|&m| {
+            find(&r.paper_runs, Layout::Single, m)
+                .is_some_and(|x| (x.omega_end() - r.investigation.settings.target_omega).abs() <= CLOSE_OMEGA)
+        }) {
+            format!("This start reproduces the paper's |ω|(5 s) within ±{CLOSE_OMEGA} rad/s (claim 1).")
+        } else {
+            format!("From this start no model ends within ±{CLOSE_OMEGA} rad/s of the paper's |ω|(5 s) (claim 1); which start does is investigated below.")
+        }
     );
     let _ = writeln!(
         text,
@@ -425,30 +534,47 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     let dt = s.paper.output_interval;
     let spring_models = [ModelKind::Dumbbell, ModelKind::LumpedMass];
     let close = |runs: &[Run], m: ModelKind| {
-        find(runs, Layout::Single, m).is_some_and(|x| (x.omega_end() - target_w).abs() <= 0.01)
+        find(runs, Layout::Single, m)
+            .is_some_and(|x| (x.omega_end() - target_w).abs() <= CLOSE_OMEGA)
     };
     let files_close: Vec<&str> = ModelKind::ALL
         .iter()
         .filter(|&&m| close(&r.paper_runs, m))
         .map(|&m| model_label(m))
         .collect();
-    let match_close: Vec<&str> = ModelKind::ALL
+    let calibrated = model_label(inv.settings.model);
+    // From the separating start the calibration model agrees by construction (v* is bisected
+    // on it); the other models are the independent check.
+    let checks: Vec<String> = ModelKind::ALL
         .iter()
-        .filter(|&&m| close(&r.matching_runs, m))
-        .map(|&m| model_label(m))
+        .filter(|&&m| m != inv.settings.model)
+        .filter_map(|&m| {
+            msingle(m).map(|x| {
+                format!(
+                    "{} {} rad/s ({})",
+                    model_label(m),
+                    f(x.omega_end(), 3),
+                    if close(&r.matching_runs, m) {
+                        "yes"
+                    } else {
+                        "no"
+                    }
+                )
+            })
+        })
         .collect();
     let verdict1 = if !files_close.is_empty() {
         format!("yes from the files' start ({})", files_close.join(", "))
-    } else if !match_close.is_empty() {
+    } else if v_star.is_some() {
         format!(
-            "not from the files' start; yes (±0.01 rad/s) from the separating start for {}, a start the paper does not state (see *Which start gives the paper's 0.3 → {target_w} rad/s?*)",
-            match_close.join(", ")
+            "not from the files' start (none within ±{CLOSE_OMEGA} rad/s). The separating start, which the paper does not state, is calibrated on the {calibrated} model (v* is bisected to give {target_w} rad/s with it), so the {calibrated} agrees by construction; the independent check, within ±{CLOSE_OMEGA} rad/s: {} (see *Which start gives the paper's 0.3 → {target_w} rad/s?*)",
+            checks.join("; ")
         )
     } else {
-        "no".to_string()
+        format!("no (none within ±{CLOSE_OMEGA} rad/s, and no separating start was found)")
     };
     let _ = writeln!(t, "## The paper's claims beside ours\n");
-    let _ = writeln!(t, "Model order in every \"D / L / A\" cell: modified dumbbell / lumped mass / ANCF. \"Files' start\": the scenario files as shipped (bodies at rest, tether stretched 1 cm). \"Separating start\": the same plus the target separating from the chaser at the velocity v* the investigation found to reproduce the paper's {target_w} rad/s with the dumbbell model.\n");
+    let _ = writeln!(t, "Model order in every \"D / L / A\" cell: modified dumbbell / lumped mass / ANCF. \"Files' start\": the scenario files as shipped (bodies at rest, tether stretched 1 cm). \"Separating start\": the same plus the target separating from the chaser at the velocity v* the investigation found to reproduce the paper's {target_w} rad/s with the {calibrated} model (calibrated on it).\n");
     let _ = writeln!(
         t,
         "| # | paper (section, figure) | paper's statement | ours | agrees? |"
@@ -472,7 +598,7 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     };
     let dl = rows_single.first().cloned().unwrap_or_default();
     let ancf_rows: Vec<_> = rows_single.iter().skip(1).cloned().collect();
-    // "Overlap" at plotting resolution: within 1 % of the quantity's range (x ~ 0.5 m, |ω| ~ 0.3 rad/s).
+    // "Overlap" at plotting resolution: about 1 % of the plotted ranges (x ~ 0.5 m, |ω| ~ 0.3 rad/s).
     let overlap = |dx: f64, dw: f64| dx < 5e-3 && dw < 3e-3;
     let mut verdict2 = Vec::new();
     verdict2.push(
@@ -490,11 +616,11 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     verdict2.push(if overlap(worst(&ancf_rows, 0), worst(&ancf_rows, 1)) {
         "yes for ANCF"
     } else {
-        "not for ANCF once it buckles"
+        "not for ANCF"
     });
     let _ = writeln!(
         t,
-        "| 2 | 4.1, Figs. 10–11 | the three models' curves overlap | until the tether first goes slack (t < {} s) all three agree within {} m and {} rad/s; over 5 s dumbbell and lumped mass agree within {} m and {} rad/s, the ANCF cable departs by up to {} m and {} rad/s | {} (overlap read as within 5 mm and 3e-3 rad/s, 1 % of the plotted ranges) |",
+        "| 2 | 4.1, Figs. 10–11 | the three models' curves overlap | until the tether first goes slack (t < {} s) all three agree within {} m and {} rad/s; over 5 s dumbbell and lumped mass agree within {} m and {} rad/s, the ANCF cable departs by up to {} m and {} rad/s | {} (overlap read as within 5 mm and 3e-3 rad/s) |",
         f(before_single, 3),
         e(worst(&rows_single_early, 0), 1),
         e(worst(&rows_single_early, 1), 1),
@@ -531,14 +657,47 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| {
             (lo.min(x), hi.max(x))
         });
+    // The ANCF ratios divide by the ANCF single-tether reduction: they compare only at a start
+    // where that reduction is at least a quarter of the dumbbell's (else the ratio divides by
+    // almost nothing, or by a spin-up).
+    let starts = [
+        ("files' start", red_single[2], red_sub[2], red_single[0]),
+        (
+            "separating start",
+            red_msingle[2],
+            red_msub[2],
+            red_msingle[0],
+        ),
+    ];
+    let ancf_parts: Vec<String> = starts
+        .iter()
+        .filter(|(_, single, _, _)| single.is_finite())
+        .map(|&(name, single, sub, dumbbell)| {
+            if single > 0.25 * dumbbell {
+                format!("{name}: ANCF ratio {}", f(sub / single, 2))
+            } else {
+                format!(
+                    "{name}: the ANCF ratio does not compare (single-tether reduction {} %, {} a quarter of the dumbbell's {} %)",
+                    pct(single),
+                    if single <= 0.0 { "negative, below" } else { "below" },
+                    pct(dumbbell)
+                )
+            }
+        })
+        .collect();
+    let ancf_clause = ancf_parts.join("; ");
     let verdict4 = if spring_ratios.is_empty() {
         "–".to_string()
-    } else if rlo > 1.0 && rhi <= 1.3 && rlo >= 1.1 {
-        "yes".to_string()
+    } else if rlo >= 1.1 && rhi <= 1.3 {
+        format!(
+            "yes for the tension-only models (ratios {}–{}); {ancf_clause}",
+            f(rlo, 2),
+            f(rhi, 2)
+        )
     } else if rlo > 1.0 {
-        format!("the sub-tether configuration detumbles more, as the paper says, but by a factor {}–{} (dumbbell, lumped mass, both starts), not 1.2; ANCF ratios are not meaningful where the buckled cable spins the target up", f(rlo, 1), f(rhi, 1))
+        format!("the sub-tether configuration detumbles more, as the paper says, but by a factor {}–{} (dumbbell, lumped mass, both starts) against the paper's 1.2 (read as 1.1–1.3); {ancf_clause}", f(rlo, 1), f(rhi, 1))
     } else {
-        "no: the sub-tether configuration does not always detumble more".to_string()
+        format!("no: the sub-tether configuration does not always detumble more (ratios {}–{}, dumbbell and lumped mass, both starts); {ancf_clause}", f(rlo, 2), f(rhi, 2))
     };
     let _ = writeln!(
         t,
@@ -582,14 +741,17 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         c.peak_force
     });
     let nonlinear = exponents.iter().all(|p| p.is_some_and(|p| p > 1.2));
+    let quadratic = exponents
+        .iter()
+        .all(|p| p.is_some_and(|p| (p - 2.0).abs() < 0.1));
     let verdict7 = format!(
         "{}; {}",
-        if nonlinear {
-            "yes, non-linear: close to quadratic"
-        } else {
-            "not clearly non-linear"
+        match (nonlinear, quadratic) {
+            (true, true) => "yes, non-linear: quadratic within 0.1 in the slope",
+            (true, false) => "yes, non-linear (every slope above 1.2)",
+            _ => "not clearly non-linear (a slope at or below 1.2)",
         },
-        if la < 0.1 && la <= da {
+        if la < SWEEP_AGREE && la <= da {
             format!(
                 "lumped mass and ANCF closest ({} %), dumbbell further ({} %), as the paper says",
                 pct(la),
@@ -636,16 +798,36 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         })
     };
     let early = s.sweep.early();
+    // Where the lumped mass and ANCF part most over the whole run: is the ANCF cable in
+    // compression there, and does its reduction fall back from its maximum (a spin-up)?
+    let parting = sweep_value(&r.sweep, ModelKind::Ancf, lr_rate)
+        .filter(|c| c.failure.is_none())
+        .map_or(String::new(), |c| {
+            let falls = c.reduction_max > 0.0
+                && c.reduction < (1.0 - FALL_BACK) * c.reduction_max;
+            format!(
+                "; at ω₀ = {} rad/s the ANCF chaser-end force goes down to {} N ({}) and its reduction {} ({} rad/s at its maximum, t = {} s; {} rad/s at the end)",
+                f(lr_rate, 2),
+                f(c.min_force, 1),
+                if c.min_force < 0.0 { "compression" } else { "never compression" },
+                if falls { "falls back" } else { "does not fall back" },
+                e(c.reduction_max, 2),
+                f(c.reduction_max_time, 2),
+                e(c.reduction, 2)
+            )
+        });
     let verdict8 = format!(
-        "over the first {early} s: {}, lumped mass and ANCF within {} %, dumbbell vs ANCF {} %; over {} s: {}",
+        "over the first {early} s: {}, lumped mass and ANCF {} ({} %), dumbbell and ANCF {} ({} %); over {} s: {}",
         if monotone(&|c| c.reduction_early) { "same trend (grows with ω₀ in every model)" } else { "trends differ" },
+        if le < SWEEP_AGREE { "agree" } else { "do not agree" },
         pct(le),
+        if de < SWEEP_AGREE { "agree" } else { "do not agree" },
         pct(de),
         s.sweep.t_end,
-        if monotone(&|c| c.reduction) && lr < 0.2 {
-            "still the same trend".to_string()
+        if monotone(&|c| c.reduction) && lr < SWEEP_AGREE {
+            format!("still the same trend, lumped mass and ANCF within {} %", pct(lr))
         } else {
-            format!("the models part (lumped mass vs ANCF up to {} %): the ANCF cable carries compression and spins the target back up", pct(lr))
+            format!("the models part (lumped mass vs ANCF up to {} %){parting}", pct(lr))
         }
     );
     let _ = writeln!(
@@ -675,7 +857,15 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     difference_table(&mut t, &r.paper_runs, Layout::Single, t_end, dt);
     if let (Some(db), Some(an)) = (single(ModelKind::Dumbbell), single(ModelKind::Ancf)) {
         let r0 = (db.records.first(), an.records.first());
-        let closing = match (db.first_slack(), db.records.last()) {
+        let slack = db.first_slack();
+        // Taut again after the first slack: a sample with positive force after it.
+        let retaut = slack.and_then(|ts| {
+            db.records
+                .iter()
+                .find(|x| x.t > ts && x.tension_chaser > 0.0)
+                .map(|x| x.t)
+        });
+        let closing = match (slack, db.records.last()) {
             (Some(ts), Some(last)) => {
                 let a = super::simulations::record_at(&db.records, ts + 0.5);
                 a.map_or(f64::NAN, |a| {
@@ -684,33 +874,77 @@ pub fn render(r: &Results, wall_time: f64) -> String {
             }
             _ => f64::NAN,
         };
+        let drop = db.omega_start() - db.omega_end();
+        let wanted = db.omega_start() - target_w;
+        let heading = if drop < 0.5 * wanted {
+            "Why |ω| changes little from the files' start."
+        } else {
+            "What the tether does from the files' start."
+        };
+        let slack_text = match (slack, retaut) {
+            (Some(ts), None) => format!(
+                "the dumbbell tether goes slack at t = {} s and stays slack for the rest of the run ({} % of the samples at exactly 0 N): the bodies then close at {} m/s and the target spins freely. The torque acts only during that first {} s, while the target turns by about {} rad, and |ω| drops by {} rad/s against the paper's {} rad/s: from this start the tether is never loaded again.",
+                f(ts, 3),
+                pct(db.zero_force_fraction()),
+                f(closing, 4),
+                f(ts, 2),
+                f(ts * db.omega_start(), 3),
+                f(drop, 4),
+                f(wanted, 2)
+            ),
+            (Some(ts), Some(tt)) => format!(
+                "the dumbbell tether goes slack at t = {} s and is taut again at t = {} s ({} % of the samples at exactly 0 N); |ω| drops by {} rad/s against the paper's {} rad/s.",
+                f(ts, 3),
+                f(tt, 3),
+                pct(db.zero_force_fraction()),
+                f(drop, 4),
+                f(wanted, 2)
+            ),
+            (None, _) => format!(
+                "the dumbbell tether never goes slack; |ω| drops by {} rad/s against the paper's {} rad/s.",
+                f(drop, 4),
+                f(wanted, 2)
+            ),
+        };
         let _ = writeln!(
             t,
-            "\n**Why |ω| hardly changes from the files' start.** At t = 0 the 1 cm stretch gives a tension of {} N (dumbbell, EA·ε) and {} N (ANCF, EA·ε_Green: {} % more). It pulls the bodies together; the dumbbell tether goes slack at t = {} s and stays slack for the rest of the run ({} % of the samples at exactly 0 N): the bodies then close at {} m/s and the target spins freely. The torque acts only during that first {} s, while the target has turned by about {} rad, so its lever arm stays tiny and |ω| drops by only {} rad/s. The paper's {} rad/s reduction needs the tether to pull hard while the target has turned — i.e. a start in which the tether is loaded again, which the files' start never does.\n",
+            "\n**{heading}** At t = 0 the 1 cm stretch gives a tension of {} N (dumbbell) and {} N (ANCF: {} % more, {}). It pulls the bodies together; {slack_text}\n",
             r0.0.map_or("–".into(), |x| f(x.tension_chaser, 4)),
             r0.1.map_or("–".into(), |x| f(x.tension_chaser, 4)),
-            match r0 {
-                (Some(a), Some(b)) => f(100.0 * (b.tension_chaser / a.tension_chaser - 1.0), 3),
-                _ => "–".into(),
-            },
-            db.first_slack().map_or("–".into(), |x| f(x, 3)),
-            pct(db.zero_force_fraction()),
-            f(closing, 4),
-            db.first_slack().map_or("–".into(), |x| f(x, 2)),
-            db.first_slack().map_or("–".into(), |x| f(x * db.omega_start(), 3)),
-            f(db.omega_start() - db.omega_end(), 4),
-            f(db.omega_start() - target_w, 2)
+            f(100.0 * initial_force_excess(r), 3),
+            strain_law(initial_force_excess(r), 0.5 * initial_strain(r)),
         );
-        let _ = writeln!(
-            t,
-            "**The ANCF cable's compression.** The dumbbell and lumped-mass tethers are tension-only springs (force clamped at 0, smallest {} N); the ANCF cable has axial stiffness in compression too and, once the bodies rebound, is compressed (smallest chaser-end force {} N) far beyond its Euler load ({} N), so it buckles. From then on its shape, and the tiny force it still passes while crumpled, differ from the springs', and the target's |ω| drifts ({} rad/s at 5 s against the dumbbell's {} rad/s). FACTS.md reports that, for an independent 8-element ANCF code, this buckled motion is so sensitive that a 1e-6 rad/s change in the initial spin moves |ω| by 4e-3 rad/s at 2–5 s.{} The paper's remark that the ANCF tether \"can withstand both\" tension and compression is what we see.\n",
-            f(single(ModelKind::LumpedMass).map_or(f64::NAN, |x| x.min_force()).min(db.min_force()), 3),
-            f(an.min_force(), 3),
-            e(std::f64::consts::PI.powi(2) * r.single.tether.material.bending_stiffness / r.single.tether.length.powi(2), 2),
-            f(an.omega_end(), 4),
-            f(db.omega_end(), 4),
-            step_sentence(r, true)
-        );
+        let spring_min = single(ModelKind::LumpedMass)
+            .map_or(f64::NAN, |x| x.min_force())
+            .min(db.min_force());
+        let euler = std::f64::consts::PI.powi(2) * r.single.tether.material.bending_stiffness
+            / r.single.tether.length.powi(2);
+        let (amin, tamin) = an.min_force_at();
+        let ancf_text = if amin < 0.0 {
+            format!(
+                "**The ANCF cable's compression.** The dumbbell and lumped-mass tethers are tension-only springs (force clamped at 0 N; smallest {} N); the ANCF cable's chaser-end force goes down to {} N at t = {} s, {}× its Euler load ({} N), so the cable admits compression, which the springs cannot. The ANCF run departs from the dumbbell by up to {} rad/s in |ω| ({} rad/s at 5 s against the dumbbell's {} rad/s). FACTS.md reports that, for an independent 8-element ANCF code from this start, the motion after the cable buckles is so sensitive that a 1e-6 rad/s change in the initial spin moves |ω| by 4e-3 rad/s at 2–5 s.{} The paper's remark that the ANCF tether \"can withstand both\" tension and compression holds in this run.",
+                f(spring_min, 3),
+                f(amin, 3),
+                f(tamin, 3),
+                f(-amin / euler, 0),
+                e(euler, 2),
+                f(max_difference(&an.records, &db.records, t_end, |x| x.target_omega_norm), 4),
+                f(an.omega_end(), 4),
+                f(db.omega_end(), 4),
+                step_sentence(r, true)
+            )
+        } else {
+            format!(
+                "**The ANCF cable's force.** The dumbbell and lumped-mass tethers are tension-only springs (smallest force {} N); the ANCF cable's chaser-end force stays at or above 0 N in this run too (smallest {} N), so the paper's remark that the ANCF tether \"can withstand both\" tension and compression is not seen here. The ANCF run departs from the dumbbell by up to {} rad/s in |ω| ({} rad/s at 5 s against {} rad/s).{}",
+                f(spring_min, 3),
+                f(amin, 3),
+                f(max_difference(&an.records, &db.records, t_end, |x| x.target_omega_norm), 4),
+                f(an.omega_end(), 4),
+                f(db.omega_end(), 4),
+                step_sentence(r, true)
+            )
+        };
+        let _ = writeln!(t, "{ancf_text}\n");
     }
 
     // ---------------------------------------------------------------- 4.2
@@ -750,7 +984,17 @@ pub fn render(r: &Results, wall_time: f64) -> String {
             );
         }
     }
-    let _ = writeln!(t, "\nFor the tension-only models the sub-tether configuration detumbles {} than the single tether at both starts, by a factor {}–{} of the reduction rather than 1.2: the four sub-tethers reach the face corners, {} m from the face centre, so any tension has a lever arm about the target's centre from the start, while the single tether's lever arm grows only as the target turns. The paper's own single-tether number (0.3 → 0.21, a 30 % reduction) would put the sub-tether case at 36 % (ratio reading) or 50 % (points reading); our separating start, tuned to the paper's single-tether 30 %, gives the sub-tether reductions above. Without the paper's initial conditions the factor cannot be pinned down. The ANCF rows are not comparable: there the compressed, then buckled cable can spin the target back up (negative or near-zero single-tether reductions).\n", if rlo > 1.0 { "more" } else { "not always more" }, f(rlo, 1), f(rhi, 1), f(r.sub_anchor_radius(), 3));
+    let w0 = r.single.target.angular_velocity.norm();
+    let paper_reduction = (w0 - target_w) / w0;
+    let ancf_42 = format!(
+        "ANCF, {ancf_clause}; its smallest chaser-end force is {} N (files' start) and {} N (separating start).",
+        single(ModelKind::Ancf).map_or("–".into(), |x| f(x.min_force(), 3)),
+        msingle(ModelKind::Ancf).map_or("–".into(), |x| f(x.min_force(), 3))
+    );
+    let _ = writeln!(t, "\nFor the tension-only models the sub-tether configuration detumbles {} than the single tether at both starts, by a factor {}–{} of the reduction against the paper's 1.2. The four sub-tethers reach the face corners, {} m from the face centre, so any tension has a lever arm about the target's centre from the start, while the single tether's lever arm grows only as the target turns. The paper's own single-tether number (0.3 → {target_w}, a {} % reduction) would put the sub-tether case at {} % (ratio reading) or {} % (points reading); our separating start, calibrated to the paper's single-tether {} % with the {calibrated} model, gives the sub-tether reductions above. Without the paper's initial conditions the factor cannot be pinned down. {}\n",
+        if rlo > 1.0 { "more" } else { "not always more" }, f(rlo, 1), f(rhi, 1), f(r.sub_anchor_radius(), 3),
+        f(100.0 * paper_reduction, 0), f(120.0 * paper_reduction, 0), f(100.0 * paper_reduction + 20.0, 0), f(100.0 * paper_reduction, 0),
+        ancf_42);
 
     // ---------------------------------------------------------------- snapshots
     let _ = writeln!(t, "## Tables 2–3: snapshots of the system's shape\n");
@@ -842,10 +1086,19 @@ pub fn render(r: &Results, wall_time: f64) -> String {
                 .filter(|p| p.failure.is_none() && p.omega_end <= w0)
                 .min_by(|a, b| a.omega_end.total_cmp(&b.omega_end));
             let spun = inv.stretch.iter().find(|p| p.omega_end > w0);
-            let _ = writeln!(t, "\nThe lowest |ω|(5 s) any valid stretch reaches is {} rad/s ({}); from {} on, the stronger rebound makes the cubes pass through each other within 5 s. Even ignoring that, the lowest |ω|(5 s) is {}{}. **A larger stretch alone does not give {target_w} rad/s.**\n",
-                f(b.omega_end, 4), b.variation.describe(), c.variation.describe(),
+            // "From c on": every larger stretch probed is in contact too.
+            let all_after = inv
+                .stretch
+                .iter()
+                .skip_while(|p| !p.contact)
+                .all(|p| p.contact);
+            let reaches = (b.omega_end - target_w).abs() <= CLOSE_OMEGA;
+            let _ = writeln!(t, "\nThe lowest |ω|(5 s) any valid stretch reaches is {} rad/s ({}); {} {}, the cubes pass through each other within 5 s. Even ignoring that, the lowest |ω|(5 s) without a spin-up is {}{}. **A larger stretch alone {} {target_w} rad/s** (within ±{CLOSE_OMEGA} rad/s, valid runs only).\n",
+                f(b.omega_end, 4), b.variation.describe(),
+                if all_after { "from" } else { "at" }, if all_after { format!("{} on", c.variation.describe()) } else { c.variation.describe() },
                 ignoring.map_or("–".into(), |p| format!("{} rad/s ({})", f(p.omega_end, 4), p.variation.describe())),
-                spun.map_or(String::new(), |p| format!("; from {} on the tether, passing through the bodies, spins the target up ({} rad/s)", p.variation.describe(), f(p.omega_end, 2))));
+                spun.map_or(String::new(), |p| format!("; at {} the target ends spinning faster than it started ({} rad/s{})", p.variation.describe(), f(p.omega_end, 2), if p.contact { ", with the bodies interpenetrating" } else { "" })),
+                if reaches { "gives" } else { "does not give" });
         }
         (Some(b), None) => {
             let _ = writeln!(
@@ -888,9 +1141,12 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     }
     match (v_star, &inv.matching_probe) {
         (Some(v), Some(p)) => {
-            let _ = writeln!(t, "\nBisection ({} runs) on the bracketing pair gives **v* = {} m/s**, at which the dumbbell's |ω|(5 s) = {} rad/s. At v* the tether snaps taut while the target turns, pulls with up to {} N and then goes slack again; most of the reduction happens in that snap (90 % of it by t = {} s for the dumbbell run below).\n",
+            let md = msingle(ModelKind::Dumbbell);
+            let _ = writeln!(t, "\nBisection ({} runs) on the bracketing pair gives **v* = {} m/s**, at which the {calibrated}'s |ω|(5 s) = {} rad/s: v* is calibrated on the {calibrated} model, so its agreement with the paper is by construction; the lumped-mass chain is the independent check (claim 1). At v* the {calibrated} tether pulls with up to {} N (at t = {} s in the run below), the force is exactly 0 N at {} % of the samples, and 90 % of the run's |ω| reduction has happened by t = {} s.\n",
                 inv.bisection_runs, f(v, 4), f(p.omega_end, 4), f(p.peak_force, 2),
-                msingle(ModelKind::Dumbbell).map_or("–".into(), |x| f(t90(x), 2)));
+                md.map_or("–".into(), |x| f(x.peak_force().1, 3)),
+                md.map_or("–".into(), |x| pct(x.zero_force_fraction())),
+                md.map_or("–".into(), |x| f(t90(x), 2)));
         }
         _ => {
             let _ = writeln!(t, "\nThe grid did not bracket {target_w} rad/s, so no separating start was simulated with all models.\n");
@@ -919,7 +1175,16 @@ pub fn render(r: &Results, wall_time: f64) -> String {
                 );
             }
         }
-        let _ = writeln!(t, "\nThe damping reading does not matter for the spin: the tether is slack almost all the time.\n");
+        if let Some((d, layout)) = damping_effect(r) {
+            let slack = r
+                .paper_runs
+                .iter()
+                .filter(|x| x.model == inv.settings.model)
+                .map(Run::zero_force_fraction)
+                .fold(f64::INFINITY, f64::min);
+            let _ = writeln!(t, "\nThe damping-ratio reading changes |ω|(5 s) by up to {} rad/s ({}), {} the ±{CLOSE_OMEGA} rad/s read as \"about {target_w}\" in claim 1; from the files' start the {calibrated} tether's force is exactly 0 N at {} % of the samples or more (both layouts), where damping acts on nothing.\n",
+                f(d, 4), layout.name(), if d < CLOSE_OMEGA { "less than" } else { "not less than" }, pct(slack));
+        }
     }
     if !r.matching_runs.is_empty() {
         let _ = writeln!(
@@ -941,12 +1206,25 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         if let (Some(a), Some(d)) = (msingle(ModelKind::Ancf), msingle(ModelKind::Dumbbell)) {
             let (wmin, twmin) = a.omega_min();
             let (fmin, tfmin) = a.min_force_at();
-            let _ = writeln!(t, "**The ANCF cable from the separating start.** During the snap it agrees with the springs (table above: within {} rad/s until t = {} s), and its |ω| falls to {} rad/s at t = {} s (the dumbbell ends at {} rad/s). Then the bodies rebound and the still-straight cable is compressed like a rod, down to {} N at t = {} s, before it buckles: that push on the turned target face spins the target up again, and the cable's buckled motion afterwards leaves |ω| = {} rad/s at 5 s. A tension-only tether cannot push: the difference is the compression the ANCF element admits.{}\n",
-                e(max_difference(&a.records, &d.records, (d.first_slack().unwrap_or(t_end) - dt).max(0.0), |x| x.target_omega_norm), 1),
-                f((d.first_slack().unwrap_or(t_end) - dt).max(0.0), 3),
-                f(wmin, 4), f(twmin, 3), f(d.omega_end(), 4), f(fmin, 3), f(tfmin, 3), f(a.omega_end(), 4), step_sentence(r, false));
+            let until = (d.first_slack().unwrap_or(t_end) - dt).max(0.0);
+            let early = max_difference(&a.records, &d.records, until, |x| x.target_omega_norm);
+            // Compression after the slowest moment, then a spin-up: measured, not assumed.
+            let spun_up = a.omega_end() > wmin + CLOSE_OMEGA;
+            let cause = if fmin < 0.0 && tfmin > twmin && spun_up {
+                format!("After that minimum its chaser-end force goes down to {} N (compression) at t = {} s and |ω| rises again, to {} rad/s at 5 s; the tension-only dumbbell cannot push, and its |ω| {} (minimum {} rad/s, {} rad/s at 5 s). We attribute the difference to the compression the ANCF element admits: it comes after the slowest moment and before the spin-up.",
+                    f(fmin, 3), f(tfmin, 3), f(a.omega_end(), 4),
+                    if d.omega_end() - d.omega_min().0 <= CLOSE_OMEGA { format!("stays within {CLOSE_OMEGA} rad/s of its minimum") } else { "rises too".to_string() },
+                    f(d.omega_min().0, 4), f(d.omega_end(), 4))
+            } else {
+                format!("Its smallest chaser-end force is {} N (at t = {} s) and |ω| is {} rad/s at 5 s.", f(fmin, 3), f(tfmin, 3), f(a.omega_end(), 4))
+            };
+            let _ = writeln!(t, "**The ANCF cable from the separating start.** Until the dumbbell's first slack (t = {} s) it agrees with the springs within {} rad/s in |ω| (table above), and its |ω| falls to {} rad/s at t = {} s (the dumbbell ends at {} rad/s). {cause}{}\n",
+                f(until, 3), e(early, 1), f(wmin, 4), f(twmin, 3), f(d.omega_end(), 4), step_sentence(r, false));
         }
-        let _ = writeln!(t, "We do not claim this is the paper's start: it is the simplest one-parameter start we found that gives its number. A separation velocity is natural after a harpoon or gripper capture (the target keeps drifting), and it makes the tether do what the paper describes — pull, detumble, go slack (\"it is zero when the tether is not at tension\").\n");
+        let independent = close(&r.matching_runs, ModelKind::LumpedMass);
+        let _ = writeln!(t, "We do not claim this is the paper's start: it is the simplest one-parameter start we found that gives its number with the {calibrated} model, by construction, and {} with the lumped-mass chain ({} rad/s, the independent check). A separation velocity is natural after a harpoon or gripper capture (the target keeps drifting).\n",
+            if independent { "also" } else { "not" },
+            msingle(ModelKind::LumpedMass).map_or("–".into(), |x| f(x.omega_end(), 4)));
     }
 
     // ---------------------------------------------------------------- 4.3
@@ -983,8 +1261,22 @@ pub fn render(r: &Results, wall_time: f64) -> String {
             show(count_for(r, DiscreteModel::Ancf, Case::System, tol)),
         ));
     }
-    let _ = writeln!(t, "Convergence (relative error of the first five frequencies against Eq. 24 / the full Eq. 26; lumped mass with the paper's lumping, whose error falls only like 1/N; studied counts: lumped {:?}, ANCF {:?}): all five {}. The ANCF model needs far fewer elements, as the paper concludes.\n",
-        crate::modal::convergence::LUMPED_POINTS, crate::modal::convergence::ANCF_ELEMENTS, conv.join("; "));
+    // "Fewer elements": at both tolerances and both cases the ANCF count is smaller than the
+    // lumped count (a count beyond the study counts as larger than any studied).
+    let beyond = |x: Option<usize>| x.unwrap_or(usize::MAX);
+    let ancf_fewer = [1e-2, 1e-3].iter().all(|&tol| {
+        [Case::Tether, Case::System].iter().all(|&case| {
+            beyond(count_for(r, DiscreteModel::Ancf, case, tol))
+                < beyond(count_for(r, DiscreteModel::LumpedMass, case, tol))
+        })
+    });
+    let fewer = if ancf_fewer {
+        "At both tolerances the ANCF model needs fewer elements than the lumped-mass chain needs points, as the paper concludes."
+    } else {
+        "The ANCF model does not need fewer elements at every tolerance (see the counts)."
+    };
+    let _ = writeln!(t, "Convergence (relative error of the first five frequencies against Eq. 24 / the full Eq. 26; lumped mass with the paper's lumping, whose error falls only like 1/N; studied counts: lumped {:?}, ANCF {:?}): all five {}. {}\n",
+        crate::modal::convergence::LUMPED_POINTS, crate::modal::convergence::ANCF_ELEMENTS, conv.join("; "), fewer);
     fig(
         &mut t,
         crate::modal::convergence::FIG16_FILE,
@@ -1083,16 +1375,71 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         .collect();
     let ms = r.kevlar.chaser.mass;
     let arm = r.kevlar.target.attachment.norm();
-    let _ = writeln!(t, "\nLog–log fits of the peak force: {}. The growth is non-linear, close to quadratic, as the paper says: the tether starts unstretched, and what loads it is the centripetal motion of the attachment point {} m from the target's centre, which drags the {} kg chaser; a quasi-static estimate 2·m_S·r·ω₀² (factor 2 for the step load on an undamped spring) gives {} N at ω₀ = 0.1 rad/s. Reduction of |ω| over the run, log–log slopes: {}.\n",
-        fits.join("; "), f(arm, 2), ms, f(2.0 * ms * arm * 0.01, 1), rfits.join("; "));
-    let _ = write!(t, "Model agreement (ω₀ > 0): peak force lumped mass vs ANCF within {} %, dumbbell vs ANCF within {} %. Reduction of |ω| over the first {} s: lumped mass vs ANCF within {} %, dumbbell vs ANCF within {} %; over the whole {} s: {} % and {} %. The dumbbell's single spring detumbles less throughout.", pct(la), pct(da), sw.early(), pct(le), pct(de), sw.t_end, pct(lr), pct(dr));
+    let growth = match (nonlinear, quadratic) {
+        (true, true) => {
+            "The growth is non-linear, as the paper says, and quadratic within 0.1 in the slope"
+        }
+        (true, false) => "The growth is non-linear (every slope above 1.2), as the paper says",
+        _ => "The growth is not clearly non-linear (a slope at or below 1.2)",
+    };
+    let at_tenth: Vec<String> = sw
+        .models
+        .iter()
+        .map(|&m| {
+            sweep_value(&r.sweep, m, 0.1)
+                .filter(|c| c.failure.is_none())
+                .map_or("–".into(), |c| f(c.peak_force, 1))
+        })
+        .collect();
+    let _ = writeln!(t, "\nLog–log fits of the peak force: {}. {growth}. The tether starts unstretched, and what loads it is the centripetal motion of the attachment point {} m from the target's centre, which drags the {} kg chaser; a quasi-static estimate 2·m_S·r·ω₀² (factor 2 for the step load on an undamped spring) gives {} N at ω₀ = 0.1 rad/s, against the computed peaks {} N (D / L / A). Reduction of |ω| over the run, log–log slopes: {}.\n",
+        fits.join("; "), f(arm, 2), ms, f(2.0 * ms * arm * 0.01, 1), at_tenth.join(" / "), rfits.join("; "));
+    // Does the dumbbell detumble less than both chains at every rate > 0 and both horizons?
+    let less_at = |g: &dyn Fn(&SweepCase) -> f64| {
+        r.sweep
+            .iter()
+            .filter(|c| c.model == ModelKind::Dumbbell && c.rate > 0.0 && c.failure.is_none())
+            .all(|d| {
+                [ModelKind::LumpedMass, ModelKind::Ancf].iter().all(|&m| {
+                    sweep_value(&r.sweep, m, d.rate)
+                        .filter(|c| c.failure.is_none())
+                        .is_none_or(|c| g(d) < g(c))
+                })
+            })
+    };
+    let dumbbell_less = match (less_at(&|c| c.reduction_early), less_at(&|c| c.reduction)) {
+        (true, true) => " The dumbbell's single spring detumbles less than both chains at every rate, at both horizons.",
+        (true, false) => " The dumbbell's single spring detumbles less than both chains at every rate over the first seconds, but not at every rate at the end.",
+        (false, true) => " The dumbbell's single spring detumbles less than both chains at every rate at the end, but not over the first seconds.",
+        (false, false) => "",
+    };
+    let _ = write!(t, "Model agreement (ω₀ > 0): peak force lumped mass vs ANCF within {} %, dumbbell vs ANCF within {} %. Reduction of |ω| over the first {} s: lumped mass vs ANCF within {} %, dumbbell vs ANCF within {} %; over the whole {} s: {} % and {} %.{}", pct(la), pct(da), sw.early(), pct(le), pct(de), sw.t_end, pct(lr), pct(dr), dumbbell_less);
     let top = sw.rates.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     if let (Some(a), Some(l)) = (
         sweep_value(&r.sweep, ModelKind::Ancf, top).filter(|c| c.failure.is_none()),
         sweep_value(&r.sweep, ModelKind::LumpedMass, top).filter(|c| c.failure.is_none()),
     ) {
-        let _ = writeln!(t, " The lumped-mass chain and the ANCF cable follow each other for the first seconds; later they part. At ω₀ = {} rad/s the ANCF reduction peaks at {} rad/s at t = {} s and falls back to {} rad/s by t = {} s (lumped mass: {} rad/s at the end), and the ANCF chaser-end force reaches {} N — compression — at t = {} s. A compressed cable pushes on the target's turned face and can hand spin back, which a tension-only tether cannot; we attribute the late difference to that, as in Section 4.1. The paper's \"good agreement\" of Fig. 19 holds in our runs over the first seconds.\n",
-            f(top, 2), e(a.reduction_max, 3), f(a.reduction_max_time, 2), e(a.reduction, 3), sw.t_end, e(l.reduction, 3), f(a.min_force, 1), f(a.min_force_time, 2));
+        let follow = if le < SWEEP_AGREE && lr >= SWEEP_AGREE {
+            format!(" The lumped-mass chain and the ANCF cable agree over the first {} s (within {} %) and part later (up to {} % at {} s).", sw.early(), pct(le), pct(lr), sw.t_end)
+        } else if le < SWEEP_AGREE {
+            format!(" The lumped-mass chain and the ANCF cable agree at both horizons (within {} % and {} %).", pct(le), pct(lr))
+        } else {
+            format!(" The lumped-mass chain and the ANCF cable differ by {} % already over the first {} s.", pct(le), sw.early())
+        };
+        let falls = a.reduction_max > 0.0 && a.reduction < (1.0 - FALL_BACK) * a.reduction_max;
+        let compressed = a.min_force < 0.0;
+        let ancf_4_1 = single(ModelKind::Ancf).is_some_and(|x| x.min_force() < 0.0);
+        let cause = if falls && compressed && a.min_force_time > a.reduction_max_time {
+            format!(" A compressed cable can push on the target's turned face and hand spin back, which a tension-only tether cannot; the compression comes after the largest reduction, so we attribute the late difference to it{}.", if ancf_4_1 { ", as in Section 4.1" } else { "" })
+        } else {
+            String::new()
+        };
+        let _ = writeln!(t, "{follow} At ω₀ = {} rad/s the ANCF reduction is largest, {} rad/s, at t = {} s and {} {} rad/s by t = {} s (lumped mass: {} rad/s at the end); the ANCF chaser-end force reaches {} N ({}) at t = {} s.{cause} The paper's \"good agreement\" of Fig. 19 {}.\n",
+            f(top, 2), e(a.reduction_max, 3), f(a.reduction_max_time, 2), if falls { "falls back to" } else { "is" }, e(a.reduction, 3), sw.t_end, e(l.reduction, 3), f(a.min_force, 1), if compressed { "compression" } else { "no compression" }, f(a.min_force_time, 2),
+            match (le < SWEEP_AGREE, lr < SWEEP_AGREE) {
+                (true, true) => format!("holds in our runs at both horizons (lumped mass vs ANCF within {} %)", pct(le.max(lr))),
+                (true, false) => format!("holds in our runs over the first {} s (lumped mass vs ANCF within {} %), not over {} s ({} %)", sw.early(), pct(le), sw.t_end, pct(lr)),
+                _ => format!("does not hold in our runs even over the first {} s ({} %)", sw.early(), pct(le)),
+            });
     } else {
         let _ = writeln!(t);
     }
