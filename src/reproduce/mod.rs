@@ -15,7 +15,7 @@
 //!
 //! [`Settings::full`] and [`Settings::quick`] state the two modes; the report records which
 //! was run and how long each stage took. Measured on the 2-core build machine: the full mode
-//! 1–2 minutes (59 s idle, 95–111 s while other jobs ran; the Kevlar sweep is 85 % of it),
+//! 1–3 minutes (59 s idle, 95–200 s while other jobs ran; the Kevlar sweep is 85 % of it),
 //! the quick mode about 15–20 s.
 
 pub mod figures;
