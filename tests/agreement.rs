@@ -113,6 +113,69 @@ fn the_compression_carrying_green_cable_departs_from_the_tension_only_models() {
 }
 
 #[test]
+fn spring_force_is_zero_exactly_where_the_unclamped_law_is_negative() {
+    // Paper Fig. 12: the spring models' force "is zero when the tether is not at tension". The
+    // code clamps (T = k(l − l₀) + c·l̇ when that is positive and l > l₀, else 0), so "T ≥ 0"
+    // cannot fail; whether the zeros are real slack can. At every 10 ms sample of the 5 s
+    // paper run from the files' start (single tether, dumbbell and 10-point lumped mass), the
+    // chaser-end segment's length l and rate l̇ are recomputed from the sampled state (its end
+    // points' positions and velocities), and the unclamped Kelvin–Voigt value
+    // N_u = EA/l₀·(l − l₀) + ηA/l₀·l̇ from the scenario's EA and ηA (README, Damping). Asserted:
+    // - the sampled chaser-end force equals max(N_u, 0) (0 where l ≤ l₀) within 1e-9 N + 1e-9
+    //   of N_u (the same arithmetic in another order; measured: equal to the last bit);
+    // - N_u < 0 at more than 90 % of the samples (measured 97 %: the tether is slack from
+    //   0.13 s on, FACTS.md 0.129 s) and its minimum is below −1 N (measured −161 N dumbbell, −219 N lumped mass): the zeros
+    //   are where the unclamped law would push, not a force that happens to be small.
+    for model in ["dumbbell", "lumped-mass"] {
+        let config = scenario("paper-single-tether.toml", model, 10, 7);
+        let system = tether_dae::system::System::new(&config).unwrap();
+        let mut o = SolveOptions::from_config(&config);
+        o.integrator = IntegratorKind::Rk4;
+        o.t_end = 5.0;
+        o.output_interval = 0.01;
+        let solution = solve_dae(&config, &o).expect("RK4 at the proposed step is stable");
+        let tether_dae::system::TensionProbe::Spring(i) = system.chaser_tension else {
+            panic!("{model}: the chaser-end tension is read from a spring");
+        };
+        let s = &system.springs[i];
+        let l0 = s.element.rest_length;
+        let (k, c) = (
+            config.tether.material.ea() / l0,
+            config.tether.material.damping_ea / l0,
+        );
+        let (mut worst, mut negative, mut min_unclamped) = (0.0f64, 0usize, f64::INFINITY);
+        let t = &solution.trajectory;
+        for (record, (q, v)) in t.records.iter().zip(&t.states) {
+            let frames = system.frames(q, v);
+            let d = s.b.position(&frames, q) - s.a.position(&frames, q);
+            let w = s.b.velocity(&frames, v) - s.a.velocity(&frames, v);
+            let l = d.norm();
+            let unclamped = k * (l - l0) + c * d.dot(&w) / l;
+            let law = if l > l0 { unclamped.max(0.0) } else { 0.0 };
+            let err = (record.tension_chaser - law).abs();
+            assert!(
+                err <= 1e-9 + 1e-9 * unclamped.abs(),
+                "{model} t = {}: force {} N, clamped law {law} N (l − l₀ = {} m)",
+                record.t,
+                record.tension_chaser,
+                l - l0
+            );
+            worst = worst.max(err);
+            negative += usize::from(unclamped < 0.0);
+            min_unclamped = min_unclamped.min(unclamped);
+        }
+        let fraction = negative as f64 / t.records.len() as f64;
+        eprintln!(
+            "{model}: {} samples, force − clamped law ≤ {worst:.1e} N, unclamped law negative at {:.1} % (min {min_unclamped:.2} N)",
+            t.records.len(),
+            100.0 * fraction
+        );
+        assert!(fraction > 0.9, "{model}: {fraction}");
+        assert!(min_unclamped < -1.0, "{model}: {min_unclamped} N");
+    }
+}
+
+#[test]
 fn models_agree_over_the_run_when_the_tether_stays_taut() {
     // The same system with the whole assembly rotating at 1 rad/s about its centre of mass:
     // centrifugal tension (≈ 7 N mean, never below 3.9 N) keeps every model taut. Measured
