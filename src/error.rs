@@ -32,6 +32,16 @@ pub enum Error {
         /// The cause.
         source: std::io::Error,
     },
+    /// A run stopped by a signal; what it had computed was written.
+    #[error("interrupted by {signal} at t = {time:.6} s")]
+    Interrupted {
+        /// The signal's name (`SIGINT`, `SIGTERM`).
+        signal: String,
+        /// Its number: the process exits with 128 + it.
+        number: i32,
+        /// Time the integrator reached, s.
+        time: f64,
+    },
     /// A plot that cannot be drawn.
     #[error("cannot draw {path}: {reason}")]
     Plot {

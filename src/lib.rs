@@ -9,7 +9,7 @@
 //!
 //! ```text
 //! models/*.toml ─► scenario (serde mirror) ─► Config ─► System (bodies, tether elements, joints)
-//!       ─► DAE (residual, sparse Jacobian, mass) ─► integrator (BDF / SDIRK / RK4) ─► Trajectory ─► CSV, JSON, plots
+//!       ─► DAE (residual, sparse Jacobian, mass) ─► integrator (BDF / SDIRK / RK4) ─► Sink ─► Trajectory or CSV, JSON, plots
 //!                                   └─► modal analysis (same element mass/stiffness kernels)
 //! ```
 //!
@@ -35,4 +35,4 @@ pub mod system;
 
 pub use config::Config;
 pub use error::Error;
-pub use solve::{solve_dae, solve_system, solve_system_with, Solution, SolveError};
+pub use solve::{solve_dae, solve_system, solve_system_into, Solution, SolveError};

@@ -1,5 +1,7 @@
 //! [`solve_dae`]: scenario in, sampled trajectory and statistics out.
 
+use std::cell::{Cell, RefCell};
+use std::ops::ControlFlow;
 use std::time::Instant;
 
 use nalgebra::Vector3;
@@ -340,44 +342,149 @@ pub fn solve_dae(config: &Config, options: &SolveOptions) -> Result<Solution, So
     solve_system(system, options)
 }
 
-/// Solves an assembled system.
+/// Solves an assembled system, keeping every output sample in memory.
 pub fn solve_system(system: System, options: &SolveOptions) -> Result<Solution, SolveError> {
-    solve_system_with(system, options, &mut |_| {})
+    let mut trajectory = Trajectory::default();
+    let outcome = solve_system_into(system, options, &mut trajectory);
+    let solution = Solution {
+        trajectory,
+        statistics: outcome.statistics,
+    };
+    match outcome.end {
+        // A `Trajectory` never asks to stop.
+        End::Completed | End::Stopped => Ok(solution),
+        End::Failed(failure) => Err(SolveError::Integration {
+            failure,
+            partial: Box::new(solution),
+        }),
+    }
 }
 
-/// Solves an assembled system, handing each output record to `on_sample` as soon as it is
-/// computed (for progress reporting).
-pub fn solve_system_with(
-    system: System,
-    options: &SolveOptions,
-    on_sample: &mut dyn FnMut(&Record),
-) -> Result<Solution, SolveError> {
+/// Where the output samples of a run go, one at a time, as they are computed: the in-memory
+/// [`Trajectory`], or a writer that streams them to files (`output::run::RunWriter`), so that
+/// memory does not grow with the number of samples.
+pub trait Sink {
+    /// One output sample: its derived quantities and the state (q, v) they came from.
+    /// `Break` ends the run after the current step (e.g. an output that can no longer be
+    /// written).
+    fn sample(&mut self, record: &Record, q: &[f64], v: &[f64]) -> ControlFlow<()>;
+
+    /// Called after every accepted step, which ended at `t`, s: `Break` ends the run there,
+    /// after the samples the step covers (e.g. on an interruption). By default: go on.
+    fn step(&mut self, t: f64) -> ControlFlow<()> {
+        let _ = t;
+        ControlFlow::Continue(())
+    }
+}
+
+impl Sink for Trajectory {
+    fn sample(&mut self, record: &Record, q: &[f64], v: &[f64]) -> ControlFlow<()> {
+        self.records.push(record.clone());
+        self.states.push((q.to_vec(), v.to_vec()));
+        ControlFlow::Continue(())
+    }
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum End {
+    /// Every output time was reached.
+    Completed,
+    /// The [`Sink`] asked to stop before the last output time.
+    Stopped,
+    /// The integrator stopped early: when and why.
+    Failed(StepFailure),
+}
+
+/// A run whose samples went to a [`Sink`]: how it ended, what it cost, and its first and last
+/// samples (for summaries; `None` when no sample was taken).
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    /// How it ended.
+    pub end: End,
+    /// Work and accuracy statistics up to the end.
+    pub statistics: Statistics,
+    /// The sample at t = 0.
+    pub first: Option<Record>,
+    /// The last sample taken.
+    pub last: Option<Record>,
+}
+
+/// The statistics over the output samples, accumulated one sample at a time.
+#[derive(Debug, Clone, Copy, Default)]
+struct SampleStatistics {
+    /// Energy of the first sample, J.
+    e0: Option<f64>,
+    max_constraint_residual: f64,
+    max_energy_change: f64,
+    max_quaternion_norm_error: f64,
+}
+
+impl SampleStatistics {
+    fn add(&mut self, r: &Record) {
+        let e0 = *self.e0.get_or_insert(r.energy);
+        self.max_constraint_residual = self.max_constraint_residual.max(r.constraint_residual);
+        self.max_energy_change = self.max_energy_change.max((r.energy - e0).abs());
+        self.max_quaternion_norm_error =
+            self.max_quaternion_norm_error.max(r.quaternion_norm_error);
+    }
+
+    /// Largest |E(t) − E(0)| / |E(0)|.
+    fn energy_drift(&self) -> f64 {
+        self.max_energy_change / self.e0.unwrap_or(0.0).abs().max(f64::MIN_POSITIVE)
+    }
+}
+
+/// Solves an assembled system, handing each output sample to `sink` as soon as it is computed
+/// and asking it after every step whether to go on. Nothing of the samples is kept here but
+/// the running statistics and the first and last record.
+pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn Sink) -> Outcome {
     let dae = TetherDae::new(system);
-    let times = options.output_times();
-    let mut trajectory = Trajectory::default();
+    let times = options.output_grid();
     let (nq, nv) = (dae.layout.nq, dae.layout.nv);
     let start = Instant::now();
     let (q0, v0) = dae.system.initial_state();
     let mut extrema = Extrema::new(&dae.system, dae.system.chaser_tension, &q0, &v0);
+    let mut sample_statistics = SampleStatistics::default();
+    let (mut first, mut last) = (None, None);
+    let mut samples = 0;
+    let mut t_step = 0.0;
+    // Both callbacks hand over to the sink; they never run at the same time. A sample's
+    // request to stop (it cannot write) is honoured at the end of the next step.
+    let sink = RefCell::new(sink);
+    let stop = Cell::new(false);
     let result = {
         let mut observe = |t: f64, y: &[f64]| {
             let (q, v) = (&y[..nq], &y[nq..nq + nv]);
             let r = record(&dae.system, t, q, v);
-            on_sample(&r);
-            trajectory.records.push(r);
-            trajectory.states.push((q.to_vec(), v.to_vec()));
+            sample_statistics.add(&r);
+            if sink.borrow_mut().sample(&r, q, v).is_break() {
+                stop.set(true);
+            }
+            samples += 1;
+            if first.is_none() {
+                first = Some(r.clone());
+            }
+            last = Some(r);
         };
         let system = &dae.system;
-        integrate(&dae, options, &times, &mut observe, &mut |dense| {
-            extrema.step(system, dense)
+        integrate(&dae, options, times, &mut observe, &mut |dense| {
+            extrema.step(system, dense);
+            t_step = dense.interval().1;
+            let flow = sink.borrow_mut().step(t_step);
+            if stop.get() {
+                ControlFlow::Break(())
+            } else {
+                flow
+            }
         })
     };
     let wall_time = start.elapsed().as_secs_f64();
-    let (counters, failure) = match result {
-        Ok(c) => (c, None),
-        Err((c, f)) => (c, Some(f)),
+    let (counters, end) = match result {
+        Ok(c) if samples == times.len() => (c, End::Completed),
+        Ok(c) => (c, End::Stopped),
+        Err((c, f)) => (c, End::Failed(f)),
     };
-    let e0 = trajectory.records.first().map(|r| r.energy).unwrap_or(0.0);
     let statistics = Statistics {
         integrator: options.integrator.name().to_string(),
         model: dae.system.model.name().to_string(),
@@ -393,36 +500,22 @@ pub fn solve_system_with(
         jacobian_nonzeros: dae.pattern().nnz(),
         counters,
         wall_time,
-        max_constraint_residual: trajectory
-            .records
-            .iter()
-            .map(|r| r.constraint_residual)
-            .fold(0.0, f64::max),
-        energy_drift: trajectory
-            .records
-            .iter()
-            .map(|r| (r.energy - e0).abs())
-            .fold(0.0, f64::max)
-            / e0.abs().max(f64::MIN_POSITIVE),
-        max_quaternion_norm_error: trajectory
-            .records
-            .iter()
-            .map(|r| r.quaternion_norm_error)
-            .fold(0.0, f64::max),
+        max_constraint_residual: sample_statistics.max_constraint_residual,
+        energy_drift: sample_statistics.energy_drift(),
+        max_quaternion_norm_error: sample_statistics.max_quaternion_norm_error,
         // The integrator's time, not the last sample's: a failure between samples says where.
-        t_reached: failure.as_ref().map_or(options.t_end, |f| f.time),
+        t_reached: match &end {
+            End::Completed => options.t_end,
+            End::Stopped => t_step,
+            End::Failed(f) => f.time,
+        },
         peak_tension: extrema.max(),
         min_tension: extrema.min(),
     };
-    let solution = Solution {
-        trajectory,
+    Outcome {
+        end,
         statistics,
-    };
-    match failure {
-        None => Ok(solution),
-        Some(failure) => Err(SolveError::Integration {
-            failure,
-            partial: Box::new(solution),
-        }),
+        first,
+        last,
     }
 }

@@ -5,6 +5,7 @@
 mod common;
 
 use std::collections::BTreeMap;
+use std::ops::ControlFlow;
 
 use tether_dae::config::IntegratorKind;
 use tether_dae::dae::TetherDae;
@@ -43,7 +44,7 @@ fn run_implicit(
         options,
         &times,
         &mut |t, y| samples.push((t, y.to_vec())),
-        &mut |_| {},
+        &mut |_| ControlFlow::Continue(()),
     );
     (result, samples)
 }
@@ -58,7 +59,7 @@ fn run_rk4(dae: &TetherDae, step: f64, times: &[f64]) -> Samples {
         usize::MAX,
         times,
         &mut |t, y| samples.push((t, y.to_vec())),
-        &mut |_| {},
+        &mut |_| ControlFlow::Continue(()),
     )
     .expect("RK4 reference runs");
     samples
@@ -330,7 +331,7 @@ fn invalid_options_are_errors_not_panics() {
             o,
             &times,
             &mut |_, _| seen += 1,
-            &mut |_| {},
+            &mut |_| ControlFlow::Continue(()),
         );
         let (_, f) = r.expect_err("invalid options");
         assert_eq!((f.time, seen), (0.0, 0), "{f}");
@@ -347,7 +348,7 @@ fn invalid_options_are_errors_not_panics() {
             &options,
             &t,
             &mut |_, _| {},
-            &mut |_| {},
+            &mut |_| ControlFlow::Continue(()),
         );
         assert!(r.is_err(), "output times {t:?} accepted");
     }
@@ -357,7 +358,7 @@ fn invalid_options_are_errors_not_panics() {
         &options,
         &times,
         &mut |_, _| {},
-        &mut |_| {},
+        &mut |_| ControlFlow::Continue(()),
     );
     assert!(r.is_err(), "rk4 is not an implicit method");
     let r = implicit::integrate_tuned(
@@ -370,7 +371,7 @@ fn invalid_options_are_errors_not_panics() {
         },
         &times,
         &mut |_, _| {},
-        &mut |_| {},
+        &mut |_| ControlFlow::Continue(()),
     );
     assert!(r.is_err(), "negative algebraic rate accepted");
 }
@@ -447,7 +448,7 @@ fn kevlar_five_seconds_measurement() {
             usize::MAX,
             &times,
             &mut |t, y| samples.push((t, y.to_vec())),
-            &mut |_| {},
+            &mut |_| ControlFlow::Continue(()),
         )
         .unwrap_or_else(|(_, f)| panic!("RK4 at {factor}× the proposed step: {f}"));
         let wall = t0.elapsed().as_secs_f64();
@@ -477,7 +478,7 @@ fn kevlar_five_seconds_measurement() {
                 &tuning,
                 &times,
                 &mut |t, y| samples.push((t, y.to_vec())),
-                &mut |_| {},
+                &mut |_| ControlFlow::Continue(()),
             );
             let wall = t0.elapsed().as_secs_f64();
             let counters = result.unwrap_or_else(|(_, f)| panic!("{}: {f}", method.name()));
@@ -541,7 +542,7 @@ fn newton_weights_of_the_joint_forces_measurement() {
                 &tuning,
                 &times,
                 &mut |t, y| samples.push((t, y.to_vec())),
-                &mut |_| {},
+                &mut |_| ControlFlow::Continue(()),
             )
             .unwrap_or_else(|(_, f)| panic!("{}: {f}", method.name()));
             let (dx, dw) = body_error(&dae, &samples, &reference);

@@ -1,8 +1,16 @@
-//! `tether simulate` end to end: outputs written, failures reported in one line with the
-//! partial trajectory kept, scenarios that cannot be assembled rejected by name.
+//! `tether simulate` end to end: outputs written (streamed as the run goes), failures and
+//! interruptions reported in one line with the partial trajectory kept, scenarios that cannot
+//! be assembled and outputs that cannot be written rejected before solving.
 
-use std::path::Path;
-use std::process::Command;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use tether_dae::integrate::SolveOptions;
+use tether_dae::output::run::{write_csv, FLUSH_BYTES};
+use tether_dae::scenario::{load_with, Overrides};
+use tether_dae::solve_dae;
 
 fn tether(args: &[&str]) -> (i32, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_tether"))
@@ -17,16 +25,15 @@ fn tether(args: &[&str]) -> (i32, String, String) {
     )
 }
 
-fn temp_dir(name: &str) -> std::path::PathBuf {
+fn temp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("tether-dae-test-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     d
 }
 
-#[test]
-fn simulate_writes_csv_summary_and_plots() {
-    let dir = temp_dir("ok");
-    let (code, stdout, stderr) = tether(&[
+/// `tether simulate` of the sub-tether configuration, lumped-mass model, RK4, to `t_end`.
+fn sub_tether_lumped_rk4(t_end: &str, out: &Path) -> (i32, String, String) {
+    tether(&[
         "simulate",
         "models/paper-sub-tether.toml",
         "--model",
@@ -34,10 +41,16 @@ fn simulate_writes_csv_summary_and_plots() {
         "--integrator",
         "rk4",
         "--t-end",
-        "0.5",
+        t_end,
         "--out",
-        dir.to_str().unwrap(),
-    ]);
+        out.to_str().unwrap(),
+    ])
+}
+
+#[test]
+fn simulate_writes_csv_summary_and_plots() {
+    let dir = temp_dir("ok");
+    let (code, stdout, stderr) = sub_tether_lumped_rk4("0.5", &dir);
     assert_eq!(code, 0, "{stdout}{stderr}");
     let csv = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
@@ -267,4 +280,319 @@ fn an_implicit_run_whose_joints_drift_apart_fails_instead_of_completing() {
         rows > 50,
         "the samples before the failure are written: {rows}"
     );
+}
+
+// Streaming output: `trajectory.csv` is written as the run goes (the same bytes as writing the
+// in-memory trajectory at the end), the output folder is checked before anything is solved,
+// and a run stopped by an error or by SIGINT / SIGTERM leaves a valid partial CSV and a
+// `summary.json` saying how it ended.
+
+/// An empty scratch folder.
+fn fresh_dir(name: &str) -> PathBuf {
+    let d = temp_dir(name);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A shipped scenario with one line replaced, written into `dir`.
+fn edited_scenario(dir: &Path, file: &str, from: &str, to: &str) -> PathBuf {
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("models")
+            .join(file),
+    )
+    .unwrap();
+    assert!(text.contains(from), "{file} no longer contains `{from}`");
+    let path = dir.join(file);
+    std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
+    path
+}
+
+/// The rows of a trajectory.csv, checked: a header, every row complete (as many numeric
+/// fields as the header), times strictly increasing. Returns (header, rows as text).
+fn valid_rows(path: &Path) -> (String, Vec<String>) {
+    let text = std::fs::read_to_string(path).unwrap();
+    assert!(
+        text.ends_with('\n'),
+        "{}: the last row is cut",
+        path.display()
+    );
+    let mut lines = text.lines();
+    let header = lines.next().expect("a header").to_string();
+    assert!(header.starts_with("t,target_x,"), "{header}");
+    let columns = header.split(',').count();
+    let mut last = f64::NEG_INFINITY;
+    let rows: Vec<String> = lines.map(str::to_string).collect();
+    for (i, row) in rows.iter().enumerate() {
+        let values: Vec<f64> = row
+            .split(',')
+            .map(|x| {
+                x.parse()
+                    .unwrap_or_else(|_| panic!("row {i}: `{x}` in {row}"))
+            })
+            .collect();
+        assert_eq!(values.len(), columns, "row {i} incomplete: {row}");
+        assert!(values[0] > last, "row {i}: t = {} after {last}", values[0]);
+        last = values[0];
+    }
+    (header, rows)
+}
+
+/// Asserts exit status 1 and that `stderr` is one line `error: …`; returns it.
+fn one_error_line(code: i32, stderr: &str) -> String {
+    assert_eq!(code, 1, "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(stderr.starts_with("error: "), "{stderr}");
+    stderr.trim_end().to_string()
+}
+
+/// The time of the last row.
+fn last_time(rows: &[String]) -> f64 {
+    let row = rows.last().expect("a row");
+    row.split(',').next().unwrap().parse().unwrap()
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+/// The ANCF single-tether run that the signal test interrupts: RK4 (fixed steps, so a shorter
+/// run takes the same steps), 60 s simulated, many seconds of wall time.
+fn long_run_args(t_end: &str, out: &Path) -> Vec<String> {
+    [
+        "simulate",
+        "models/paper-single-tether.toml",
+        "--model",
+        "ancf",
+        "--integrator",
+        "rk4",
+        "--t-end",
+        t_end,
+        "--out",
+        out.to_str().unwrap(),
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect()
+}
+
+/// Starts the long run, waits until its CSV holds 50 rows, sends `signal`, and returns the
+/// exit status and stderr.
+fn interrupt(signal: libc::c_int, out: &Path) -> (i32, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_tether"))
+        .args(long_run_args("60", out))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the tether binary starts");
+    let csv = out.join("trajectory.csv");
+    // Not a timing assertion: a guard against waiting forever if no row ever comes.
+    let guard = Instant::now() + Duration::from_secs(300);
+    loop {
+        let rows = std::fs::read_to_string(&csv).map_or(0, |t| t.lines().count());
+        if rows > 50 {
+            break;
+        }
+        if Instant::now() > guard || child.try_wait().unwrap().is_some() {
+            let _ = child.kill();
+            panic!("the run wrote {rows} lines and did not get further");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // SAFETY: kill(2) on the pid of a child this test started and has not yet waited for.
+    let sent = unsafe { libc::kill(child.id() as libc::pid_t, signal) };
+    assert_eq!(sent, 0, "kill failed");
+    let out = child.wait_with_output().unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn sigterm_and_sigint_stop_the_run_with_a_valid_partial_csv_that_matches_a_full_run() {
+    let root = fresh_dir("signals");
+    let mut partial = Vec::new();
+    for (signal, name, code) in [
+        (libc::SIGTERM, "SIGTERM", 143),
+        (libc::SIGINT, "SIGINT", 130),
+    ] {
+        let out = root.join(name);
+        let (status, stderr) = interrupt(signal, &out);
+        assert_eq!(status, code, "{name}: {stderr}");
+        let lines: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error:")).collect();
+        assert_eq!(lines.len(), 1, "{stderr}");
+        assert!(
+            lines[0].starts_with(&format!("error: interrupted by {name} at t = ")),
+            "{stderr}"
+        );
+        let s = summary(&out);
+        assert_eq!(s["status"], "interrupted", "{s}");
+        assert_eq!(s["error"], format!("interrupted by {name}"));
+        let reached = s["statistics"]["t_reached"].as_f64().unwrap();
+        let (header, rows) = valid_rows(&out.join("trajectory.csv"));
+        let last_t = last_time(&rows);
+        // Stopped at the end of a step, after that step's samples.
+        assert!(
+            reached >= last_t && reached < last_t + 0.01 && reached < 60.0,
+            "t_reached {reached}, last sample {last_t}"
+        );
+        assert!(s["statistics"]["steps"].as_u64().unwrap() > 0);
+        partial.push((header, rows, last_t));
+    }
+    // The same run to just past the later stop: its rows over the common span are the same
+    // bytes (its last row, at its own t_end, is left out).
+    let t_end = partial.iter().map(|p| p.2).fold(0.0, f64::max) + 0.05;
+    let full_out = root.join("full");
+    let args = long_run_args(&format!("{t_end}"), &full_out);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (code, _, stderr) = tether(&args);
+    assert_eq!(code, 0, "{stderr}");
+    let (full_header, full_rows) = valid_rows(&full_out.join("trajectory.csv"));
+    for (header, rows, _) in &partial {
+        assert_eq!(header, &full_header);
+        assert!(rows.len() < full_rows.len());
+        for (i, (a, b)) in rows.iter().zip(&full_rows).enumerate() {
+            assert_eq!(a, b, "row {i} differs from the full run's");
+        }
+    }
+}
+
+#[test]
+fn an_unwritable_out_fails_at_once_in_one_line_and_solves_nothing() {
+    let root = fresh_dir("unwritable");
+    let file = root.join("a-file");
+    std::fs::File::create(&file)
+        .unwrap()
+        .write_all(b"not a folder")
+        .unwrap();
+    for out in [file.join("sub"), file.clone()] {
+        let (code, stdout, stderr) = tether(&[
+            "simulate",
+            "models/paper-single-tether.toml",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let line = one_error_line(code, &stderr);
+        assert!(
+            line.starts_with(&format!("error: cannot write {}: ", out.display())),
+            "{line}"
+        );
+        assert!(stdout.is_empty(), "nothing is solved or reported: {stdout}");
+    }
+    // A scenario name that is not a folder name: the default out/<name> is refused.
+    let dotdot = edited_scenario(
+        &root,
+        "paper-single-tether.toml",
+        "name = \"paper-single-tether\"",
+        "name = \"..\"",
+    );
+    let run = Command::new(env!("CARGO_BIN_EXE_tether"))
+        .args(["simulate", dotdot.to_str().unwrap()])
+        .current_dir(&root)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    let line = one_error_line(run.status.code().unwrap_or(-1), &stderr);
+    assert!(line.contains("`..` is not a folder name"), "{line}");
+    assert!(!root.join("out").exists());
+    let written: Vec<_> = walk(&root)
+        .into_iter()
+        .filter(|p| p.file_name().is_some_and(|n| n == "trajectory.csv"))
+        .collect();
+    assert!(written.is_empty(), "{written:?}");
+}
+
+fn walk(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.is_dir() {
+            out.extend(walk(&path));
+        }
+        out.push(path);
+    }
+    out
+}
+
+#[test]
+fn a_run_stopped_by_max_steps_leaves_a_valid_partial_csv_and_a_failed_summary() {
+    let root = fresh_dir("max-steps");
+    let file = edited_scenario(
+        &root,
+        "paper-single-tether.toml",
+        "max_steps = 1000000",
+        "max_steps = 300",
+    );
+    for integrator in ["rk4", "bdf"] {
+        let out = root.join(integrator);
+        let (code, _, stderr) = tether(&[
+            "simulate",
+            file.to_str().unwrap(),
+            "--model",
+            "ancf",
+            "--integrator",
+            integrator,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let line = one_error_line(code, &stderr);
+        assert!(
+            line.contains("reached the maximum number of steps (300)"),
+            "{line}"
+        );
+        let s = summary(&out);
+        assert_eq!(s["status"], "failed");
+        assert!(s["error"]
+            .as_str()
+            .unwrap()
+            .contains("reached the maximum number of steps (300)"));
+        assert_eq!(s["statistics"]["steps"], 300);
+        let reached = s["statistics"]["t_reached"].as_f64().unwrap();
+        let (_, rows) = valid_rows(&out.join("trajectory.csv"));
+        assert!(!rows.is_empty(), "{integrator}: the t = 0 row at least");
+        let last_t = last_time(&rows);
+        assert!(
+            reached >= last_t && reached < 5.0,
+            "{integrator}: t_reached {reached}, last sample {last_t}"
+        );
+    }
+}
+
+#[test]
+fn the_streamed_csv_is_byte_identical_to_the_in_memory_trajectory_written_at_the_end() {
+    // Sub-tether configuration (four more columns), 2 s at 10 ms: 201 rows, ~90 kB, so the
+    // file is written in more than one piece.
+    let root = fresh_dir("bytes");
+    let out = root.join("run");
+    let (code, _, stderr) = sub_tether_lumped_rk4("2", &out);
+    assert_eq!(code, 0, "{stderr}");
+    let streamed = std::fs::read(out.join("trajectory.csv")).unwrap();
+    assert!(streamed.len() > FLUSH_BYTES);
+    let config = load_with(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("models/paper-sub-tether.toml"),
+        &Overrides {
+            model: Some("lumped-mass".into()),
+            integrator: Some("rk4".into()),
+            t_end: Some(2.0),
+            ..Overrides::default()
+        },
+    )
+    .unwrap();
+    let solution = solve_dae(&config, &SolveOptions::from_config(&config)).unwrap();
+    assert_eq!(solution.trajectory.records.len(), 201);
+    let library = root.join("library.csv");
+    write_csv(&library, &solution.trajectory.records).unwrap();
+    assert!(
+        std::fs::read(&library).unwrap() == streamed,
+        "the streamed trajectory.csv differs from the in-memory trajectory's"
+    );
+    // The format itself (as before streaming, checked byte for byte against the previous
+    // writer when streaming came in): `{:.12e}`, commas, `\n`.
+    let text = String::from_utf8(streamed).unwrap();
+    let r = &solution.trajectory.records[1];
+    let row = text.lines().nth(2).unwrap();
+    assert!(row.starts_with(&format!("{:.12e},{:.12e},", r.t, r.target_position[0])));
+    assert!(row.ends_with(&format!(",{:.12e}", r.quaternion_norm_error)));
 }

@@ -1,14 +1,17 @@
 //! What a run reports about its solution and its work: true tension peaks (located on the
 //! dense output, independent of output sampling), RK4's dense output and step budget, the
-//! rotating taut start, and the work of a few fixed runs pinned within ±25 %.
+//! rotating taut start, the work of a few fixed runs pinned within ±25 %, and a `Sink` that stops
+//! a run after a step.
 
+use std::ops::ControlFlow;
 use std::path::Path;
 
 use tether_dae::config::IntegratorKind;
 use tether_dae::integrate::SolveOptions;
 use tether_dae::scenario::{load_with, Overrides};
+use tether_dae::solve::{End, Record, Sink, Trajectory};
 use tether_dae::system::System;
-use tether_dae::{solve_dae, Config, SolveError};
+use tether_dae::{solve_dae, solve_system_into, Config, SolveError};
 
 fn scenario(file: &str, ov: Overrides) -> Config {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -353,4 +356,69 @@ fn the_motion_norm_takes_fewer_steps_and_converges_with_rtol() {
     // falls 250×.
     assert!(errors[3] < errors[0] / 10.0, "{errors:?}");
     assert!(errors[4] < errors[0] / 100.0, "{errors:?}");
+}
+
+/// A sink that keeps samples in memory and asks to stop once it has `stop_after` of them.
+struct StopAfter {
+    trajectory: Trajectory,
+    stop_after: usize,
+    steps: usize,
+}
+
+impl Sink for StopAfter {
+    fn sample(&mut self, record: &Record, q: &[f64], v: &[f64]) -> ControlFlow<()> {
+        self.trajectory.sample(record, q, v)
+    }
+
+    fn step(&mut self, _t: f64) -> ControlFlow<()> {
+        self.steps += 1;
+        if self.trajectory.records.len() >= self.stop_after {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    }
+}
+
+#[test]
+fn a_sink_stops_rk4_and_implicit_runs_after_the_step_and_keeps_their_samples() {
+    for integrator in ["rk4", "bdf", "esdirk34"] {
+        let config = scenario(
+            "paper-single-tether.toml",
+            Overrides {
+                model: Some("lumped-mass".into()),
+                integrator: Some(integrator.into()),
+                t_end: Some(1.0),
+                ..Overrides::default()
+            },
+        );
+        let options = SolveOptions::from_config(&config);
+        let full = solve_dae(&config, &options).unwrap();
+        let mut sink = StopAfter {
+            trajectory: Trajectory::default(),
+            stop_after: 30,
+            steps: 0,
+        };
+        let outcome = solve_system_into(System::new(&config).unwrap(), &options, &mut sink);
+        assert_eq!(outcome.end, End::Stopped, "{integrator}");
+        let st = &outcome.statistics;
+        assert_eq!(
+            st.counters.steps, sink.steps,
+            "{integrator}: one step past the stop"
+        );
+        let records = &sink.trajectory.records;
+        // The step that asked to stop still hands over the samples it covers.
+        assert!(records.len() >= 30 && records.len() < 101, "{integrator}");
+        let last = records.last().unwrap();
+        assert!(
+            st.t_reached >= last.t && st.t_reached < last.t + options.output_interval,
+            "{integrator}: t_reached {} after the sample at {}",
+            st.t_reached,
+            last.t
+        );
+        assert_eq!(outcome.last.as_ref(), Some(last));
+        assert_eq!(outcome.first.as_ref(), records.first());
+        // Up to the stop, the same samples as the full run.
+        assert_eq!(records[..], full.trajectory.records[..records.len()]);
+    }
 }

@@ -12,18 +12,22 @@
 //! are validated by the scenario layer exactly like file values.
 
 use std::io::Write;
+use std::ops::ControlFlow;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Arc;
 
 use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use tether_dae::cli::SolverFlags;
 use tether_dae::error::one_line;
 use tether_dae::integrate::SolveOptions;
-use tether_dae::output::run::write_run;
+use tether_dae::output::run::{default_dir, RunStatus, RunWriter};
 use tether_dae::scenario::{self, Overrides};
+use tether_dae::solve::{End, Record, Sink, Trajectory};
 use tether_dae::system::System;
-use tether_dae::{modal, solve_system_with, Error, SolveError};
+use tether_dae::{modal, solve_system_into, Error, Solution, SolveError};
 
 /// Number of natural frequencies `tether modes` reports (the paper's Tables 4–5 list five).
 const MODES: usize = 5;
@@ -45,9 +49,10 @@ enum Command {
     /// Convergence of the lumped-mass and ANCF frequencies with the discretisation
     /// (paper Figs. 16-17): CSV and PNG figures.
     Convergence(ConvergenceArgs),
-    /// Simulate the scenario: DIR/trajectory.csv, DIR/summary.json and the paper's plots
-    /// (target position, target angular velocity, tether force). A failed run still writes
-    /// everything up to the failure, then exits with status 1.
+    /// Simulate the scenario: DIR/trajectory.csv (written as the run goes), DIR/summary.json
+    /// and the paper's plots (target position, target angular velocity, tether force). A
+    /// failed run still writes everything up to the failure, then exits with status 1; SIGINT
+    /// or SIGTERM stops the run at the next step, writes the same, and exits with 130 or 143.
     Simulate(SimulateArgs),
     /// Reproduce the paper's Sections 4.1-4.4 from models/: the six simulations, snapshots,
     /// Tables 4-5, Figs. 10-19 and the Kevlar sweep, into DIR/REPORT.md and DIR/figures/.
@@ -154,6 +159,11 @@ fn main() -> ExitCode {
         Err(Error::Output { source, .. }) if source.kind() == std::io::ErrorKind::BrokenPipe => {
             ExitCode::SUCCESS
         }
+        // Interrupted by a signal: exit 128 + its number, as a shell reports it.
+        Err(e @ Error::Interrupted { number, .. }) => {
+            eprintln!("error: {}", one_line(&e.to_string()));
+            ExitCode::from(128u8.saturating_add(number as u8))
+        }
         Err(e) => {
             eprintln!("error: {}", one_line(&e.to_string()));
             ExitCode::from(1)
@@ -244,10 +254,14 @@ fn simulate(args: SimulateArgs) -> Result<(), Error> {
     };
     let config = scenario::load_with(&args.scenario, &overrides)?;
     let options = SolveOptions::from_config(&config);
-    let dir = args
-        .out
-        .unwrap_or_else(|| PathBuf::from("out").join(&config.name));
+    let dir = match args.out {
+        Some(dir) => dir,
+        None => default_dir(&config.name)?,
+    };
     let system = System::new(&config).map_err(SolveError::from)?;
+    // The output is created before solving: an unwritable folder fails here.
+    let writer = RunWriter::create(&dir, &config.name, system.sub_tensions.len(), options.t_end)?;
+    let signal = watch_signals()?;
     let bar = ProgressBar::new(1000).with_style(
         ProgressStyle::with_template(
             "{msg} [{bar:40}] {percent:>3}% {elapsed_precise} (eta {eta})",
@@ -260,24 +274,22 @@ fn simulate(args: SimulateArgs) -> Result<(), Error> {
         config.model.kind.name(),
         config.solver.integrator.name()
     ));
-    let t_end = options.t_end;
-    let result = solve_system_with(system, &options, &mut |r| {
-        bar.set_position((1000.0 * r.t / t_end) as u64)
-    });
-    bar.finish_and_clear();
-    let (solution, failure) = match result {
-        Ok(s) => (s, None),
-        Err(SolveError::Integration { failure, partial }) => (*partial, Some(failure)),
-        Err(e) => return Err(e.into()),
+    let mut sink = Watched {
+        writer,
+        bar: &bar,
+        t_end: options.t_end,
+        signal: &signal,
     };
-    let files = write_run(
-        &dir,
-        &config.name,
-        &solution,
-        failure.as_ref().map(|f| f.to_string()).as_deref(),
-    )?;
-    let st = &solution.statistics;
-    let last = solution.trajectory.records.last();
+    let outcome = solve_system_into(system, &options, &mut sink);
+    bar.finish_and_clear();
+    let signal = match signal.load(Ordering::SeqCst) {
+        0 => None,
+        n => Some(n as i32),
+    };
+    let signal_name = signal.map(|n| signal_hook::low_level::signal_name(n).unwrap_or("a signal"));
+    let status = RunStatus::of(&outcome.end, signal_name);
+    let files = sink.writer.finish(&outcome, &status)?;
+    let st = &outcome.statistics;
     emit(&format!(
         "{} ({} model, {}): t = {:.4} s reached, {} steps, {} residual and {} Jacobian evaluations, {:.3} s wall; target |ω| {:.6} -> {:.6} rad/s; largest joint residual {:.2e} m\n",
         config.name,
@@ -288,18 +300,76 @@ fn simulate(args: SimulateArgs) -> Result<(), Error> {
         st.counters.residual_evaluations,
         st.counters.jacobian_evaluations,
         st.wall_time,
-        solution.trajectory.records.first().map(|r| r.target_omega_norm).unwrap_or(f64::NAN),
-        last.map(|r| r.target_omega_norm).unwrap_or(f64::NAN),
+        outcome.first.as_ref().map(|r| r.target_omega_norm).unwrap_or(f64::NAN),
+        outcome.last.as_ref().map(|r| r.target_omega_norm).unwrap_or(f64::NAN),
         st.max_constraint_residual,
     ))?;
     for f in files {
         emit(&format!("wrote {}\n", f.display()))?;
     }
-    match failure {
-        None => Ok(()),
-        Some(f) => Err(Error::Solve(SolveError::Integration {
-            failure: f,
-            partial: Box::new(solution),
+    let time = st.t_reached;
+    match (outcome.end, signal, signal_name) {
+        (End::Completed, _, _) => Ok(()),
+        // The samples are in trajectory.csv, not in memory.
+        (End::Failed(failure), _, _) => Err(Error::Solve(SolveError::Integration {
+            failure,
+            partial: Box::new(Solution {
+                trajectory: Trajectory::default(),
+                statistics: outcome.statistics,
+            }),
         })),
+        (End::Stopped, Some(number), Some(name)) => Err(Error::Interrupted {
+            signal: name.to_string(),
+            number,
+            time,
+        }),
+        // Only a signal or a write error stops the run, and a write error is returned by
+        // `finish`.
+        (End::Stopped, _, _) => Err(Error::Usage {
+            reason: "the run stopped early".into(),
+        }),
     }
+}
+
+/// The run's sink: the files, a progress bar, and a stop at the next step once a signal came.
+struct Watched<'a> {
+    writer: RunWriter,
+    bar: &'a ProgressBar,
+    t_end: f64,
+    signal: &'a AtomicUsize,
+}
+
+impl Sink for Watched<'_> {
+    fn sample(&mut self, record: &Record, q: &[f64], v: &[f64]) -> ControlFlow<()> {
+        self.bar
+            .set_position((1000.0 * record.t / self.t_end) as u64);
+        self.writer.sample(record, q, v)
+    }
+
+    fn step(&mut self, _t: f64) -> ControlFlow<()> {
+        if self.signal.load(Ordering::Relaxed) == 0 {
+            ControlFlow::Continue(())
+        } else {
+            ControlFlow::Break(())
+        }
+    }
+}
+
+/// Watches SIGINT and SIGTERM: the first sets the returned number (the run stops at its next
+/// step and writes what it has); a second one ends the process at once, as the signal would.
+fn watch_signals() -> Result<Arc<AtomicUsize>, Error> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    use signal_hook::flag;
+    let which = Arc::new(AtomicUsize::new(0));
+    let armed = Arc::new(AtomicBool::new(false));
+    for signal in [SIGINT, SIGTERM] {
+        // The default action must be registered first: it sees `armed` before this signal sets it.
+        flag::register_conditional_default(signal, Arc::clone(&armed))
+            .and_then(|_| flag::register(signal, Arc::clone(&armed)))
+            .and_then(|_| flag::register_usize(signal, Arc::clone(&which), signal as usize))
+            .map_err(|e| Error::Usage {
+                reason: format!("cannot watch signal {signal}: {e}"),
+            })?;
+    }
+    Ok(which)
 }

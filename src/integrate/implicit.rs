@@ -87,7 +87,9 @@ use diffsol::{
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 
 use super::reduced_lu::{LayoutGuard, ReducedLu};
-use super::{Counters, DenseOutput, Observer, SolveOptions, StepFailure, StepObserver};
+use super::{
+    Counters, DenseOutput, Observer, OutputTimes, SolveOptions, StepFailure, StepObserver,
+};
 use crate::config::{ErrorNorm, IntegratorKind};
 use crate::dae::TetherDae;
 use crate::system::sparse::Pattern;
@@ -165,17 +167,18 @@ impl Default for ImplicitTuning {
 
 /// Integrates `dae` from its consistent initial state with `method` (BDF, ESDIRK34 or
 /// TR-BDF2), calling `observe(t, y)` at each of `output_times` (non-decreasing, the first 0) as
-/// soon as the solver has passed it, with the default [`ImplicitTuning`].
+/// soon as the solver has passed it, with the default [`ImplicitTuning`], and `on_step` after
+/// every accepted step (which can end the run there, see [`StepObserver`]).
 ///
 /// Every failure — a diffsol error (too many steps, Newton failures, error-test failures, step
 /// too small), invalid options, or a panic inside the solver — comes back as
 /// `Err((counters so far, StepFailure { time reached, reason }))`; the samples observed before it
 /// stay with the caller.
-pub fn integrate(
+pub fn integrate<'t>(
     dae: &TetherDae,
     method: IntegratorKind,
     options: &SolveOptions,
-    output_times: &[f64],
+    output_times: impl Into<OutputTimes<'t>>,
     observe: &mut Observer,
     on_step: &mut StepObserver,
 ) -> Result<Counters, (Counters, StepFailure)> {
@@ -191,22 +194,23 @@ pub fn integrate(
 }
 
 /// [`integrate`] with explicit solver settings.
-pub fn integrate_tuned(
+pub fn integrate_tuned<'t>(
     dae: &TetherDae,
     method: IntegratorKind,
     options: &SolveOptions,
     tuning: &ImplicitTuning,
-    output_times: &[f64],
+    output_times: impl Into<OutputTimes<'t>>,
     observe: &mut Observer,
     on_step: &mut StepObserver,
 ) -> Result<Counters, (Counters, StepFailure)> {
+    let output_times = output_times.into();
     let fail = |time: f64, reason: String| (Counters::default(), StepFailure { time, reason });
-    check_inputs(method, options, tuning, output_times).map_err(|r| fail(0.0, r))?;
+    check_inputs(method, options, tuning, &output_times).map_err(|r| fail(0.0, r))?;
     // Every linear solver diffsol sets up during this run learns the layout from this guard.
     let _layout = LayoutGuard::new(tuning.reduced_lu.then_some(dae.layout));
     let equations = Equations::new(dae).map_err(|r| fail(0.0, r))?;
     let problem =
-        build_problem(equations, options, tuning, output_times).map_err(|e| fail(0.0, e))?;
+        build_problem(equations, options, tuning, &output_times).map_err(|e| fail(0.0, e))?;
     let equations = &problem.eqn;
 
     let mut progress = Progress::default();
@@ -215,7 +219,7 @@ pub fn integrate_tuned(
             &problem,
             dae,
             method,
-            output_times,
+            &output_times,
             observe,
             on_step,
             progress,
@@ -269,8 +273,13 @@ pub fn diffsol_matrices(
     let _layout = LayoutGuard::new(Some(dae.layout));
     let equations = Equations::new(dae).map_err(|r| fail(0.0, r))?;
     let times = [0.0, options.t_end];
-    let problem = build_problem(equations, options, &ImplicitTuning::default(), &times)
-        .map_err(|e| fail(0.0, e))?;
+    let problem = build_problem(
+        equations,
+        options,
+        &ImplicitTuning::default(),
+        &(&times).into(),
+    )
+    .map_err(|e| fail(0.0, e))?;
     let state =
         consistent_state(dae, &problem, problem.bdf_state::<Lu>()).map_err(|e| fail(0.0, e))?;
     let mut solver = problem
@@ -316,7 +325,7 @@ fn check_inputs(
     method: IntegratorKind,
     options: &SolveOptions,
     tuning: &ImplicitTuning,
-    times: &[f64],
+    times: &OutputTimes,
 ) -> Result<(), String> {
     if method == IntegratorKind::Rk4 {
         return Err("rk4 is not an implicit method (use integrate::rk4)".into());
@@ -346,22 +355,14 @@ fn check_inputs(
     if tuning.max_newton_iterations == 0 {
         return Err("max_newton_iterations must be at least 1".into());
     }
-    match times.first() {
-        None => return Err("no output times".into()),
-        Some(&t0) if t0 != 0.0 => return Err(format!("the first output time must be 0, got {t0}")),
-        _ => {}
-    }
-    if times.iter().any(|t| !t.is_finite()) || times.windows(2).any(|w| w[1] < w[0]) {
-        return Err("output times must be finite and non-decreasing".into());
-    }
-    Ok(())
+    times.check()
 }
 
 fn build_problem<'d>(
     equations: Equations<'d>,
     options: &SolveOptions,
     tuning: &ImplicitTuning,
-    times: &[f64],
+    times: &OutputTimes,
 ) -> Result<OdeSolverProblem<Equations<'d>>, String> {
     let dae = equations.dae;
     // The local error test leaves the algebraic unknowns out (weight 0, as IDA's suppressalg);
@@ -397,7 +398,7 @@ fn build_problem<'d>(
         .build_from_eqn(equations)
         .map_err(|e| e.to_string())?;
     problem.error_atol = Some(Vec64::from_slice(&error_atol, FaerContext::default()));
-    let t_end = times.last().copied().unwrap_or(0.0);
+    let t_end = times.last().unwrap_or(0.0);
     problem.ode_options = OdeSolverOptions {
         max_number_timesteps: options.max_steps,
         max_nonlinear_solver_iterations: tuning.max_newton_iterations,
@@ -477,7 +478,7 @@ fn run_method<'d>(
     problem: &OdeSolverProblem<Equations<'d>>,
     dae: &TetherDae,
     method: IntegratorKind,
-    times: &[f64],
+    times: &OutputTimes,
     observe: &mut Observer,
     on_step: &mut StepObserver,
     progress: &mut Progress,
@@ -538,7 +539,7 @@ fn consistent_state<'d, S: OdeSolverState<Vec64>>(
 fn drive<'a, Eqn, S>(
     mut solver: S,
     dae: &TetherDae,
-    times: &[f64],
+    times: &OutputTimes,
     observe: &mut Observer,
     on_step: &mut StepObserver,
     progress: &mut Progress,
@@ -547,11 +548,11 @@ where
     Eqn: OdeEquations<T = f64, V = Vec64, M = Mat, C = FaerContext> + 'a,
     S: OdeSolverMethod<'a, Eqn>,
 {
-    let t_end = times[times.len() - 1];
+    let t_end = times.at(times.len() - 1);
     let mut next = 0;
     let y0 = slice(solver.state().y).to_vec();
-    while next < times.len() && times[next] <= 0.0 {
-        progress.observe(observe, times[next], &y0);
+    while next < times.len() && times.at(next) <= 0.0 {
+        progress.observe(observe, times.at(next), &y0);
         next += 1;
     }
     if next == times.len() {
@@ -578,7 +579,7 @@ where
             }
         }
         progress.set_in_observer(true);
-        on_step(&mut SolverDense {
+        let flow = on_step(&mut SolverDense {
             solver: &solver,
             t0,
             t1: progress.t,
@@ -587,14 +588,17 @@ where
             _eqn: std::marker::PhantomData,
         });
         progress.set_in_observer(false);
-        while next < times.len() && times[next] <= progress.t {
+        while next < times.len() && times.at(next) <= progress.t {
             solver
-                .interpolate_inplace(times[next], &mut y)
+                .interpolate_inplace(times.at(next), &mut y)
                 .map_err(|e| e.to_string())?;
-            progress.observe(observe, times[next], slice(&y));
+            progress.observe(observe, times.at(next), slice(&y));
             next += 1;
         }
-        if matches!(reason, OdeSolverStopReason::TstopReached) || next == times.len() {
+        if flow.is_break()
+            || matches!(reason, OdeSolverStopReason::TstopReached)
+            || next == times.len()
+        {
             return Ok(());
         }
     }
@@ -968,6 +972,7 @@ impl<'d> OdeEquations for Equations<'d> {
 mod tests {
     use super::*;
     use diffsol::LinearSolver;
+    use std::ops::ControlFlow;
 
     fn lumped_and_ancf() -> Vec<TetherDae> {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -1069,7 +1074,7 @@ mod tests {
                         panic!("observer says stop");
                     }
                 },
-                &mut |_| {},
+                &mut |_| ControlFlow::Continue(()),
             )
         }));
         let payload = outcome.expect_err("the observer's panic must reach the caller");

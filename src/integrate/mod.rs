@@ -3,12 +3,15 @@
 //!
 //! Both report each output sample through an observer as soon as it is computed, so a run that
 //! fails part-way still hands over everything up to the failure, and both return the same
-//! [`Counters`] and, on failure, a [`StepFailure`] saying when and why.
+//! [`Counters`] and, on failure, a [`StepFailure`] saying when and why. The step observer can
+//! end a run early ([`StepObserver`]): both then return `Ok` with the counters so far.
 
 pub mod implicit;
 pub mod reduced_lu;
 pub mod rk4;
 pub mod tableaus;
+
+use std::ops::ControlFlow;
 
 use crate::config::{ErrorNorm, IntegratorKind};
 use crate::dae::TetherDae;
@@ -57,16 +60,129 @@ impl SolveOptions {
         }
     }
 
-    /// Output times 0, Δ, 2Δ, …, t_end (t_end always included).
+    /// Output times 0, Δ, 2Δ, …, t_end (t_end always included), as a list.
     pub fn output_times(&self) -> Vec<f64> {
-        let n = (self.t_end / self.output_interval).floor() as usize;
-        let mut t: Vec<f64> = (0..=n).map(|k| k as f64 * self.output_interval).collect();
-        if self.t_end - t[t.len() - 1] > 1e-9 * self.output_interval {
-            t.push(self.t_end);
+        let grid = self.output_grid();
+        (0..grid.len()).map(|k| grid.at(k)).collect()
+    }
+
+    /// The same output times computed one at a time: what [`crate::solve_system_into`] uses, so
+    /// that a run stores nothing per sample.
+    pub fn output_grid(&self) -> OutputTimes<'static> {
+        let interval = self.output_interval;
+        // Saturates (rather than overflows) for an interval far below t_end.
+        let n = (self.t_end / interval).floor() as usize;
+        let len = if self.t_end - n as f64 * interval > 1e-9 * interval {
+            n.saturating_add(2)
         } else {
-            *t.last_mut().unwrap() = self.t_end;
+            n.saturating_add(1)
+        };
+        OutputTimes::Grid {
+            interval,
+            t_end: self.t_end,
+            len,
         }
-        t
+    }
+}
+
+/// The output times of a run, non-decreasing, the first 0: a list, or a uniform grid computed
+/// one time at a time. Lists convert with `.into()` (`&times`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum OutputTimes<'a> {
+    /// Given times.
+    List(&'a [f64]),
+    /// 0, Δ, 2Δ, … and t_end as the last of `len` (see [`SolveOptions::output_grid`]).
+    Grid {
+        /// Δ, s.
+        interval: f64,
+        /// The last time, s.
+        t_end: f64,
+        /// Number of times.
+        len: usize,
+    },
+}
+
+impl OutputTimes<'_> {
+    /// Number of times.
+    pub fn len(&self) -> usize {
+        match *self {
+            OutputTimes::List(t) => t.len(),
+            OutputTimes::Grid { len, .. } => len,
+        }
+    }
+
+    /// Whether there is none.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The `k`-th time, s (`k < len()`).
+    pub fn at(&self, k: usize) -> f64 {
+        match *self {
+            OutputTimes::List(t) => t[k],
+            OutputTimes::Grid {
+                interval,
+                t_end,
+                len,
+            } => {
+                if k + 1 == len {
+                    t_end
+                } else {
+                    k as f64 * interval
+                }
+            }
+        }
+    }
+
+    /// The last time, s.
+    pub fn last(&self) -> Option<f64> {
+        (!self.is_empty()).then(|| self.at(self.len() - 1))
+    }
+
+    /// Whether the times are finite and non-decreasing and the first is 0 (a grid: by its
+    /// interval and end).
+    pub fn check(&self) -> Result<(), String> {
+        match self.len() {
+            0 => return Err("no output times".into()),
+            _ if self.at(0) != 0.0 => {
+                return Err(format!(
+                    "the first output time must be 0, got {}",
+                    self.at(0)
+                ))
+            }
+            _ => {}
+        }
+        let ordered = match *self {
+            OutputTimes::List(t) => {
+                t.iter().all(|t| t.is_finite()) && t.windows(2).all(|w| w[1] >= w[0])
+            }
+            OutputTimes::Grid {
+                interval, t_end, ..
+            } => interval > 0.0 && interval.is_finite() && t_end >= 0.0 && t_end.is_finite(),
+        };
+        if ordered {
+            Ok(())
+        } else {
+            Err("output times must be finite and non-decreasing".into())
+        }
+    }
+}
+
+impl<'a> From<&'a [f64]> for OutputTimes<'a> {
+    fn from(t: &'a [f64]) -> Self {
+        OutputTimes::List(t)
+    }
+}
+
+impl<'a> From<&'a Vec<f64>> for OutputTimes<'a> {
+    fn from(t: &'a Vec<f64>) -> Self {
+        OutputTimes::List(t)
+    }
+}
+
+impl<'a, const N: usize> From<&'a [f64; N]> for OutputTimes<'a> {
+    fn from(t: &'a [f64; N]) -> Self {
+        OutputTimes::List(t)
     }
 }
 
@@ -111,18 +227,24 @@ pub trait DenseOutput {
 }
 
 /// Receives every accepted step's dense output, in order (for quantities located on the
-/// solution between output samples, such as true tension peaks).
-pub type StepObserver<'a> = dyn FnMut(&mut dyn DenseOutput) + 'a;
+/// solution between output samples, such as true tension peaks), and says whether to go on.
+///
+/// `ControlFlow::Break(())` ends the run after this step: the output samples the step covers
+/// are still observed, then the integrator returns `Ok` with its counters so far. The caller
+/// that asked for the stop knows where it was (the step's [`DenseOutput::interval`]).
+pub type StepObserver<'a> = dyn FnMut(&mut dyn DenseOutput) -> ControlFlow<()> + 'a;
 
 /// Runs `options.integrator` on `dae` from its consistent initial state, calling `observe` at
-/// each of `output_times` (the first must be 0) and `on_step` after every accepted step.
-pub fn integrate(
+/// each of `output_times` (the first must be 0) and `on_step` after every accepted step, until
+/// the last output time or until `on_step` asks to stop.
+pub fn integrate<'t>(
     dae: &TetherDae,
     options: &SolveOptions,
-    output_times: &[f64],
+    output_times: impl Into<OutputTimes<'t>>,
     observe: &mut Observer,
     on_step: &mut StepObserver,
 ) -> Result<Counters, (Counters, StepFailure)> {
+    let output_times = output_times.into();
     match options.integrator {
         IntegratorKind::Rk4 => {
             let step = options.step.unwrap_or_else(|| rk4::proposed_step(dae));

@@ -1029,6 +1029,7 @@ mod tests {
     use crate::integrate::{implicit, SolveOptions};
     use diffsol::VectorCommon;
     use faer::sparse::Triplet;
+    use std::ops::ControlFlow;
 
     fn dae_and_options(file: &str) -> (TetherDae, SolveOptions) {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -1249,7 +1250,7 @@ mod tests {
                     &tuning,
                     &times,
                     &mut |_, y| samples.push(y[..dae.layout.n_differential()].to_vec()),
-                    &mut |_| {},
+                    &mut |_| ControlFlow::Continue(()),
                 )
                 .unwrap();
                 (counters, samples, stats())

@@ -9,7 +9,7 @@
 //! Hermite interpolant through (x_n, f_n) and (x_{n+1}, f_{n+1}), whose error O(h⁴) is of the
 //! method's order. The same interpolant is each step's [`DenseOutput`].
 
-use super::{Counters, DenseOutput, Observer, StepFailure, StepObserver};
+use super::{Counters, DenseOutput, Observer, OutputTimes, StepFailure, StepObserver};
 use crate::dae::TetherDae;
 
 /// Fraction of RK4's stability limit (|hλ| ≤ 2.78 on the real axis, 2.83 on the imaginary
@@ -60,15 +60,16 @@ impl DenseOutput for Hermite<'_> {
 
 /// Integrates from the DAE's consistent initial state with step `h`, at most `max_steps`
 /// steps, calling `observe` at each output time (the first must be 0) and `on_step` after
-/// every step.
-pub fn integrate(
+/// every step (which can end the run there, see [`StepObserver`]).
+pub fn integrate<'t>(
     dae: &TetherDae,
     h: f64,
     max_steps: usize,
-    output_times: &[f64],
+    output_times: impl Into<OutputTimes<'t>>,
     observe: &mut Observer,
     on_step: &mut StepObserver,
 ) -> Result<Counters, (Counters, StepFailure)> {
+    let output_times = output_times.into();
     let sys = &dae.system;
     let l = dae.layout;
     let (nq, nv) = (l.nq, l.nv);
@@ -134,14 +135,14 @@ pub fn integrate(
         }
     };
 
-    let t_end = output_times.last().copied().unwrap_or(0.0);
+    let t_end = output_times.last().unwrap_or(0.0);
     let mut t = 0.0;
     let mut next_out = 0;
     derivative(&x, &mut k[0], &mut acc, &mut lambda, &mut counters)
         .map_err(|e| (counters, fail(t, e)))?;
-    while next_out < output_times.len() && output_times[next_out] <= 0.0 {
+    while next_out < output_times.len() && output_times.at(next_out) <= 0.0 {
         write_sample(&x, &acc, &lambda, &mut y);
-        observe(output_times[next_out], &y);
+        observe(output_times.at(next_out), &y);
         next_out += 1;
     }
     while next_out < output_times.len() {
@@ -191,9 +192,9 @@ pub fn integrate(
             x1: &x_new,
             f1,
         };
-        on_step(&mut dense);
-        while next_out < output_times.len() && output_times[next_out] <= t_new * (1.0 + 1e-14) {
-            let target = output_times[next_out];
+        let flow = on_step(&mut dense);
+        while next_out < output_times.len() && output_times.at(next_out) <= t_new * (1.0 + 1e-14) {
+            let target = output_times.at(next_out);
             if (target - t_new).abs() <= 1e-12 * h.max(t_new) {
                 write_sample(&x_new, &acc, &lambda, &mut y);
             } else {
@@ -213,6 +214,9 @@ pub fn integrate(
             observe(target, &y);
             next_out += 1;
         }
+        if flow.is_break() {
+            return Ok(counters);
+        }
         t = t_new;
         std::mem::swap(&mut x, &mut x_new);
         k.swap(0, 4);
@@ -220,7 +224,7 @@ pub fn integrate(
             // Only rounding can leave samples beyond the last step: take the end state.
             write_sample(&x, &acc, &lambda, &mut y);
             while next_out < output_times.len() {
-                observe(output_times[next_out], &y);
+                observe(output_times.at(next_out), &y);
                 next_out += 1;
             }
         }

@@ -1,13 +1,24 @@
 //! What a simulation writes: `trajectory.csv`, `summary.json` and the paper's three plots
 //! (target centre-of-mass position, Figs. 10/13; target angular velocity, Figs. 11/14; tether
 //! force, Figs. 12/15).
+//!
+//! [`RunWriter`] writes them as the run goes (it is the run's [`Sink`]): the output folder and
+//! `trajectory.csv` with its header are created before anything is solved, so an output that
+//! cannot be written fails at once; rows follow as samples come ([`TrajectoryCsv`]), in whole
+//! rows; `summary.json` and the plots are written by [`RunWriter::finish`], whether the run
+//! completed, failed or was interrupted. Memory does not grow with the number of samples: the
+//! plots keep at most two points per line and time bucket ([`PlotRecorder`]).
 
-use std::fs;
-use std::path::{Path, PathBuf};
+use std::fmt::Write as _;
+use std::fs::{self, File};
+use std::io::Write as _;
+use std::ops::ControlFlow;
+use std::path::{Component, Path, PathBuf};
+use std::time::{Duration, Instant};
 
 use super::plot::{self, LinePlot, Series};
 use crate::error::Error;
-use crate::solve::{Record, Solution, Statistics};
+use crate::solve::{End, Outcome, Record, Sink, Statistics};
 
 /// The columns of `trajectory.csv`, in order, with units (the sub-tether columns
 /// `tension_sub_1..4` follow `constraint_residual` in the sub-tether configuration).
@@ -41,14 +52,19 @@ pub const CSV_EXTRA_COLUMNS: [&str; 9] = [
     "quaternion_norm_error",
 ];
 
+/// Rows are handed to the file at least this often (wall time) ...
+pub const FLUSH_INTERVAL: Duration = Duration::from_secs(1);
+/// ... or once this many bytes of rows are waiting.
+pub const FLUSH_BYTES: usize = 1 << 16;
+
 /// Contents of `summary.json`.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Summary<'a> {
     /// Scenario name.
     pub scenario: &'a str,
-    /// "completed" or "failed".
+    /// "completed", "failed" or "interrupted".
     pub status: &'a str,
-    /// The failure, when there was one.
+    /// The failure or interruption, when there was one.
     pub error: Option<String>,
     /// Work and accuracy statistics.
     pub statistics: &'a Statistics,
@@ -69,23 +85,46 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
     }
 }
 
-/// Writes the trajectory as CSV.
-pub fn write_csv(path: &Path, records: &[Record]) -> Result<(), Error> {
-    let subs = records.first().map(|r| r.sub_tensions.len()).unwrap_or(0);
-    let mut w = csv::Writer::from_path(path).map_err(|e| Error::Output {
-        path: path.to_path_buf(),
-        source: e.into(),
-    })?;
-    let mut header: Vec<String> = CSV_COLUMNS.iter().map(|s| s.to_string()).collect();
-    header.extend((1..=subs).map(|i| format!("tension_sub_{i}")));
-    header.extend(CSV_EXTRA_COLUMNS.iter().map(|s| s.to_string()));
-    let csv_err = |e: csv::Error| Error::Output {
-        path: path.to_path_buf(),
-        source: e.into(),
-    };
-    w.write_record(&header).map_err(csv_err)?;
-    for r in records {
-        let mut row = vec![r.t];
+/// `trajectory.csv` written one sample at a time: the header at creation, then the rows,
+/// handed to the file in whole rows every [`FLUSH_INTERVAL`] or [`FLUSH_BYTES`] and at
+/// [`TrajectoryCsv::finish`], so that the file holds complete rows only, whenever it is read
+/// and however the process ends. Values are written as `{:.12e}`, separated by commas, one row
+/// per line (`\n`); no field needs quoting (numbers and the column names).
+#[derive(Debug)]
+pub struct TrajectoryCsv {
+    path: PathBuf,
+    file: File,
+    /// Complete rows not yet handed to the file.
+    rows: String,
+    /// One row's values, reused.
+    row: Vec<f64>,
+    last_flush: Instant,
+}
+
+impl TrajectoryCsv {
+    /// Creates (or truncates) `path` and writes the header, with `sub_tethers` sub-tether
+    /// tension columns.
+    pub fn create(path: &Path, sub_tethers: usize) -> Result<TrajectoryCsv, Error> {
+        let file = File::create(path).map_err(io(path))?;
+        let mut header: Vec<String> = CSV_COLUMNS.iter().map(|s| s.to_string()).collect();
+        header.extend((1..=sub_tethers).map(|i| format!("tension_sub_{i}")));
+        header.extend(CSV_EXTRA_COLUMNS.iter().map(|s| s.to_string()));
+        let mut csv = TrajectoryCsv {
+            path: path.to_path_buf(),
+            file,
+            rows: header.join(",") + "\n",
+            row: Vec::new(),
+            last_flush: Instant::now(),
+        };
+        csv.flush()?;
+        Ok(csv)
+    }
+
+    /// Appends the row of `r`.
+    pub fn write(&mut self, r: &Record) -> Result<(), Error> {
+        let row = &mut self.row;
+        row.clear();
+        row.push(r.t);
         row.extend_from_slice(&r.target_position);
         row.extend_from_slice(&r.target_omega);
         row.push(r.target_omega_norm);
@@ -96,105 +135,431 @@ pub fn write_csv(path: &Path, records: &[Record]) -> Result<(), Error> {
         row.extend_from_slice(&r.linear_momentum);
         row.extend_from_slice(&r.angular_momentum);
         row.push(r.quaternion_norm_error);
-        w.write_record(row.iter().map(|x| format!("{x:.12e}")))
-            .map_err(csv_err)?;
+        for (i, x) in row.iter().enumerate() {
+            let sep = if i == 0 { "" } else { "," };
+            // Formatting into a String cannot fail.
+            let _ = write!(self.rows, "{sep}{x:.12e}");
+        }
+        self.rows.push('\n');
+        if self.rows.len() >= FLUSH_BYTES || self.last_flush.elapsed() >= FLUSH_INTERVAL {
+            self.flush()?;
+        }
+        Ok(())
     }
-    w.flush().map_err(io(path))
+
+    /// Hands the remaining rows to the file; returns its path.
+    pub fn finish(mut self) -> Result<PathBuf, Error> {
+        self.flush()?;
+        Ok(self.path)
+    }
+
+    /// Hands the complete rows written so far to the file in one write.
+    fn flush(&mut self) -> Result<(), Error> {
+        self.file
+            .write_all(self.rows.as_bytes())
+            .map_err(io(&self.path))?;
+        self.rows.clear();
+        self.last_flush = Instant::now();
+        Ok(())
+    }
 }
 
-/// Time series of one quantity.
-fn series(label: &str, records: &[Record], f: impl Fn(&Record) -> f64) -> Series {
-    Series::new(label, records.iter().map(|r| (r.t, f(r))).collect())
-}
-
-/// The three figures of a run, named `<prefix>target_position.png`, … in `dir`.
-pub fn write_plots(dir: &Path, title: &str, records: &[Record]) -> Result<Vec<PathBuf>, Error> {
-    let mut out = Vec::new();
-    let pos = [
-        series("x", records, |r| r.target_position[0]),
-        series("y", records, |r| r.target_position[1]),
-        series("z", records, |r| r.target_position[2]),
-    ];
-    let omega = [
-        series("ω_x (body)", records, |r| r.target_omega[0]),
-        series("ω_y (body)", records, |r| r.target_omega[1]),
-        series("ω_z (body)", records, |r| r.target_omega[2]),
-        series("|ω|", records, |r| r.target_omega_norm),
-    ];
-    let mut force = vec![series("chaser end", records, |r| r.tension_chaser)];
+/// Writes a whole trajectory as CSV (as [`TrajectoryCsv`] does sample by sample).
+pub fn write_csv(path: &Path, records: &[Record]) -> Result<(), Error> {
     let subs = records.first().map(|r| r.sub_tensions.len()).unwrap_or(0);
-    for i in 0..subs {
-        force.push(series(&format!("sub-tether {}", i + 1), records, |r| {
-            r.sub_tensions[i]
-        }));
+    let mut csv = TrajectoryCsv::create(path, subs)?;
+    for r in records {
+        csv.write(r)?;
     }
-    let figures: [(&str, String, &str, &[Series]); 3] = [
-        (
-            "target_position.png",
-            format!("{title}: target centre of mass"),
-            "position (m)",
-            &pos,
-        ),
-        (
-            "target_angular_velocity.png",
-            format!("{title}: target angular velocity"),
-            "angular velocity (rad/s)",
-            &omega,
-        ),
-        (
-            "tether_force.png",
-            format!("{title}: tether force"),
-            "axial force (N)",
-            &force,
-        ),
-    ];
-    for (file, t, y, s) in figures {
-        let path = dir.join(file);
-        plot::draw(&path, &LinePlot::new(&t, "time (s)", y, s))?;
-        out.push(path);
-    }
-    Ok(out)
+    csv.finish().map(drop)
 }
 
-/// Writes `trajectory.csv`, `summary.json` and the plots of a run into `dir` (created if
-/// needed). `failure` is the error of a run that stopped early; its partial solution is
-/// written all the same. Returns the files written.
-pub fn write_run(
-    dir: &Path,
+/// A plotted quantity of a [`Record`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Quantity {
+    TargetPosition(usize),
+    TargetOmega(usize),
+    TargetOmegaNorm,
+    TensionChaser,
+    SubTension(usize),
+}
+
+impl Quantity {
+    fn of(self, r: &Record) -> f64 {
+        match self {
+            Quantity::TargetPosition(i) => r.target_position[i],
+            Quantity::TargetOmega(i) => r.target_omega[i],
+            Quantity::TargetOmegaNorm => r.target_omega_norm,
+            Quantity::TensionChaser => r.tension_chaser,
+            Quantity::SubTension(i) => r.sub_tensions.get(i).copied().unwrap_or(f64::NAN),
+        }
+    }
+
+    fn label(self) -> String {
+        let axis = |i: usize| ["x", "y", "z"][i];
+        match self {
+            Quantity::TargetPosition(i) => axis(i).to_string(),
+            Quantity::TargetOmega(i) => format!("ω_{} (body)", axis(i)),
+            Quantity::TargetOmegaNorm => "|ω|".into(),
+            Quantity::TensionChaser => "chaser end".into(),
+            Quantity::SubTension(i) => format!("sub-tether {}", i + 1),
+        }
+    }
+}
+
+/// Time buckets of a plotted line over the run: [`plot::WIDTH`] × 4, so that two points per
+/// bucket are finer than a pixel.
+pub const PLOT_BUCKETS: usize = 4 * plot::WIDTH as usize;
+
+/// One line's points, at most two per time bucket — the bucket's smallest and largest value,
+/// in time order: exact while no bucket holds more than two samples (a 5 s run sampled every
+/// 10 ms has one per bucket), and bounded however many samples come.
+#[derive(Debug, Clone)]
+struct Decimated {
+    /// Time span the buckets divide, s.
+    span: f64,
+    points: Vec<(f64, f64)>,
+    /// Bucket of the last point, and how many of its points are kept (1 or 2).
+    bucket: Option<(usize, usize)>,
+}
+
+impl Decimated {
+    fn new(span: f64) -> Decimated {
+        Decimated {
+            span,
+            points: Vec::new(),
+            bucket: None,
+        }
+    }
+
+    fn push(&mut self, t: f64, y: f64) {
+        let b = if self.span > 0.0 {
+            ((t / self.span * PLOT_BUCKETS as f64).floor() as usize).min(PLOT_BUCKETS - 1)
+        } else {
+            0
+        };
+        match self.bucket {
+            Some((current, 2)) if current == b => {
+                // Keep the smallest and the largest of the three (NaN counts as largest).
+                let n = self.points.len();
+                let mut three = [self.points[n - 2], self.points[n - 1], (t, y)];
+                three.sort_by(|a, b| a.1.total_cmp(&b.1));
+                let (mut lo, mut hi) = (three[0], three[2]);
+                if lo.0 > hi.0 {
+                    std::mem::swap(&mut lo, &mut hi);
+                }
+                self.points[n - 2] = lo;
+                self.points[n - 1] = hi;
+            }
+            Some((current, 1)) if current == b => {
+                self.points.push((t, y));
+                self.bucket = Some((b, 2));
+            }
+            _ => {
+                self.points.push((t, y));
+                self.bucket = Some((b, 1));
+            }
+        }
+    }
+}
+
+/// The three figures of a run, filled one sample at a time with bounded memory.
+#[derive(Debug, Clone)]
+pub struct PlotRecorder {
+    /// Per figure, its lines.
+    lines: [Vec<(Quantity, Decimated)>; 3],
+}
+
+impl PlotRecorder {
+    /// Figures over [0, `span`] s with `sub_tethers` sub-tether force lines.
+    pub fn new(span: f64, sub_tethers: usize) -> PlotRecorder {
+        let line = |q: Quantity| (q, Decimated::new(span));
+        let mut force = vec![line(Quantity::TensionChaser)];
+        force.extend((0..sub_tethers).map(|i| line(Quantity::SubTension(i))));
+        PlotRecorder {
+            lines: [
+                (0..3).map(|i| line(Quantity::TargetPosition(i))).collect(),
+                (0..3)
+                    .map(|i| line(Quantity::TargetOmega(i)))
+                    .chain([line(Quantity::TargetOmegaNorm)])
+                    .collect(),
+                force,
+            ],
+        }
+    }
+
+    /// Adds one sample.
+    pub fn add(&mut self, r: &Record) {
+        for (q, d) in self.lines.iter_mut().flatten() {
+            d.push(r.t, q.of(r));
+        }
+    }
+
+    /// Whether two samples or more were added (the first two are always kept).
+    fn samples_at_least_two(&self) -> bool {
+        self.lines[0]
+            .first()
+            .is_some_and(|(_, d)| d.points.len() >= 2)
+    }
+
+    /// Draws `target_position.png`, `target_angular_velocity.png` and `tether_force.png` in
+    /// `dir`.
+    pub fn draw(&self, dir: &Path, title: &str) -> Result<Vec<PathBuf>, Error> {
+        let figures = [
+            (
+                "target_position.png",
+                format!("{title}: target centre of mass"),
+                "position (m)",
+            ),
+            (
+                "target_angular_velocity.png",
+                format!("{title}: target angular velocity"),
+                "angular velocity (rad/s)",
+            ),
+            (
+                "tether_force.png",
+                format!("{title}: tether force"),
+                "axial force (N)",
+            ),
+        ];
+        let mut out = Vec::new();
+        for ((file, t, y), lines) in figures.into_iter().zip(&self.lines) {
+            let series: Vec<Series> = lines
+                .iter()
+                .map(|(q, d)| Series::new(q.label(), d.points.clone()))
+                .collect();
+            let path = dir.join(file);
+            plot::draw(&path, &LinePlot::new(&t, "time (s)", y, &series))?;
+            out.push(path);
+        }
+        Ok(out)
+    }
+}
+
+/// The three figures of a run, named `target_position.png`, … in `dir`.
+pub fn write_plots(dir: &Path, title: &str, records: &[Record]) -> Result<Vec<PathBuf>, Error> {
+    let span = records.last().map_or(0.0, |r| r.t);
+    let subs = records.first().map_or(0, |r| r.sub_tensions.len());
+    let mut plots = PlotRecorder::new(span, subs);
+    for r in records {
+        plots.add(r);
+    }
+    plots.draw(dir, title)
+}
+
+/// How a run ended, as `summary.json` reports it.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RunStatus {
+    /// Reached t_end.
+    Completed,
+    /// Stopped by an error (solver failure, joint drift, maximum steps, an output that could
+    /// not be written): the message.
+    Failed(String),
+    /// Stopped by a signal: its name (`SIGINT`, `SIGTERM`).
+    Interrupted(String),
+}
+
+impl RunStatus {
+    /// The status of a run that ended as `end`, `signal` being the signal that stopped it, if
+    /// one did.
+    pub fn of(end: &End, signal: Option<&str>) -> RunStatus {
+        match (end, signal) {
+            (End::Completed, _) => RunStatus::Completed,
+            (End::Failed(f), _) => RunStatus::Failed(f.to_string()),
+            (End::Stopped, Some(s)) => RunStatus::Interrupted(s.to_string()),
+            (End::Stopped, None) => RunStatus::Failed("stopped by its output".into()),
+        }
+    }
+
+    fn name(&self) -> &'static str {
+        match self {
+            RunStatus::Completed => "completed",
+            RunStatus::Failed(_) => "failed",
+            RunStatus::Interrupted(_) => "interrupted",
+        }
+    }
+
+    fn error(&self) -> Option<String> {
+        match self {
+            RunStatus::Completed => None,
+            RunStatus::Failed(e) => Some(e.clone()),
+            RunStatus::Interrupted(s) => Some(format!("interrupted by {s}")),
+        }
+    }
+}
+
+/// The output folder of a scenario named `name` when none is given: `out/<name>`, provided
+/// the name is one plain folder name (not `..`, `.`, empty, or a path).
+pub fn default_dir(name: &str) -> Result<PathBuf, Error> {
+    let dir = Path::new("out").join(name);
+    let mut parts = Path::new(name).components();
+    match (parts.next(), parts.next()) {
+        (Some(Component::Normal(_)), None) => Ok(dir),
+        _ => Err(Error::Output {
+            path: dir,
+            source: std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!("the scenario name `{name}` is not a folder name; give --out or rename it"),
+            ),
+        }),
+    }
+}
+
+/// The files of a run, written as it goes: it is the run's [`Sink`]. [`RunWriter::create`]
+/// makes the folder and `trajectory.csv` before solving, [`Sink::sample`] appends each row
+/// (and asks the run to stop if it cannot), [`RunWriter::finish`] writes the rest.
+#[derive(Debug)]
+pub struct RunWriter {
+    dir: PathBuf,
+    scenario: String,
+    csv: TrajectoryCsv,
+    plots: PlotRecorder,
+    /// The first write that failed.
+    error: Option<Error>,
+}
+
+impl RunWriter {
+    /// Creates `dir` (and its parents) and `trajectory.csv` in it with its header, for a run
+    /// of `scenario` over [0, `t_end`] s with `sub_tethers` sub-tethers: an output that cannot
+    /// be written fails here, with the path and the system's reason.
+    pub fn create(
+        dir: &Path,
+        scenario: &str,
+        sub_tethers: usize,
+        t_end: f64,
+    ) -> Result<RunWriter, Error> {
+        fs::create_dir_all(dir).map_err(io(dir))?;
+        let csv = TrajectoryCsv::create(&dir.join("trajectory.csv"), sub_tethers)?;
+        Ok(RunWriter {
+            dir: dir.to_path_buf(),
+            scenario: scenario.to_string(),
+            csv,
+            plots: PlotRecorder::new(t_end, sub_tethers),
+            error: None,
+        })
+    }
+
+    /// Completes `trajectory.csv` and writes `summary.json` (with `status` and the run's
+    /// statistics so far) and, with two samples or more, the plots; returns the files
+    /// written. A write that failed during the run is the error (after a `failed` summary
+    /// has been attempted).
+    pub fn finish(self, outcome: &Outcome, status: &RunStatus) -> Result<Vec<PathBuf>, Error> {
+        let RunWriter {
+            dir,
+            scenario,
+            csv,
+            plots,
+            error,
+        } = self;
+        let json_path = dir.join("summary.json");
+        let csv = match (error, csv.finish()) {
+            (None, Ok(path)) => path,
+            (Some(e), _) | (None, Err(e)) => {
+                // The first write that failed is the error; the summary says so if it still
+                // can be written.
+                let failed = RunStatus::Failed(crate::error::one_line(&e.to_string()));
+                let _ = write_summary(&json_path, &scenario, outcome, &failed);
+                return Err(e);
+            }
+        };
+        write_summary(&json_path, &scenario, outcome, status)?;
+        let mut files = vec![csv, json_path];
+        if plots.samples_at_least_two() {
+            files.extend(plots.draw(&dir, &scenario)?);
+        }
+        Ok(files)
+    }
+}
+
+impl Sink for RunWriter {
+    fn sample(&mut self, record: &Record, _q: &[f64], _v: &[f64]) -> ControlFlow<()> {
+        if self.error.is_some() {
+            return ControlFlow::Break(());
+        }
+        if let Err(e) = self.csv.write(record) {
+            self.error = Some(e);
+            return ControlFlow::Break(());
+        }
+        self.plots.add(record);
+        ControlFlow::Continue(())
+    }
+}
+
+/// Writes `summary.json`.
+fn write_summary(
+    path: &Path,
     scenario: &str,
-    solution: &Solution,
-    failure: Option<&str>,
-) -> Result<Vec<PathBuf>, Error> {
-    fs::create_dir_all(dir).map_err(io(dir))?;
-    let records = &solution.trajectory.records;
-    let csv_path = dir.join("trajectory.csv");
-    write_csv(&csv_path, records)?;
+    outcome: &Outcome,
+    status: &RunStatus,
+) -> Result<(), Error> {
+    let omega = |r: &Option<Record>| r.as_ref().map_or(f64::NAN, |r| r.target_omega_norm);
     let summary = Summary {
         scenario,
-        status: if failure.is_some() {
-            "failed"
-        } else {
-            "completed"
-        },
-        error: failure.map(str::to_string),
-        statistics: &solution.statistics,
-        target_omega_start: records
-            .first()
-            .map(|r| r.target_omega_norm)
-            .unwrap_or(f64::NAN),
-        target_omega_end: records
-            .last()
-            .map(|r| r.target_omega_norm)
-            .unwrap_or(f64::NAN),
-        peak_tension_chaser: solution.statistics.peak_tension.value,
-        min_tension_chaser: solution.statistics.min_tension.value,
+        status: status.name(),
+        error: status.error(),
+        statistics: &outcome.statistics,
+        target_omega_start: omega(&outcome.first),
+        target_omega_end: omega(&outcome.last),
+        peak_tension_chaser: outcome.statistics.peak_tension.value,
+        min_tension_chaser: outcome.statistics.min_tension.value,
     };
-    let json_path = dir.join("summary.json");
-    let text = serde_json::to_string_pretty(&summary).expect("summary serialises");
-    fs::write(&json_path, text + "\n").map_err(io(&json_path))?;
-    let mut files = vec![csv_path, json_path];
-    if records.len() >= 2 {
-        files.extend(write_plots(dir, scenario, records)?);
+    // Plain numbers and strings: serialising cannot fail.
+    let text = serde_json::to_string_pretty(&summary).map_err(|e| Error::Output {
+        path: path.to_path_buf(),
+        source: e.into(),
+    })?;
+    fs::write(path, text + "\n").map_err(io(path))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decimated_lines_are_exact_up_to_two_samples_per_bucket_and_bounded_beyond() {
+        let mut exact = Decimated::new(1.0);
+        // Two samples in every bucket, at a quarter and three quarters of it.
+        let few: Vec<(f64, f64)> = (0..2 * PLOT_BUCKETS)
+            .map(|k| {
+                let t = (k as f64 / 2.0).floor() + [0.25, 0.75][k % 2];
+                let t = t / PLOT_BUCKETS as f64;
+                (t, (40.0 * t).sin())
+            })
+            .collect();
+        for &(t, y) in &few {
+            exact.push(t, y);
+        }
+        assert!(
+            exact.points == few,
+            "a line with two samples per bucket changed"
+        );
+
+        // A million samples with one narrow spike: at most two points per bucket, in time
+        // order, and the extremes kept.
+        let mut many = Decimated::new(1.0);
+        let n = 1_000_000;
+        for k in 0..=n {
+            let t = k as f64 / n as f64;
+            let spike = if k == 123_457 { 5.0 } else { 0.0 };
+            many.push(t, (40.0 * t).sin() + spike);
+        }
+        assert!(many.points.len() <= 2 * PLOT_BUCKETS);
+        assert!(many.points.windows(2).all(|w| w[0].0 < w[1].0));
+        let max = many.points.iter().map(|p| p.1).fold(f64::MIN, f64::max);
+        let min = many.points.iter().map(|p| p.1).fold(f64::MAX, f64::min);
+        assert_eq!(max, (40.0 * 0.123457f64).sin() + 5.0);
+        assert!((min + 1.0).abs() < 1e-9, "{min}");
     }
-    Ok(files)
+
+    #[test]
+    fn the_default_folder_takes_only_a_plain_scenario_name() {
+        assert_eq!(
+            default_dir("paper-single-tether").unwrap(),
+            Path::new("out/paper-single-tether")
+        );
+        for bad in ["..", ".", "", "a/b", "/abs"] {
+            let e = default_dir(bad).expect_err(bad).to_string();
+            assert!(e.contains("is not a folder name"), "{bad}: {e}");
+        }
+    }
 }
