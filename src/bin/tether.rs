@@ -346,9 +346,9 @@ impl Sink for Watched<'_> {
         self.writer.sample(record, q, v)
     }
 
-    fn step(&mut self, _t: f64) -> ControlFlow<()> {
+    fn step(&mut self, t: f64) -> ControlFlow<()> {
         if self.signal.load(Ordering::Relaxed) == 0 {
-            ControlFlow::Continue(())
+            self.writer.step(t)
         } else {
             ControlFlow::Break(())
         }

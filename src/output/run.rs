@@ -141,7 +141,17 @@ impl TrajectoryCsv {
             let _ = write!(self.rows, "{sep}{x:.12e}");
         }
         self.rows.push('\n');
-        if self.rows.len() >= FLUSH_BYTES || self.last_flush.elapsed() >= FLUSH_INTERVAL {
+        if self.rows.len() >= FLUSH_BYTES {
+            self.flush()?;
+        }
+        self.flush_if_due()
+    }
+
+    /// Hands the waiting rows to the file if the last hand-over is [`FLUSH_INTERVAL`] ago
+    /// (called with every row and, by [`RunWriter`], after every step, so that no row waits
+    /// much longer however slowly samples come).
+    pub fn flush_if_due(&mut self) -> Result<(), Error> {
+        if !self.rows.is_empty() && self.last_flush.elapsed() >= FLUSH_INTERVAL {
             self.flush()?;
         }
         Ok(())
@@ -406,8 +416,9 @@ pub fn default_dir(name: &str) -> Result<PathBuf, Error> {
 }
 
 /// The files of a run, written as it goes: it is the run's [`Sink`]. [`RunWriter::create`]
-/// makes the folder and `trajectory.csv` before solving, [`Sink::sample`] appends each row
-/// (and asks the run to stop if it cannot), [`RunWriter::finish`] writes the rest.
+/// makes the folder and `trajectory.csv` before solving, [`Sink::sample`] appends each row,
+/// [`Sink::step`] hands waiting rows to the file once they are [`FLUSH_INTERVAL`] old (both
+/// ask the run to stop if they cannot write), [`RunWriter::finish`] writes the rest.
 #[derive(Debug)]
 pub struct RunWriter {
     dir: PathBuf,
@@ -482,6 +493,19 @@ impl Sink for RunWriter {
         }
         self.plots.add(record);
         ControlFlow::Continue(())
+    }
+
+    fn step(&mut self, _t: f64) -> ControlFlow<()> {
+        if self.error.is_some() {
+            return ControlFlow::Break(());
+        }
+        match self.csv.flush_if_due() {
+            Ok(()) => ControlFlow::Continue(()),
+            Err(e) => {
+                self.error = Some(e);
+                ControlFlow::Break(())
+            }
+        }
     }
 }
 
