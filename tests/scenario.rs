@@ -401,10 +401,12 @@ fn syntax_error_reports_line_and_column() {
             path,
             line: l,
             column,
+            field,
             message,
         }) => {
             assert_eq!(path, origin());
             assert_eq!((l, column), (line, 8), "{message}");
+            assert_eq!(field, None, "a syntax error lies on no value");
         }
         other => panic!("expected Parse, got {other:?}"),
     }
@@ -464,21 +466,145 @@ fn missing_and_mistyped_keys_are_parse_errors() {
     let line = line_of(&text, "heavy");
     assert_eq!(
         error(&text),
-        format!("fake/case.toml:{line}:8: invalid type: string \"heavy\", expected f64")
-    );
-
-    let text = edit("position = [2.76, 0.0, 0.0]", "position = [2.76, 0.0]");
-    let message = error(&text);
-    assert!(
-        message.contains("invalid length 2, expected an array of length 3"),
-        "{message}"
+        format!(
+            "fake/case.toml:{line}:8: field `target.mass`: invalid type: string \"heavy\", expected f64"
+        )
     );
 
     let text = format!("{BASE}\n[model]\nlumped_points = 2.5\n");
     let line = line_of(&text, "lumped_points");
     assert!(error(&text).starts_with(&format!(
-        "fake/case.toml:{line}:17: invalid type: floating point"
+        "fake/case.toml:{line}:17: field `model.lumped_points`: invalid type: floating point"
     )));
+}
+
+/// `text` with `from` (once in `text`) replaced by `to`, and the one-line error it gives.
+fn edited_error(text: &str, from: &str, to: &str) -> (String, String) {
+    assert_eq!(text.matches(from).count(), 1, "test bug: `{from}` once");
+    let text = text.replacen(from, to, 1);
+    let message = error(&text);
+    (text, message)
+}
+
+#[test]
+fn arrays_of_the_wrong_length_name_the_field_and_both_counts() {
+    // Serde's arrays drop extra entries silently; every array must have exactly its length.
+    let sub = format!("{BASE}{SUB_TETHER}anchors = [[-0.2, 0.2, 0.2], [-0.2, -0.2, 0.2], [-0.2, -0.2, -0.2], [-0.2, 0.2, -0.2]]\n");
+    let inertia = edit(
+        "cube_edge = 0.4\n",
+        "cube_edge = 0.4\ninertia = [[0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1]]\n",
+    );
+    let cases = [
+        (
+            BASE.to_string(),
+            "position = [2.76, 0.0, 0.0]",
+            "position = [2.76, 0, 0, 9.9]",
+            "target.position",
+            "expected 3 entries, got 4",
+        ),
+        (
+            BASE.to_string(),
+            "position = [2.76, 0.0, 0.0]",
+            "position = [2.76, 0.0]",
+            "target.position",
+            "expected 3 entries, got 2",
+        ),
+        (
+            BASE.to_string(),
+            "attachment = [0.3, 0.0, 0.0]",
+            "attachment = []",
+            "chaser.attachment",
+            "expected 3 entries, got 0",
+        ),
+        (
+            BASE.to_string(),
+            "angular_velocity = [0.0, 0.0, 0.3]",
+            "angular_velocity = [0.0, 0.0, 0.3, 0.0]",
+            "target.angular_velocity",
+            "expected 3 entries, got 4",
+        ),
+        (
+            BASE.to_string(),
+            "cube_edge = 0.6",
+            "size = [0.6, 0.6, 0.6, 0.6]",
+            "chaser.size",
+            "expected 3 entries, got 4",
+        ),
+        (
+            BASE.to_string(),
+            "attachment = [0.3, 0.0, 0.0]",
+            "attachment = [0.3, 0.0, 0.0]\norientation = [1.0, 0.0, 0.0, 0.0, 0.0]",
+            "chaser.orientation",
+            "expected 4 entries, got 5",
+        ),
+        (
+            BASE.to_string(),
+            "attachment = [0.3, 0.0, 0.0]",
+            "attachment = [0.3, 0.0, 0.0]\nvelocity = [1, 2, 3, 4, 5, 6]",
+            "chaser.velocity",
+            "expected 3 entries, got 6",
+        ),
+        (
+            inertia.clone(),
+            "[0, 0, 0.1]]",
+            "[0, 0, 0.1, 0]]",
+            "target.inertia",
+            "row 3: expected 3 entries, got 4",
+        ),
+        (
+            inertia.clone(),
+            "[0, 0, 0.1]]",
+            "[0, 0, 0.1], [0, 0, 0]]",
+            "target.inertia",
+            "expected 3 rows of 3 entries, got 4",
+        ),
+        (
+            sub.clone(),
+            "[-0.2, 0.2, -0.2]]",
+            "[-0.2, 0.2, -0.2], [0.0, 0.0, 0.0]]",
+            "configuration.anchors",
+            "expected 4 rows of 3 entries, got 5",
+        ),
+        (
+            sub.clone(),
+            "[-0.2, -0.2, 0.2]",
+            "[-0.2, -0.2]",
+            "configuration.anchors",
+            "row 2: expected 3 entries, got 2",
+        ),
+        (
+            format!("{BASE}\n[initial]\nassembly_angular_velocity = [0.0, 0.25]\n"),
+            "[0.0, 0.25]",
+            "[0.0, 0.0, 0.25, 0.0]",
+            "initial.assembly_angular_velocity",
+            "expected 3 entries, got 4",
+        ),
+    ];
+    for (text, from, to, field, reason) in cases {
+        let (text, message) = edited_error(&text, from, to);
+        let line = line_of(&text, to.lines().last().expect("a line"));
+        let prefix = format!("fake/case.toml:{line}:");
+        let suffix = format!(": field `{field}`: {reason}");
+        assert!(
+            message.starts_with(&prefix) && message.ends_with(&suffix),
+            "{message:?} should be {prefix}<column>{suffix}"
+        );
+    }
+    // A value in an inline table is named alike.
+    let without_target = BASE.replace(
+        "[target]\nmass = 3.5\ncube_edge = 0.4\nposition = [2.76, 0.0, 0.0]\nangular_velocity = [0.0, 0.0, 0.3]\nattachment = [-0.2, 0.0, 0.0]\n",
+        "",
+    );
+    assert_ne!(
+        without_target, BASE,
+        "test bug: the [target] table must be removed"
+    );
+    let inline = format!("target = {{ mass = 3.5, cube_edge = 0.4, position = [2.76, 0.0, 0.0, 1.0], attachment = [-0.2, 0.0, 0.0] }}\n{without_target}");
+    let message = error(&inline);
+    assert!(
+        message.ends_with(": field `target.position`: expected 3 entries, got 4"),
+        "{message}"
+    );
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -675,27 +801,27 @@ fn zero_or_negative_counts() {
     assert_invalid(
         &model("lumped_points = 0"),
         "model.lumped_points",
-        "fake/case.toml: field `model.lumped_points` = 0: must be >= 1 (and <= 100000)",
+        "fake/case.toml: field `model.lumped_points` = 0: must be in 1..=100000 (the limit per tether: far beyond any converged discretisation, it keeps a typo from exhausting memory)",
     );
     assert_invalid(
         &model("ancf_elements = 0"),
         "model.ancf_elements",
-        "fake/case.toml: field `model.ancf_elements` = 0: must be >= 1 (and <= 100000)",
+        "fake/case.toml: field `model.ancf_elements` = 0: must be in 1..=100000 (the limit per tether: far beyond any converged discretisation, it keeps a typo from exhausting memory)",
     );
     assert_invalid(
         &model("ancf_elements = -3"),
         "model.ancf_elements",
-        "fake/case.toml: field `model.ancf_elements` = -3: must be >= 1 (and <= 100000)",
+        "fake/case.toml: field `model.ancf_elements` = -3: must be in 1..=100000 (the limit per tether: far beyond any converged discretisation, it keeps a typo from exhausting memory)",
     );
     assert_invalid_contains(
         &model("sub_lumped_points = 0"),
         "model.sub_lumped_points",
-        "must be >= 1",
+        "must be in 1..=100000",
     );
     assert_invalid_contains(
         &model("sub_ancf_elements = 1000000000"),
         "model.sub_ancf_elements",
-        "(and <= 100000)",
+        "must be in 1..=100000 (the limit per tether",
     );
 }
 
@@ -776,7 +902,7 @@ fn solver_and_output_ranges() {
     assert_invalid(
         &solver("atol_velocity = -1e-6"),
         "solver.atol_velocity",
-        "fake/case.toml: field `solver.atol_velocity` = -0.000001: must be > 0 (m/s)",
+        "fake/case.toml: field `solver.atol_velocity` = -1e-6: must be > 0 (m/s)",
     );
     assert_invalid(
         &solver("max_steps = 0"),
@@ -821,12 +947,322 @@ fn scenario_name_rules() {
             .name,
         "run 1"
     );
-    assert_invalid(&format!("name = \"\"\n{BASE}"), "name", "fake/case.toml: field `name` = \"\": must be non-empty, without '/', '\\' or control characters (it names output files)");
+    assert_invalid(&format!("name = \"\"\n{BASE}"), "name", "fake/case.toml: field `name` = \"\": is empty; it names the output folder out/<name>, so it must be non-empty, at most 255 bytes, not \".\" or \"..\", and without '/', '\\', ':' or control characters");
     assert_invalid_contains(
         &format!("name = \"../x\"\n{BASE}"),
         "name",
         "must be non-empty",
     );
+}
+
+#[test]
+fn names_that_would_leave_the_output_folder_are_rejected() {
+    for (name, problem) in [
+        ("..", "is only dots"),
+        (".", "is only dots"),
+        ("...", "is only dots"),
+        ("a/b", "contains a path separator or drive colon"),
+        ("../../etc", "contains a path separator or drive colon"),
+        ("a\\\\b", "contains a path separator or drive colon"),
+        ("C:run", "contains a path separator or drive colon"),
+        ("   ", "is empty"),
+        ("tab\\there", "contains a control character"),
+    ] {
+        let message = error(&format!("name = \"{name}\"\n{BASE}"));
+        assert!(
+            message.starts_with("fake/case.toml: field `name` = ")
+                && message.contains(&format!(": {problem}"))
+                && message.contains("; it names the output folder out/<name>"),
+            "{name:?}: {message}"
+        );
+    }
+    let long = "x".repeat(256);
+    assert_invalid_contains(
+        &format!("name = \"{long}\"\n{BASE}"),
+        "name",
+        "is longer than 255 bytes",
+    );
+    let longest = "x".repeat(255);
+    assert_eq!(
+        parse(&format!("name = \"{longest}\"\n{BASE}"))
+            .expect("valid")
+            .name,
+        longest
+    );
+    assert_eq!(
+        parse(&format!("name = \".hidden run\"\n{BASE}"))
+            .expect("valid")
+            .name,
+        ".hidden run"
+    );
+    // A default name (the file stem) is held to the same rule.
+    let e = scenario::parse(BASE, Path::new("fake/..toml")).expect_err("stem `.`");
+    assert_eq!(
+        e.to_string(),
+        "fake/..toml: field `name` = (not given; the file stem) \".\": is only dots (\".\" and \"..\" leave the output folder); it names the output folder out/<name>, so it must be non-empty, at most 255 bytes, not \".\" or \"..\", and without '/', '\\', ':' or control characters"
+    );
+}
+
+// ---------------------------------------------------------------------------------------------
+// Physical bounds: values whose derived quantities would overflow
+
+#[test]
+fn overflowing_values_are_rejected_with_their_physical_range() {
+    let length = "must be in [1e-6, 1e9] (m): a micrometre to 2.6 times the Earth-Moon distance";
+    assert_invalid(
+        &edit("mass = 3.5", "mass = 1e308"),
+        "target.mass",
+        "fake/case.toml: field `target.mass` = 1e308: must be in [1e-6, 1e15] (kg): a milligram to a 10 km asteroid",
+    );
+    assert_invalid(
+        &edit("mass = 3.5", "mass = 1e-300"),
+        "target.mass",
+        "fake/case.toml: field `target.mass` = 1e-300: must be in [1e-6, 1e15] (kg): a milligram to a 10 km asteroid",
+    );
+    assert_invalid(
+        &edit("diameter = 0.005", "diameter = 1e200"),
+        "tether.diameter",
+        "fake/case.toml: field `tether.diameter` = 1e200: must be in [1e-6, 10] (m): a micrometre fibre to a 10 m thick cable",
+    );
+    assert_invalid(
+        &edit("length = 2.25", "length = 1e308"),
+        "tether.length",
+        &format!("fake/case.toml: field `tether.length` = 1e308: {length}"),
+    );
+    assert_invalid(
+        &edit("cube_edge = 0.6", "cube_edge = 1e-9"),
+        "chaser.cube_edge",
+        &format!("fake/case.toml: field `chaser.cube_edge` = 1e-9: {length}"),
+    );
+    assert_invalid(
+        &edit("cube_edge = 0.6", "size = [0.6, 1e10, 0.6]"),
+        "chaser.size",
+        &format!("fake/case.toml: field `chaser.size` = [0.6, 1e10, 0.6]: every edge {length}"),
+    );
+    assert_invalid(
+        &edit("position = [2.76, 0.0, 0.0]", "position = [1e308, 0.0, 0.0]"),
+        "target.position",
+        "fake/case.toml: field `target.position` = [1e308, 0, 0]: every coordinate must be within ±1e9 m (a micrometre to 2.6 times the Earth-Moon distance)",
+    );
+    assert_invalid_contains(
+        &edit(
+            "attachment = [0.3, 0.0, 0.0]",
+            "attachment = [0.3, -2e9, 0.0]",
+        ),
+        "chaser.attachment",
+        "every coordinate must be within ±1e9 m",
+    );
+    assert_invalid(
+        &edit("attachment = [0.3, 0.0, 0.0]", "attachment = [0.3, 0.0, 0.0]\nvelocity = [1e308, 0.0, 0.0]"),
+        "chaser.velocity",
+        "fake/case.toml: field `chaser.velocity` = [1e308, 0, 0]: |v| = 1e308 m/s: must be below the speed of light (299792458 m/s)",
+    );
+    assert_invalid(
+        &edit("angular_velocity = [0.0, 0.0, 0.3]", "angular_velocity = [0.0, 0.0, 1e9]"),
+        "target.angular_velocity",
+        "fake/case.toml: field `target.angular_velocity` = [0, 0, 1e9]: the rim speed |ω|·r at the half-diagonal r = 0.3464101615137755 m = 3.464101615137755e8 m/s: must be below the speed of light (299792458 m/s)",
+    );
+    assert_invalid(
+        &edit("youngs_modulus = 4.456e7", "youngs_modulus = 1e308"),
+        "tether.youngs_modulus",
+        "fake/case.toml: field `tether.youngs_modulus` = 1e308: must be in [1, 1e13] (Pa): softer than any foam to 10 times graphene's 1 TPa",
+    );
+    assert_invalid(
+        &edit("density = 429.3", "density = 1e308"),
+        "tether.density",
+        "fake/case.toml: field `tether.density` = 1e308: must be in [0.001, 100000] (kg/m³): a thousandth of air's to 4 times osmium's 22600",
+    );
+    assert_invalid(
+        &edit("damping = 0.1", "damping = 1e300"),
+        "tether.damping",
+        "fake/case.toml: field `tether.damping` = 1e300: must be in [0, 1e12] (N·s/m): up to 1e13 times the paper's 0.1",
+    );
+    assert_invalid(
+        &edit("diameter = 0.005", "area = 1e300"),
+        "tether.area",
+        "fake/case.toml: field `tether.area` = 1e300: the equivalent diameter √(4A/π) = 1.1283791670955127e150 m must be in [1e-6, 10] (m): a micrometre fibre to a 10 m thick cable",
+    );
+    // EI = 1e300 N·m² on EA = 875 N: a section radius of gyration of 3e148 m.
+    assert_invalid_contains(
+        &edit("damping = 0.1", "damping = 0.1\nbending_stiffness = 1e300"),
+        "tether.bending_stiffness",
+        "must be <= EA·(1e9 m)² = 8.749",
+    );
+    assert_invalid(
+        &format!("{BASE}\n[solver]\nbaumgarte = 1e300\n"),
+        "solver.baumgarte",
+        "fake/case.toml: field `solver.baumgarte` = 1e300: must be in [0, 1e6] (1/s): useful values are 1-100; its square enters the joint accelerations",
+    );
+    // An inertia whose moments are tiny or huge for the body's mass (radius of gyration √(I/m)).
+    for inertia in [
+        "[[1e-300, 0, 0], [0, 1e-300, 0], [0, 0, 1e-300]]",
+        "[[1e300, 0, 0], [0, 1e300, 0], [0, 0, 1e300]]",
+    ] {
+        assert_invalid_contains(
+            &edit(
+                "cube_edge = 0.4\n",
+                &format!("cube_edge = 0.4\ninertia = {inertia}\n"),
+            ),
+            "target.inertia",
+            "give radii of gyration √(I/m) from",
+        );
+    }
+    assert_invalid_contains(
+        &format!("{BASE}{SUB_TETHER}anchors = [[-0.2, 0.2, 0.2], [-0.2, -0.2, 0.2], [-0.2, -0.2, -0.2], [-0.2, 0.2, 1e300]]\n"),
+        "configuration.anchors",
+        "every coordinate must be within ±1e9 m",
+    );
+    assert_invalid(
+        &format!("{BASE}\n[initial]\nassembly_angular_velocity = [0.0, 0.0, 1e8]\n"),
+        "initial.assembly_angular_velocity",
+        "fake/case.toml: field `initial.assembly_angular_velocity` = [0, 0, 1e8]: |Ω|·R at the assembly's extent R = 6.21282032302755 m (a bound on any point's distance from the centre of mass) = 6.21282032302755e8 m/s: must be below the speed of light (299792458 m/s)",
+    );
+}
+
+#[test]
+fn elements_shorter_than_a_micrometre_are_rejected_by_count() {
+    assert_invalid(
+        &format!("{}\n[model]\nancf_elements = 100000\n", edit("length = 2.25", "length = 0.05")),
+        "model.ancf_elements",
+        "fake/case.toml: field `model.ancf_elements` = 100000: gives elements of tether.length / 100000 = 5e-7 m: each must be at least 1e-6 m (a continuum tether model does not apply below a micrometre)",
+    );
+    let short = edit("length = 2.25", "length = 1e-5");
+    assert_invalid_contains(
+        &short,
+        "model.lumped_points",
+        "gives elements of tether.length / 11 = 9.09",
+    );
+    // The sub-tethers' counts are checked against the sub-tether length, also when defaulted.
+    let sub = format!("{BASE}{SUB_TETHER}\n[model]\nsub_ancf_elements = 1000000\n");
+    assert_invalid_contains(&sub, "model.sub_ancf_elements", "must be in 1..=100000");
+    let sub = format!("{BASE}{SUB_TETHER}\n[model]\nsub_lumped_points = 99999\n");
+    assert!(parse(&sub).is_ok(), "0.4123 m / 100000 = 4.1 µm is allowed");
+    // The counts at their limit on a long enough tether are accepted.
+    let long = format!(
+        "{}\n[model]\nancf_elements = 100000\nlumped_points = 100000\n",
+        edit("length = 2.25", "length = 2000.0")
+    );
+    let long = long.replace(
+        "position = [2.76, 0.0, 0.0]",
+        "position = [2000.5, 0.0, 0.0]",
+    );
+    assert_eq!(parse(&long).expect("valid").model.ancf_elements, 100_000);
+}
+
+#[test]
+fn output_sample_count_is_limited_before_solving() {
+    let output = |body: &str| format!("{BASE}\n[output]\n{body}\n");
+    assert_invalid(
+        &output("interval = 1e-300"),
+        "output.interval",
+        "fake/case.toml: field `output.interval` = 1e-300: t_end = 5 s at output.interval = 1e-300 s gives 5.000e300 output samples: at most 1e7 are written (about 400 bytes of CSV each); raise the interval or shorten the run",
+    );
+    for tiny in ["5e-324", "1e-308"] {
+        assert_invalid_contains(
+            &output(&format!("interval = {tiny}")),
+            "output.interval",
+            "output samples: at most 1e7 are written",
+        );
+    }
+    assert_invalid(
+        &output("interval = 1e-9"),
+        "output.interval",
+        "fake/case.toml: field `output.interval` = 1e-9: t_end = 5 s at output.interval = 1e-9 s gives 5000000001 output samples: at most 1e7 are written (about 400 bytes of CSV each); raise the interval or shorten the run",
+    );
+    // The limit itself: 0, 1e-4, ..., 999.9 s is 9 999 001 samples; 1000 s is 1e7 + 1.
+    let solver =
+        |t_end: &str| format!("{BASE}\n[solver]\nt_end = {t_end}\n[output]\ninterval = 1e-4\n");
+    assert!(parse(&solver("999.9")).is_ok());
+    assert_invalid_contains(
+        &solver("1000.0"),
+        "output.interval",
+        "gives 10000001 output samples",
+    );
+    // A command-line end time goes through the same check and is named by its flag.
+    let o = Overrides {
+        t_end: Some(1e9),
+        ..Default::default()
+    };
+    let e =
+        scenario::parse_with(&output("interval = 0.01"), origin(), &o).expect_err("1e11 samples");
+    assert_eq!(
+        e.to_string(),
+        "fake/case.toml: field `solver.t_end (--t-end)` = 1e9: t_end = 1e9 s at output.interval = 0.01 s gives 100000000001 output samples: at most 1e7 are written (about 400 bytes of CSV each); raise the interval or shorten the run"
+    );
+    // Without an interval in the file, the default 0.01 s: the end time is named.
+    let e = parse(&format!("{BASE}\n[solver]\nt_end = 1e6\n")).expect_err("1e8 samples");
+    assert!(e.to_string().starts_with("fake/case.toml: field `solver.t_end` = 1e6: t_end = 1e6 s at output.interval = 0.01 s gives 100000001 output samples"), "{e}");
+}
+
+/// A single-tether scenario of two equal cubes (mass `m`, edge `a`) joined along x by a tether
+/// of natural length `l` stretched 0.5 %, the chaser moving at `v` along x and the target
+/// spinning at `w` about z.
+#[allow(clippy::too_many_arguments)]
+fn corner(m: f64, a: f64, l: f64, e: f64, d: f64, rho: f64, c: f64, v: f64, w: f64) -> String {
+    let (h, x) = (a / 2.0, a + 1.005 * l);
+    format!(
+        "[chaser]\nmass = {m:e}\ncube_edge = {a:e}\nposition = [0.0, 0.0, 0.0]\nvelocity = [{v:e}, 0.0, 0.0]\nattachment = [{h:e}, 0.0, 0.0]\n\
+         [target]\nmass = {m:e}\ncube_edge = {a:e}\nposition = [{x:e}, 0.0, 0.0]\nangular_velocity = [0.0, 0.0, {w:e}]\nattachment = [-{h:e}, 0.0, 0.0]\n\
+         [tether]\nlength = {l:e}\nyoungs_modulus = {e:e}\ndiameter = {d:e}\ndensity = {rho:e}\ndamping = {c:e}\n\
+         [solver]\nbaumgarte = 1e6\n"
+    )
+}
+
+#[test]
+fn extremes_inside_the_bounds_give_finite_energies_and_accelerations_at_t0() {
+    // Each corner passes validation; every model then assembles, and its initial energy and
+    // accelerations (the joint Schur complement included) are finite: the failures these
+    // bounds replace were NaN energies and "joint constraints are singular" at t = 0.
+    let rim = 0.99 * 299_792_458.0 / (1e8 * 3f64.sqrt() / 2.0);
+    let corners = [
+        (
+            "largest",
+            corner(1e15, 1e8, 5e8, 1e13, 10.0, 1e5, 1e12, 2.99e8, rim),
+        ),
+        (
+            "smallest",
+            corner(1e-6, 1e-6, 2e-5, 1.0, 1e-6, 1e-3, 0.0, 1e-3, 1e-3),
+        ),
+        (
+            "heavy bodies, light tether",
+            corner(1e15, 1.0, 10.0, 1.0, 1e-6, 1e-3, 0.0, 1.0, 0.1),
+        ),
+        (
+            "light bodies, heavy tether",
+            corner(1e-6, 1e-6, 1e8, 1e13, 10.0, 1e5, 1e12, 1.0, 0.1),
+        ),
+        (
+            "stiff and light",
+            corner(1e-6, 1e-6, 2e-5, 1e13, 1e-6, 1e-3, 1e12, 1.0, 0.1),
+        ),
+    ];
+    for (label, text) in corners {
+        let config = parse(&text).unwrap_or_else(|e| panic!("{label}: {e}"));
+        for kind in ModelKind::ALL {
+            let mut config = config.clone();
+            config.model.kind = kind;
+            let system = tether_dae::system::System::new(&config)
+                .unwrap_or_else(|e| panic!("{label}, {}: {e}", kind.name()));
+            let (q, v) = system.initial_state();
+            let (kinetic, elastic) = system.energy(&q, &v);
+            assert!(
+                kinetic.is_finite() && elastic.is_finite(),
+                "{label}, {}: energies {kinetic}, {elastic}",
+                kind.name()
+            );
+            let mut work = system.workspace();
+            let mut acc = vec![0.0; system.nv];
+            let mut lambda = vec![0.0; system.nc()];
+            system
+                .accelerations(&q, &v, &mut work, &mut acc, &mut lambda)
+                .unwrap_or_else(|e| panic!("{label}, {}: {e}", kind.name()));
+            assert!(
+                acc.iter().chain(&lambda).all(|x| x.is_finite()),
+                "{label}, {}: accelerations or multipliers not finite",
+                kind.name()
+            );
+        }
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -943,7 +1379,7 @@ fn overrides_are_validated_like_file_values() {
     };
     assert_eq!(
         message(&o),
-        "fake/case.toml: field `model.lumped_points (--lumped-points)` = 0: must be >= 1 (and <= 100000)"
+        "fake/case.toml: field `model.lumped_points (--lumped-points)` = 0: must be in 1..=100000 (the limit per tether: far beyond any converged discretisation, it keeps a typo from exhausting memory)"
     );
     assert!(
         matches!(parse_with(&o), Err(ScenarioError::Invalid { field, .. }) if field == "model.lumped_points (--lumped-points)")
@@ -954,7 +1390,7 @@ fn overrides_are_validated_like_file_values() {
     };
     assert_eq!(
         message(&o),
-        "fake/case.toml: field `model.ancf_elements (--ancf-elements)` = 0: must be >= 1 (and <= 100000)"
+        "fake/case.toml: field `model.ancf_elements (--ancf-elements)` = 0: must be in 1..=100000 (the limit per tether: far beyond any converged discretisation, it keeps a typo from exhausting memory)"
     );
     let o = Overrides {
         model: Some("beam".into()),
@@ -992,7 +1428,7 @@ fn overrides_are_validated_like_file_values() {
         lumped_points: Some(usize::MAX),
         ..Default::default()
     };
-    assert!(message(&o).contains("(--lumped-points)` = 9223372036854775807: must be >= 1"));
+    assert!(message(&o).contains("(--lumped-points)` = 9223372036854775807: must be in 1..=100000"));
     // A file value for a field that is not overridden is named without a flag.
     let text = format!("{BASE}\n[model]\nancf_elements = 0\n");
     let o = Overrides {

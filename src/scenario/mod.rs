@@ -9,7 +9,7 @@
 //! ```text
 //! models/x.toml: field `target.mass` = -1: must be > 0 (kg)
 //! models/x.toml:12:1: unknown field `mas`, expected one of `mass`, `cube_edge`, ...
-//! models/x.toml: field `model.lumped_points (--lumped-points)` = 0: must be >= 1 (and <= 100000)
+//! models/x.toml: field `model.lumped_points (--lumped-points)` = 0: must be in 1..=100000 (the limit per tether: ...)
 //! ```
 //!
 //! Command-line [`Overrides`] are written into the mirror before validation, so they are
@@ -158,8 +158,9 @@ pub enum ScenarioError {
         /// The cause.
         source: std::io::Error,
     },
-    /// Not valid TOML, an unknown key, a missing required key or a value of the wrong type.
-    #[error("{}:{line}:{column}: {message}", .path.display())]
+    /// Not valid TOML, an unknown key, a missing required key, a value of the wrong type or
+    /// an array of the wrong length.
+    #[error("{}:{line}:{column}: {}{message}", .path.display(), field_prefix(.field.as_deref()))]
     Parse {
         /// The file.
         path: PathBuf,
@@ -167,6 +168,10 @@ pub enum ScenarioError {
         line: usize,
         /// Column of the error, 1-based, in characters.
         column: usize,
+        /// Dotted TOML path of the value the error is about (`target.position`), when it lies
+        /// on a value (a wrong type or length); `None` for syntax errors and unknown or missing
+        /// keys, whose message names the key or table.
+        field: Option<String>,
         /// What the TOML parser reported (one line).
         message: String,
     },
@@ -224,6 +229,7 @@ impl Scenario {
     pub fn from_toml(text: &str, origin: &Path) -> Result<Scenario, ScenarioError> {
         toml::from_str(text).map_err(|e| {
             let span = e.span().unwrap_or(0..0);
+            let span_start = span.start;
             let (line, column) = line_column(text, span.start);
             let mut message = one_line(e.message());
             // A missing key is reported at the span of its table: name the table.
@@ -240,6 +246,7 @@ impl Scenario {
                 path: origin.to_path_buf(),
                 line,
                 column,
+                field: value_path(text, span_start),
                 message,
             }
         })
@@ -290,6 +297,37 @@ pub fn parse_with(
     overrides: &Overrides,
 ) -> Result<Config, ScenarioError> {
     Scenario::from_toml(text, origin)?.validate_with(origin, overrides)
+}
+
+/// "field `x`: " for a [`ScenarioError::Parse`] about a value, else nothing.
+fn field_prefix(field: Option<&str>) -> String {
+    field.map_or_else(String::new, |f| format!("field `{f}`: "))
+}
+
+/// Dotted key path of the innermost value of `text` whose span contains `offset` (a value's
+/// span starts at its first character, so the offset of a type or length error lies in it).
+/// `None` when the text is not valid TOML or the offset lies on no value (a key, a header).
+fn value_path(text: &str, offset: usize) -> Option<String> {
+    fn find(table: &dyn toml_edit::TableLike, offset: usize, prefix: &str) -> Option<String> {
+        table.iter().find_map(|(key, item)| {
+            let path = if prefix.is_empty() {
+                key.to_string()
+            } else {
+                format!("{prefix}.{key}")
+            };
+            if let Some(inner) = item.as_table_like() {
+                // Header tables carry only the header's span: look inside them always.
+                let inside = item.is_table() || item.span().is_some_and(|s| s.contains(&offset));
+                if inside {
+                    return find(inner, offset, &path);
+                }
+                return None;
+            }
+            item.span().filter(|s| s.contains(&offset)).map(|_| path)
+        })
+    }
+    let document = toml_edit::ImDocument::parse(text).ok()?;
+    find(document.as_table(), offset, "")
 }
 
 /// 1-based line and column (in characters) of a byte offset.

@@ -6,7 +6,8 @@
 //! (not `usize`) so that a negative count reaches validation and is reported with its field
 //! name and allowed range instead of as a type error.
 
-use serde::{Deserialize, Serialize};
+use serde::de::Error as _;
+use serde::{Deserialize, Deserializer, Serialize};
 
 /// A whole scenario file, as written. See the [module documentation](super) for the format.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -47,7 +48,11 @@ pub struct Scenario {
 pub struct InitialTable {
     /// Rigid rotation of the whole assembly about the system centre of mass, inertial frame,
     /// rad/s; default 0.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "exact_option"
+    )]
     pub assembly_angular_velocity: Option<[f64; 3]>,
 }
 
@@ -61,23 +66,45 @@ pub struct BodyTable {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cube_edge: Option<f64>,
     /// Box edges along the body axes, m.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "exact_option"
+    )]
     pub size: Option<[f64; 3]>,
     /// Inertia tensor about the centre of mass, body frame, kg·m²; overrides the box inertia.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "exact_option"
+    )]
     pub inertia: Option<[[f64; 3]; 3]>,
     /// Initial centre-of-mass position, inertial frame, m (required).
+    #[serde(deserialize_with = "exact")]
     pub position: [f64; 3],
     /// Initial orientation, unit quaternion `[w, x, y, z]`, body → inertial.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "exact_option"
+    )]
     pub orientation: Option<[f64; 4]>,
     /// Initial velocity, inertial frame, m/s.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "exact_option"
+    )]
     pub velocity: Option<[f64; 3]>,
     /// Initial angular velocity, body frame, rad/s.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "exact_option"
+    )]
     pub angular_velocity: Option<[f64; 3]>,
     /// Main tether attachment point, body frame, m (required).
+    #[serde(deserialize_with = "exact")]
     pub attachment: [f64; 3],
 }
 
@@ -115,7 +142,11 @@ pub struct ConfigurationTable {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sub_tether_length: Option<f64>,
     /// The four sub-tether anchors, target body frame, m (sub-tether only).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "exact_option"
+    )]
     pub anchors: Option<[[f64; 3]; 4]>,
 }
 
@@ -186,4 +217,48 @@ pub struct OutputTable {
     /// Interval between samples, s; default min(0.01, t_end).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub interval: Option<f64>,
+}
+
+/// An array of exactly its declared length. Serde's arrays reject too few entries but drop
+/// extra ones silently (`position = [2.76, 0, 0, 9.9]` would read as `[2.76, 0, 0]`); these
+/// arrays are read as lists and must have exactly N entries (and rows), else the error says
+/// `expected N entries, got M`.
+pub(crate) trait ExactArray: Sized {
+    /// The array from a list of any length.
+    fn exact<'de, D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error>;
+}
+
+/// `expected N entries, got M` unless `items` has N entries.
+fn entries<T, E: serde::de::Error, const N: usize>(items: Vec<T>, what: &str) -> Result<[T; N], E> {
+    let got = items.len();
+    <[T; N]>::try_from(items).map_err(|_| E::custom(format!("expected {N} {what}, got {got}")))
+}
+
+impl<const N: usize> ExactArray for [f64; N] {
+    fn exact<'de, D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        entries(Vec::<f64>::deserialize(deserializer)?, "entries")
+    }
+}
+
+impl<const N: usize> ExactArray for [[f64; 3]; N] {
+    fn exact<'de, D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let rows = Vec::<Vec<f64>>::deserialize(deserializer)?;
+        let rows: [Vec<f64>; N] = entries(rows, "rows of 3 entries")?;
+        let mut out = [[0.0; 3]; N];
+        for (i, (row, out)) in rows.into_iter().zip(&mut out).enumerate() {
+            *out = entries(row, "entries")
+                .map_err(|e: D::Error| D::Error::custom(format!("row {}: {e}", i + 1)))?;
+        }
+        Ok(out)
+    }
+}
+
+fn exact<'de, D: Deserializer<'de>, T: ExactArray>(deserializer: D) -> Result<T, D::Error> {
+    T::exact(deserializer)
+}
+
+fn exact_option<'de, D: Deserializer<'de>, T: ExactArray>(
+    deserializer: D,
+) -> Result<Option<T>, D::Error> {
+    T::exact(deserializer).map(Some)
 }

@@ -1,6 +1,5 @@
 //! Validation of the serde mirror into a [`Config`]: every value checked, every default filled.
 
-use std::fmt::Display;
 use std::path::Path;
 
 use nalgebra::{Matrix3, Quaternion, SymmetricEigen, UnitQuaternion, Vector3};
@@ -20,6 +19,103 @@ use crate::config::{
 /// Largest accepted count of lumped points or ANCF elements (per tether). Far beyond what can
 /// be integrated; it keeps a typo from exhausting memory.
 pub const MAX_COUNT: i64 = 100_000;
+/// Largest number of output samples, ⌊t_end / interval⌋ + 1 (+ 1 when t_end is not a multiple
+/// of the interval): 10 million. Every sample is a CSV row of about 400 bytes, so this is a
+/// 4 GB file; it keeps a typo in `output.interval` or `--t-end` from exhausting memory and disk
+/// before the first step.
+pub const MAX_OUTPUT_SAMPLES: f64 = 1e7;
+
+/// The closed range a physical quantity must lie in, with the reason shown in the message.
+///
+/// The ranges are far beyond any tethered system a researcher would model and far inside the
+/// range of `f64`, so that every quantity derived from them is finite (bounds in SI):
+/// cross-section A = π d²/4 ≤ 78.5 m², axial stiffness EA ≤ 7.9e14 N, tether mass
+/// ρ A L₀ ≤ 7.9e15 kg, element length L₀/n ≥ [`MIN_ELEMENT_LENGTH`], box inertia
+/// m (b² + c²)/12 ≤ 1.7e32 kg m², kinetic energy below ½ m c² (every initial speed is below
+/// the speed of light): ≤ 4.5e31 J per body and 3.6e32 J for the tether, elastic wave speed
+/// √(E/ρ) ≤ 1e8 m/s, initial elastic energy ½ EA L₀ ε² ≤ 4e21 J (`System::new` accepts an
+/// initial strain ε of at most 10 %). Values beyond them used to pass and fail later as "joint
+/// constraints are singular" or NaN energies at t = 0. Inside the ranges, combinations of
+/// extremes can still be too ill-conditioned for double precision (a 1e15 kg body spinning
+/// near its limit on a planet-mass tether); the solver then stops with its own reason.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bounds {
+    /// Smallest accepted value.
+    pub min: f64,
+    /// Largest accepted value.
+    pub max: f64,
+    /// Unit, SI.
+    pub unit: &'static str,
+    /// What the range spans, in words (shown in the message).
+    pub why: &'static str,
+}
+
+/// Lengths, m (tether and sub-tether lengths, box edges), and the largest coordinate of a
+/// position, attachment or anchor.
+pub const LENGTH: Bounds = Bounds {
+    min: 1e-6,
+    max: 1e9,
+    unit: "m",
+    why: "a micrometre to 2.6 times the Earth-Moon distance",
+};
+/// Tether diameter, m, and the equivalent diameter √(4A/π) of a given area. (A thicker
+/// "tether" is a beam far outside the cable models, and its mass swamps the joints' Schur
+/// complement in double precision.)
+pub const DIAMETER: Bounds = Bounds {
+    min: 1e-6,
+    max: 10.0,
+    unit: "m",
+    why: "a micrometre fibre to a 10 m thick cable",
+};
+/// Body masses, kg.
+pub const MASS: Bounds = Bounds {
+    min: 1e-6,
+    max: 1e15,
+    unit: "kg",
+    why: "a milligram to a 10 km asteroid",
+};
+/// Young's modulus, Pa.
+pub const YOUNGS_MODULUS: Bounds = Bounds {
+    min: 1.0,
+    max: 1e13,
+    unit: "Pa",
+    why: "softer than any foam to 10 times graphene's 1 TPa",
+};
+/// Tether density, kg/m³.
+pub const DENSITY: Bounds = Bounds {
+    min: 1e-3,
+    max: 1e5,
+    unit: "kg/m³",
+    why: "a thousandth of air's to 4 times osmium's 22600",
+};
+/// Tether damping c of Eq. 1, N·s/m.
+pub const DAMPING: Bounds = Bounds {
+    min: 0.0,
+    max: 1e12,
+    unit: "N·s/m",
+    why: "up to 1e13 times the paper's 0.1",
+};
+/// Baumgarte natural frequency, 1/s.
+pub const BAUMGARTE: Bounds = Bounds {
+    min: 0.0,
+    max: 1e6,
+    unit: "1/s",
+    why: "useful values are 1-100; its square enters the joint accelerations",
+};
+/// Radius of gyration √(I/m) of every principal moment of a body, m (the box inertia of edges
+/// within [`LENGTH`] has at least 4.1e-7 m).
+pub const RADIUS_OF_GYRATION: Bounds = Bounds {
+    min: 1e-7,
+    max: 1e9,
+    unit: "m",
+    why: "the body sizes allowed for box edges",
+};
+/// Speed of light, m/s: no point of the initial state (body velocity, a body's rim |ω|·r, the
+/// assembly's rotation |Ω|·extent) may move this fast.
+pub const SPEED_OF_LIGHT: f64 = 299_792_458.0;
+/// Shortest accepted element (lumped-mass segment L₀/(N + 1), ANCF element L₀/n), m: a
+/// continuum tether model does not apply below a micrometre.
+pub const MIN_ELEMENT_LENGTH: f64 = 1e-6;
 /// Relative tolerance of the geometric checks (symmetry, coplanarity, equidistance, faces).
 const GEOMETRY_TOL: f64 = 1e-9;
 /// Allowed deviation of |q| from 1 for the orientation quaternions.
@@ -119,7 +215,7 @@ pub(crate) fn validate(
     let model = check.model(&scenario.model, tether.length, sub_length)?;
     let solver = check.solver(&scenario.solver)?;
     let output = check.output(&scenario.output, solver.t_end)?;
-    let initial = check.initial(&scenario.initial)?;
+    let initial = check.initial(&scenario.initial, extent(&chaser, &target, &configuration))?;
     Ok(Config {
         name,
         chaser,
@@ -133,9 +229,116 @@ pub(crate) fn validate(
     })
 }
 
-/// `[a, b, c]` with `Display` of each component.
-fn list<T: Display>(values: &[T]) -> String {
-    let items: Vec<String> = values.iter().map(|v| v.to_string()).collect();
+/// A bound on the distance of every material point of the initial state from the system's
+/// centre of mass, m: each point (body corners, attachments, anchors, the junction, the tether
+/// between them) lies within `R = max over bodies of |position| + max(half-diagonal,
+/// |attachment|, |anchor|, |junction|)` of the origin, and so does the centre of mass; two
+/// points of the ball are at most 2R apart.
+fn extent(chaser: &BodyConfig, target: &BodyConfig, configuration: &Configuration) -> f64 {
+    let reach = |body: &BodyConfig| body.half_extents.norm().max(body.attachment.norm());
+    let sub_reach = match configuration {
+        Configuration::Single => 0.0,
+        Configuration::SubTether(g) => g
+            .anchors
+            .iter()
+            .map(|a| a.norm())
+            .fold(g.junction.norm(), f64::max),
+    };
+    let chaser_r = chaser.position.norm() + reach(chaser);
+    let target_r = target.position.norm() + reach(target).max(sub_reach);
+    2.0 * chaser_r.max(target_r)
+}
+
+/// `must be in [min, max] (unit): why` for a value outside `bounds`.
+fn out_of_range(bounds: Bounds) -> String {
+    format!(
+        "must be in [{}, {}] ({}): {}",
+        short(bounds.min),
+        short(bounds.max),
+        bounds.unit,
+        bounds.why
+    )
+}
+
+/// A count computed in floating point: exact up to 2⁵³, else to four digits (`5.000e300`).
+fn count(n: f64) -> String {
+    if !n.is_finite() {
+        "more than 1e308".to_string()
+    } else if n < 9e15 {
+        format!("{n}")
+    } else {
+        format!("{n:.3e}")
+    }
+}
+
+/// `x` as `0.1`, `100` or `1e15`: plain between 1e-4 and 1e6, else in exponent form; both
+/// are the shortest form that reads back as `x`, so nothing is rounded. NaN and ±inf as Rust
+/// writes them.
+fn short(x: f64) -> String {
+    if x == 0.0 || !x.is_finite() || (1e-4..1e6).contains(&x.abs()) {
+        x.to_string()
+    } else {
+        format!("{x:e}")
+    }
+}
+
+/// Why `name` cannot be a folder name inside `out/` (`None` if it can): empty, `.` / `..` or
+/// only dots (they escape the folder or are refused on Windows), a path separator or drive
+/// colon (`/`, `\`, `:`), a control character, or longer than the 255 bytes file systems allow.
+pub fn folder_name_problem(name: &str) -> Option<&'static str> {
+    if name.trim().is_empty() {
+        Some("is empty")
+    } else if name.chars().all(|c| c == '.') {
+        Some("is only dots (\".\" and \"..\" leave the output folder)")
+    } else if name.chars().any(|c| matches!(c, '/' | '\\' | ':')) {
+        Some("contains a path separator or drive colon")
+    } else if name.chars().any(char::is_control) {
+        Some("contains a control character")
+    } else if name.len() > 255 {
+        Some("is longer than 255 bytes")
+    } else {
+        None
+    }
+}
+
+/// A value as shown in a message: numbers in [`short`] form, text as it is.
+trait Shown {
+    fn shown(&self) -> String;
+}
+
+impl Shown for f64 {
+    fn shown(&self) -> String {
+        short(*self)
+    }
+}
+
+impl Shown for i64 {
+    fn shown(&self) -> String {
+        self.to_string()
+    }
+}
+
+impl Shown for usize {
+    fn shown(&self) -> String {
+        self.to_string()
+    }
+}
+
+impl Shown for &str {
+    fn shown(&self) -> String {
+        self.to_string()
+    }
+}
+
+impl Shown for String {
+    fn shown(&self) -> String {
+        self.clone()
+    }
+}
+
+/// `[a, b, c]` with each component in [`short`] form.
+fn list(values: &[f64]) -> String {
+    let items: Vec<String> = values.iter().map(|v| short(*v)).collect();
     format!("[{}]", items.join(", "))
 }
 
@@ -170,16 +373,11 @@ impl Checker<'_> {
         }
     }
 
-    fn invalid(
-        &self,
-        field: &str,
-        value: impl Display,
-        allowed: impl Into<String>,
-    ) -> ScenarioError {
+    fn invalid(&self, field: &str, value: impl Shown, allowed: impl Into<String>) -> ScenarioError {
         ScenarioError::Invalid {
             path: self.origin.to_path_buf(),
             field: self.field(field),
-            value: value.to_string(),
+            value: value.shown(),
             allowed: allowed.into(),
         }
     }
@@ -200,6 +398,26 @@ impl Checker<'_> {
         }
     }
 
+    /// A value > 0 (>= 0 when `bounds.min` is 0) within `bounds`.
+    fn bounded(&self, field: &str, x: f64, bounds: Bounds) -> Result<f64, ScenarioError> {
+        let Bounds { min, max, unit, .. } = bounds;
+        if min == 0.0 {
+            self.non_negative(field, x, unit)?;
+        } else {
+            self.positive(field, x, unit)?;
+        }
+        if (min..=max).contains(&x) {
+            Ok(x)
+        } else {
+            Err(self.invalid(field, x, out_of_range(bounds)))
+        }
+    }
+
+    /// A length within [`LENGTH`], m.
+    fn length(&self, field: &str, x: f64) -> Result<f64, ScenarioError> {
+        self.bounded(field, x, LENGTH)
+    }
+
     fn vector(&self, field: &str, v: [f64; 3], unit: &str) -> Result<Vector3<f64>, ScenarioError> {
         if v.iter().all(|x| x.is_finite()) {
             Ok(Vector3::from(v))
@@ -208,6 +426,58 @@ impl Checker<'_> {
                 field,
                 list(&v),
                 format!("every component must be finite ({unit})"),
+            ))
+        }
+    }
+
+    /// A position, attachment or anchor: finite, every coordinate within ±[`LENGTH`]`.max`.
+    fn point(&self, field: &str, v: [f64; 3]) -> Result<Vector3<f64>, ScenarioError> {
+        let p = self.vector(field, v, "m")?;
+        if p.amax() <= LENGTH.max {
+            Ok(p)
+        } else {
+            Err(self.invalid(
+                field,
+                list(&v),
+                format!(
+                    "every coordinate must be within ±{} m ({})",
+                    short(LENGTH.max),
+                    LENGTH.why
+                ),
+            ))
+        }
+    }
+
+    /// A finite vector whose speed `|v|·lever` (m/s; `lever` 1 for a velocity, the body's
+    /// radius for an angular velocity) is below [`SPEED_OF_LIGHT`]; `how` says how the speed
+    /// follows from |v|.
+    fn below_light(
+        &self,
+        field: &str,
+        v: [f64; 3],
+        unit: &str,
+        lever: f64,
+        how: &str,
+    ) -> Result<Vector3<f64>, ScenarioError> {
+        let w = self.vector(field, v, unit)?;
+        // |w| scaled by its largest component, so that 1e308 components do not overflow.
+        let largest = w.amax();
+        let magnitude = if largest > 0.0 {
+            largest * (w / largest).norm()
+        } else {
+            0.0
+        };
+        let speed = magnitude * lever;
+        if speed < SPEED_OF_LIGHT {
+            Ok(w)
+        } else {
+            Err(self.invalid(
+                field,
+                list(&v),
+                format!(
+                    "{how} = {} m/s: must be below the speed of light ({SPEED_OF_LIGHT} m/s)",
+                    short(speed)
+                ),
             ))
         }
     }
@@ -221,53 +491,60 @@ impl Checker<'_> {
         match value {
             None => Ok(default),
             Some(n) if (1..=MAX_COUNT).contains(&n) => Ok(n as usize),
-            Some(n) => Err(self.invalid(field, n, format!("must be >= 1 (and <= {MAX_COUNT})"))),
+            Some(n) => Err(self.invalid(
+                field,
+                n,
+                format!("must be in 1..={MAX_COUNT} (the limit per tether: far beyond any converged discretisation, it keeps a typo from exhausting memory)"),
+            )),
         }
     }
 
+    /// The scenario name: it names the default output folder `out/<name>`, so it must be one
+    /// plain folder name (see [`folder_name_problem`]); the file stem when absent.
     fn name(&self, name: Option<&str>) -> Result<String, ScenarioError> {
-        match name {
+        let (name, value) = match name {
+            Some(name) => (name.to_string(), format!("{name:?}")),
             None => {
                 let stem = self
                     .origin
                     .file_stem()
                     .map(|s| s.to_string_lossy().into_owned())
                     .unwrap_or_default();
-                Ok(if stem.is_empty() {
-                    "scenario".to_string()
-                } else {
-                    stem
-                })
-            }
-            Some(name) => {
-                let bad = name.trim().is_empty()
-                    || name
-                        .chars()
-                        .any(|c| c == '/' || c == '\\' || c.is_control());
-                if bad {
-                    Err(self.invalid(
-                        "name",
-                        format!("{name:?}"),
-                        "must be non-empty, without '/', '\\' or control characters (it names output files)",
-                    ))
-                } else {
-                    Ok(name.to_string())
+                if stem.is_empty() {
+                    return Ok("scenario".to_string());
                 }
+                let value = format!("(not given; the file stem) {stem:?}");
+                (stem, value)
             }
+        };
+        match folder_name_problem(&name) {
+            None => Ok(name),
+            Some(problem) => Err(self.invalid(
+                "name",
+                value,
+                format!("{problem}; it names the output folder out/<name>, so it must be non-empty, at most 255 bytes, not \".\" or \"..\", and without '/', '\\', ':' or control characters"),
+            )),
         }
     }
 
     fn body(&self, body: &str, table: &BodyTable) -> Result<BodyConfig, ScenarioError> {
         let f = |key: &str| format!("{body}.{key}");
-        let mass = self.positive(&f("mass"), table.mass, "kg")?;
+        let mass = self.bounded(&f("mass"), table.mass, MASS)?;
         let edges = match (table.cube_edge, table.size) {
-            (Some(a), None) => Vector3::repeat(self.positive(&f("cube_edge"), a, "m")?),
+            (Some(a), None) => Vector3::repeat(self.length(&f("cube_edge"), a)?),
             (None, Some(size)) => {
                 if let Some(&bad) = size.iter().find(|x| !(x.is_finite() && **x > 0.0)) {
                     return Err(self.invalid(
                         &f("size"),
                         list(&size),
                         format!("every edge {}", requirement(bad, "> 0", "m")),
+                    ));
+                }
+                if size.iter().any(|x| !(LENGTH.min..=LENGTH.max).contains(x)) {
+                    return Err(self.invalid(
+                        &f("size"),
+                        list(&size),
+                        format!("every edge {}", out_of_range(LENGTH)),
                     ));
                 }
                 Vector3::from(size)
@@ -299,22 +576,32 @@ impl Checker<'_> {
         ));
         let inertia = match table.inertia {
             None => box_inertia,
-            Some(rows) => self.inertia(&f("inertia"), rows)?,
+            Some(rows) => self.inertia(&f("inertia"), rows, mass)?,
         };
-        let position = self.vector(&f("position"), table.position, "m")?;
+        let position = self.point(&f("position"), table.position)?;
         let orientation = match table.orientation {
             None => UnitQuaternion::identity(),
             Some(q) => self.quaternion(&f("orientation"), q)?,
         };
         let velocity = match table.velocity {
             None => Vector3::zeros(),
-            Some(v) => self.vector(&f("velocity"), v, "m/s")?,
+            Some(v) => self.below_light(&f("velocity"), v, "m/s", 1.0, "|v|")?,
         };
+        let radius = edges.norm() / 2.0;
         let angular_velocity = match table.angular_velocity {
             None => Vector3::zeros(),
-            Some(w) => self.vector(&f("angular_velocity"), w, "rad/s")?,
+            Some(w) => self.below_light(
+                &f("angular_velocity"),
+                w,
+                "rad/s",
+                radius,
+                &format!(
+                    "the rim speed |ω|·r at the half-diagonal r = {} m",
+                    short(radius)
+                ),
+            )?,
         };
-        let attachment = self.vector(&f("attachment"), table.attachment, "m")?;
+        let attachment = self.point(&f("attachment"), table.attachment)?;
         Ok(BodyConfig {
             mass,
             inertia,
@@ -327,9 +614,15 @@ impl Checker<'_> {
         })
     }
 
-    /// Symmetric (within 1e-9 of the largest entry; then symmetrised), positive definite, and
-    /// principal moments satisfying the triangle inequalities.
-    fn inertia(&self, field: &str, rows: [[f64; 3]; 3]) -> Result<Matrix3<f64>, ScenarioError> {
+    /// Symmetric (within 1e-9 of the largest entry; then symmetrised), positive definite,
+    /// principal moments satisfying the triangle inequalities, and every principal moment's
+    /// radius of gyration √(I/m) within [`RADIUS_OF_GYRATION`].
+    fn inertia(
+        &self,
+        field: &str,
+        rows: [[f64; 3]; 3],
+        mass: f64,
+    ) -> Result<Matrix3<f64>, ScenarioError> {
         let value = nested(&rows);
         if rows.iter().flatten().any(|x| !x.is_finite()) {
             return Err(self.invalid(field, value, "every entry must be finite (kg m²)"));
@@ -372,6 +665,21 @@ impl Checker<'_> {
                 ),
             ));
         }
+        let gyration = [moments[0], moments[2]].map(|i| (i / mass).sqrt());
+        let range = RADIUS_OF_GYRATION.min..=RADIUS_OF_GYRATION.max;
+        if !gyration.iter().all(|r| range.contains(r)) {
+            return Err(self.invalid(
+                field,
+                value,
+                format!(
+                    "principal moments {} (kg m²) give radii of gyration √(I/m) from {} to {} m: {}",
+                    list(&moments),
+                    short(gyration[0]),
+                    short(gyration[1]),
+                    out_of_range(RADIUS_OF_GYRATION)
+                ),
+            ));
+        }
         Ok(sym)
     }
 
@@ -392,17 +700,33 @@ impl Checker<'_> {
     }
 
     fn tether(&self, table: &TetherTable) -> Result<TetherConfig, ScenarioError> {
-        let length = self.positive("tether.length", table.length, "m")?;
-        let youngs_modulus = self.positive("tether.youngs_modulus", table.youngs_modulus, "Pa")?;
+        let length = self.length("tether.length", table.length)?;
+        let youngs_modulus = self.bounded(
+            "tether.youngs_modulus",
+            table.youngs_modulus,
+            YOUNGS_MODULUS,
+        )?;
         let (diameter, area) =
             match (table.diameter, table.area) {
                 (Some(d), None) => {
-                    let d = self.positive("tether.diameter", d, "m")?;
+                    let d = self.bounded("tether.diameter", d, DIAMETER)?;
                     (d, std::f64::consts::PI * d * d / 4.0)
                 }
                 (None, Some(a)) => {
                     let a = self.positive("tether.area", a, "m²")?;
-                    ((4.0 * a / std::f64::consts::PI).sqrt(), a)
+                    let d = (4.0 * a / std::f64::consts::PI).sqrt();
+                    if !(DIAMETER.min..=DIAMETER.max).contains(&d) {
+                        return Err(self.invalid(
+                            "tether.area",
+                            a,
+                            format!(
+                                "the equivalent diameter √(4A/π) = {} m {}",
+                                short(d),
+                                out_of_range(DIAMETER)
+                            ),
+                        ));
+                    }
+                    (d, a)
                 }
                 (Some(d), Some(_)) => return Err(self.invalid(
                     "tether.diameter",
@@ -417,11 +741,24 @@ impl Checker<'_> {
                     ))
                 }
             };
-        let density = self.positive("tether.density", table.density, "kg/m³")?;
-        let damping = self.non_negative("tether.damping", table.damping, "N·s/m")?;
+        let density = self.bounded("tether.density", table.density, DENSITY)?;
+        let damping = self.bounded("tether.damping", table.damping, DAMPING)?;
         let bending_stiffness = match table.bending_stiffness {
             None => youngs_modulus * std::f64::consts::PI * diameter.powi(4) / 64.0,
-            Some(ei) => self.non_negative("tether.bending_stiffness", ei, "N·m²")?,
+            Some(ei) => {
+                let ei = self.non_negative("tether.bending_stiffness", ei, "N·m²")?;
+                // The section's radius of gyration √(EI/EA) is a length like any other.
+                let ea = youngs_modulus * area;
+                let largest = ea * LENGTH.max * LENGTH.max;
+                if ei > largest {
+                    return Err(self.invalid(
+                        "tether.bending_stiffness",
+                        ei,
+                        format!("must be <= EA·({} m)² = {} N·m² (a section radius of gyration √(EI/EA) of at most {} m, {})", short(LENGTH.max), short(largest), short(LENGTH.max), LENGTH.why),
+                    ));
+                }
+                ei
+            }
         };
         Ok(TetherConfig {
             material: TetherMaterial {
@@ -469,7 +806,7 @@ impl Checker<'_> {
                             "required for configuration.kind = \"sub-tether\": natural length of each sub-tether (m, > 0)",
                         ))
                     }
-                    Some(l) => self.positive("configuration.sub_tether_length", l, "m")?,
+                    Some(l) => self.length("configuration.sub_tether_length", l)?,
                 };
                 let (anchors, value) = match table.anchors {
                     Some(rows) => {
@@ -478,6 +815,17 @@ impl Checker<'_> {
                                 "configuration.anchors",
                                 nested(&rows),
                                 "every coordinate must be finite (m, target body frame)",
+                            ));
+                        }
+                        if rows.iter().flatten().any(|x| x.abs() > LENGTH.max) {
+                            return Err(self.invalid(
+                                "configuration.anchors",
+                                nested(&rows),
+                                format!(
+                                    "every coordinate must be within ±{} m ({})",
+                                    short(LENGTH.max),
+                                    LENGTH.why
+                                ),
                             ));
                         }
                         (rows.map(Vector3::from), nested(&rows))
@@ -687,6 +1035,25 @@ impl Checker<'_> {
             table.sub_ancf_elements,
             scaled(ancf_elements),
         )?;
+        self.element_length(
+            "model.lumped_points",
+            lumped_points,
+            main_length,
+            1,
+            "tether.length",
+        )?;
+        self.element_length(
+            "model.ancf_elements",
+            ancf_elements,
+            main_length,
+            0,
+            "tether.length",
+        )?;
+        if let Some(l) = sub_length {
+            let sub = "configuration.sub_tether_length";
+            self.element_length("model.sub_lumped_points", sub_lumped_points, l, 1, sub)?;
+            self.element_length("model.sub_ancf_elements", sub_ancf_elements, l, 0, sub)?;
+        }
         Ok(ModelConfig {
             kind,
             lumped_points,
@@ -695,6 +1062,33 @@ impl Checker<'_> {
             ancf_elements,
             sub_ancf_elements,
         })
+    }
+
+    /// The `count` elements (lumped points: `extra` = 1, N points make N + 1 segments) of a
+    /// tether of natural length `length` (set by `length_field`) must each be at least
+    /// [`MIN_ELEMENT_LENGTH`] long.
+    fn element_length(
+        &self,
+        field: &str,
+        count: usize,
+        length: f64,
+        extra: usize,
+        length_field: &str,
+    ) -> Result<(), ScenarioError> {
+        let segments = count + extra;
+        let element = length / segments as f64;
+        if element >= MIN_ELEMENT_LENGTH {
+            return Ok(());
+        }
+        Err(self.invalid(
+            field,
+            count,
+            format!(
+                "gives elements of {length_field} / {segments} = {} m: each must be at least {} m (a continuum tether model does not apply below a micrometre)",
+                short(element),
+                short(MIN_ELEMENT_LENGTH)
+            ),
+        ))
     }
 
     fn solver(&self, table: &SolverTable) -> Result<SolverConfig, ScenarioError> {
@@ -762,10 +1156,10 @@ impl Checker<'_> {
                 )
             })?,
         };
-        let baumgarte = self.non_negative(
+        let baumgarte = self.bounded(
             "solver.baumgarte",
             table.baumgarte.unwrap_or(DEFAULT_BAUMGARTE),
-            "1/s",
+            BAUMGARTE,
         )?;
         Ok(SolverConfig {
             integrator,
@@ -781,11 +1175,22 @@ impl Checker<'_> {
         })
     }
 
-    fn initial(&self, table: &InitialTable) -> Result<InitialConfig, ScenarioError> {
+    /// `extent` bounds the distance of every material point from the system's centre of
+    /// mass, m.
+    fn initial(&self, table: &InitialTable, extent: f64) -> Result<InitialConfig, ScenarioError> {
         Ok(InitialConfig {
             assembly_angular_velocity: match table.assembly_angular_velocity {
                 None => Vector3::zeros(),
-                Some(w) => self.vector("initial.assembly_angular_velocity", w, "rad/s")?,
+                Some(w) => self.below_light(
+                    "initial.assembly_angular_velocity",
+                    w,
+                    "rad/s",
+                    extent,
+                    &format!(
+                        "|Ω|·R at the assembly's extent R = {} m (a bound on any point's distance from the centre of mass)",
+                        short(extent)
+                    ),
+                )?,
             },
         })
     }
@@ -802,6 +1207,27 @@ impl Checker<'_> {
                 ))
             }
         };
+        let whole = (t_end / interval).floor();
+        let samples = whole + 1.0 + f64::from(u8::from(t_end - whole * interval > 1e-9 * interval));
+        if samples > MAX_OUTPUT_SAMPLES {
+            // Name what was set: the flag, else the interval if given, else the end time.
+            let t_end_flag = self.field("solver.t_end") != "solver.t_end";
+            let (field, value) = match table.interval {
+                Some(dt) if !t_end_flag => ("output.interval", dt),
+                _ => ("solver.t_end", t_end),
+            };
+            return Err(self.invalid(
+                field,
+                value,
+                format!(
+                    "t_end = {} s at output.interval = {} s gives {} output samples: at most {} are written (about 400 bytes of CSV each); raise the interval or shorten the run",
+                    short(t_end),
+                    short(interval),
+                    count(samples),
+                    short(MAX_OUTPUT_SAMPLES)
+                ),
+            ));
+        }
         Ok(OutputConfig { interval })
     }
 }

@@ -902,10 +902,9 @@ impl System {
         if nc == 0 {
             return Ok(());
         }
-        // Columns of −M⁻¹Gᵀ, and the constraint terms at a = 0 and at a = M⁻¹f.
+        // Columns of −M⁻¹Gᵀ, and the constraint terms at a = M⁻¹f.
         lambda.iter_mut().for_each(|l| *l = 0.0);
-        let zeros = &work.zeros;
-        self.constraints(q, v, zeros, &mut work.r0, None);
+        let frames = self.frames(q, v);
         self.constraints(q, v, acc, &mut work.r1, None);
         for k in 0..nc {
             let col = &mut work.col;
@@ -918,10 +917,15 @@ impl System {
             for (t, part) in self.ancf.iter().zip(&work.tether_columns[k]) {
                 col[t.v..t.v + part.len()].copy_from_slice(part);
             }
-            // G·(−M⁻¹Gᵀe_k) = constraints(acc = col) − r0
-            self.constraints(q, v, col, &mut work.r2, None);
-            for i in 0..nc {
-                work.schur[(i, k)] = work.r0[i] - work.r2[i];
+            // −G·(−M⁻¹Gᵀe_k), from the part of the constraint acceleration linear in acc alone:
+            // as constraints(acc = col) − constraints(acc = 0) it was lost to cancellation
+            // against large convective or Baumgarte terms (heavy bodies far from the origin).
+            for (j, joint) in self.joints.iter().enumerate() {
+                let g = joint.a.acceleration_linear(&frames, col)
+                    - joint.b.acceleration_linear(&frames, col);
+                for i in 0..3 {
+                    work.schur[(3 * j + i, k)] = -g[i];
+                }
             }
             work.minv_gt.column_mut(k).copy_from_slice(col);
         }
@@ -961,12 +965,10 @@ impl System {
             .collect();
         Workspace {
             f: vec![0.0; self.nv],
-            zeros: vec![0.0; self.nv],
             col,
             unit,
             r0: vec![0.0; nc],
             r1: vec![0.0; nc],
-            r2: vec![0.0; nc],
             schur: DMatrix::zeros(nc, nc),
             minv_gt: DMatrix::zeros(self.nv, nc),
             tether_columns,
@@ -1143,12 +1145,10 @@ fn solve_in_place(a: &mut DMatrix<f64>, b: &mut [f64]) -> Result<(), ()> {
 #[derive(Debug, Clone)]
 pub struct Workspace {
     f: Vec<f64>,
-    zeros: Vec<f64>,
     col: Vec<f64>,
     unit: Vec<f64>,
     r0: Vec<f64>,
     r1: Vec<f64>,
-    r2: Vec<f64>,
     schur: DMatrix<f64>,
     minv_gt: DMatrix<f64>,
     /// Per constraint, per ANCF tether: that tether's (constant) part of −M⁻¹Gᵀe_k.
