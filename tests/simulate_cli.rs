@@ -268,3 +268,211 @@ fn an_implicit_run_whose_joints_drift_apart_fails_instead_of_completing() {
         "the samples before the failure are written: {rows}"
     );
 }
+
+// ---------------------------------------------------------------------------------------------
+// Hostile input: rejected before solving with one line, nothing written.
+
+/// A shipped model's text.
+fn model_text(model: &str) -> String {
+    std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("models")
+            .join(model),
+    )
+    .unwrap()
+}
+
+/// A shipped model's text with `from` (which must occur in it) replaced once by `to`.
+fn model_with(model: &str, from: &str, to: &str) -> String {
+    let text = model_text(model);
+    assert!(
+        text.contains(from),
+        "{model} no longer contains {from:?}; update this test"
+    );
+    text.replacen(from, to, 1)
+}
+
+/// Runs `tether simulate case.toml ARGS` in a fresh directory holding only `case.toml` (the
+/// given text) and no `--out`, so that the default folder `out/<name>` would be made there.
+/// Returns the status, stderr and the directory's entries afterwards.
+fn simulate_alone(label: &str, text: &str, args: &[&str]) -> (i32, String, Vec<String>) {
+    let dir = temp_dir(&format!("hostile-{label}"));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("case.toml"), text).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_tether"))
+        .arg("simulate")
+        .arg("case.toml")
+        .args(args)
+        .current_dir(&dir)
+        .output()
+        .expect("the tether binary runs");
+    let mut entries: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    entries.sort();
+    let _ = std::fs::remove_dir_all(&dir);
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+        entries,
+    )
+}
+
+#[test]
+fn hostile_scenarios_fail_in_one_line_naming_the_field_and_write_nothing() {
+    let single = "paper-single-tether.toml";
+    let sub = "paper-sub-tether.toml";
+    let cases: Vec<(&str, String, Vec<&str>, &str, &str)> = vec![
+        // (label, scenario text, flags, field, reason)
+        (
+            "long-position",
+            model_with(single, "position = [2.76, 0.0, 0.0]", "position = [2.76, 0, 0, 9.9]"),
+            vec![],
+            "target.position",
+            "expected 3 entries, got 4",
+        ),
+        (
+            "five-quaternion",
+            model_with(single, "orientation = [1.0, 0.0, 0.0, 0.0]", "orientation = [1.0, 0.0, 0.0, 0.0, 0.0]"),
+            vec![],
+            "chaser.orientation",
+            "expected 4 entries, got 5",
+        ),
+        (
+            "inertia-3x4",
+            model_with(single, "cube_edge = 0.6", "cube_edge = 0.6\ninertia = [[0.6, 0, 0], [0, 0.6, 0], [0, 0, 0.6, 0]]"),
+            vec![],
+            "chaser.inertia",
+            "row 3: expected 3 entries, got 4",
+        ),
+        (
+            "five-anchors",
+            model_with(sub, "sub_tether_length = 0.4123", "sub_tether_length = 0.4123\nanchors = [[-0.2, 0.2, 0.2], [-0.2, -0.2, 0.2], [-0.2, -0.2, -0.2], [-0.2, 0.2, -0.2], [-0.2, 0.0, 0.0]]"),
+            vec![],
+            "configuration.anchors",
+            "expected 4 rows of 3 entries, got 5",
+        ),
+        (
+            "name-dotdot",
+            model_with(single, "name = \"paper-single-tether\"", "name = \"..\""),
+            vec![],
+            "name",
+            "is only dots",
+        ),
+        (
+            "name-separator",
+            model_with(single, "name = \"paper-single-tether\"", "name = \"../escape\""),
+            vec![],
+            "name",
+            "contains a path separator",
+        ),
+        (
+            "mass-1e308",
+            model_with(single, "mass = 3.5", "mass = 1e308"),
+            vec![],
+            "target.mass",
+            "must be in [1e-6, 1e15] (kg)",
+        ),
+        (
+            "length-1e308",
+            model_with(single, "length = 2.25", "length = 1e308"),
+            vec![],
+            "tether.length",
+            "must be in [1e-6, 1e9] (m)",
+        ),
+        (
+            "velocity-1e308",
+            model_with(single, "velocity = [0.0, 0.0, 0.0]", "velocity = [1e308, 0.0, 0.0]"),
+            vec![],
+            "chaser.velocity",
+            "must be below the speed of light",
+        ),
+        (
+            "diameter-1e200",
+            model_with(single, "diameter = 0.005", "diameter = 1e200"),
+            vec![],
+            "tether.diameter",
+            "must be in [1e-6, 10] (m)",
+        ),
+        (
+            "interval-1e-300",
+            model_with(single, "interval = 0.01", "interval = 1e-300"),
+            vec![],
+            "output.interval",
+            "output samples: at most 1e7",
+        ),
+        (
+            "interval-5e-324",
+            model_with(single, "interval = 0.01", "interval = 5e-324"),
+            vec![],
+            "output.interval",
+            "output samples: at most 1e7",
+        ),
+        (
+            "interval-1e-308",
+            model_with(single, "interval = 0.01", "interval = 1e-308"),
+            vec![],
+            "output.interval",
+            "output samples: at most 1e7",
+        ),
+        (
+            "interval-1e-9",
+            model_with(single, "interval = 0.01", "interval = 1e-9"),
+            vec![],
+            "output.interval",
+            "gives 5000000001 output samples: at most 1e7",
+        ),
+        (
+            "t-end-1e9",
+            model_text(single),
+            vec!["--t-end", "1e9"],
+            "solver.t_end (--t-end)",
+            "gives 100000000001 output samples: at most 1e7",
+        ),
+        (
+            "elements",
+            model_text(single),
+            vec!["--ancf-elements", "100001"],
+            "model.ancf_elements (--ancf-elements)",
+            "must be in 1..=100000 (the limit per tether",
+        ),
+    ];
+    for (label, text, args, field, reason) in cases {
+        let (code, stderr, entries) = simulate_alone(label, &text, &args);
+        assert_eq!(code, 1, "{label}: {stderr}");
+        let lines: Vec<&str> = stderr.lines().collect();
+        assert_eq!(lines.len(), 1, "{label}: one line expected, got {stderr}");
+        assert!(
+            lines[0].starts_with("error: case.toml")
+                && lines[0].contains(&format!("field `{field}`"))
+                && lines[0].contains(reason),
+            "{label}: {stderr}"
+        );
+        assert_eq!(entries, ["case.toml"], "{label}: nothing may be written");
+    }
+}
+
+#[test]
+fn malformed_flags_are_usage_errors_and_write_nothing() {
+    let text = model_text("paper-single-tether.toml");
+    // (label, flags, what clap's first line says)
+    for (label, args, flag) in [
+        ("t-end-text", vec!["--t-end", "1e9x"], "--t-end"),
+        (
+            "negative-count",
+            vec!["--lumped-points", "-1"],
+            "unexpected argument '-1'",
+        ),
+        ("unknown-flag", vec!["--interval", "1e-300"], "--interval"),
+    ] {
+        let (code, stderr, entries) = simulate_alone(label, &text, &args);
+        assert_eq!(code, 2, "{label}: {stderr}");
+        assert!(
+            stderr.starts_with("error: ") && stderr.lines().next().unwrap().contains(flag),
+            "{label}: {stderr}"
+        );
+        assert!(!stderr.contains("panicked"), "{label}: {stderr}");
+        assert_eq!(entries, ["case.toml"], "{label}: nothing may be written");
+    }
+}
