@@ -110,3 +110,31 @@ fn out_of_range_settings_are_one_line_errors_before_any_run() {
         assert!(stderr.starts_with(&format!("error: {flag}: ")), "{stderr}");
     }
 }
+
+#[test]
+fn output_sample_limit_holds_at_the_comparisons_own_interval() {
+    // The scenario layer bounds t_end / output.interval (1 s here: 1e6 samples, accepted); the
+    // comparison samples at min(t_end / 200, 0.01 s), 1e8 samples, which it rejects up front.
+    let text = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/paper-single-tether.toml"),
+    )
+    .unwrap();
+    assert!(text.contains("\ninterval = 0.01"), "update this test");
+    let dir = std::env::temp_dir().join(format!("tether-dae-compare-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("coarse.toml");
+    std::fs::write(
+        &file,
+        text.replacen("\ninterval = 0.01", "\ninterval = 1.0", 1),
+    )
+    .unwrap();
+    let (code, stdout, stderr) = compare(&[file.to_str().unwrap(), "--t-end", "1e6"]);
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(code, 1, "{stderr}");
+    assert!(stdout.is_empty(), "nothing runs: {stdout}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.contains("gives 100000001 output samples: at most 1e7 (shorten --t-end)"),
+        "{stderr}"
+    );
+}

@@ -199,6 +199,15 @@ fn values(text: &str) -> Vec<(usize, usize)> {
     out
 }
 
+/// `text` with one of the byte ranges `spots`, picked at random, replaced by `by`.
+fn replace_one(text: &str, spots: &[(usize, usize)], by: &str, rng: &mut Rng) -> String {
+    if spots.is_empty() {
+        return text.to_string();
+    }
+    let (a, b) = *rng.pick(spots);
+    format!("{}{by}{}", &text[..a], &text[b..])
+}
+
 /// One random mutation of `text`.
 fn mutate(text: &str, rng: &mut Rng) -> String {
     let lines: Vec<&str> = text.split_inclusive('\n').collect();
@@ -207,22 +216,14 @@ fn mutate(text: &str, rng: &mut Rng) -> String {
     }
     match rng.below(9) {
         // A number replaced.
-        0 | 1 | 2 => {
-            let spots = numbers(text);
-            if spots.is_empty() {
-                return text.to_string();
-            }
-            let (a, b) = *rng.pick(&spots);
-            format!("{}{}{}", &text[..a], rng.pick(NUMBERS), &text[b..])
+        0..=2 => {
+            let by = *rng.pick(NUMBERS);
+            replace_one(text, &numbers(text), by, rng)
         }
         // A whole value replaced by another type.
         3 => {
-            let spots = values(text);
-            if spots.is_empty() {
-                return text.to_string();
-            }
-            let (a, b) = *rng.pick(&spots);
-            format!("{} {}{}", &text[..a], rng.pick(VALUES), &text[b..])
+            let by = format!(" {}", rng.pick(VALUES));
+            replace_one(text, &values(text), &by, rng)
         }
         // A line (a key, a header) deleted.
         4 => {
@@ -292,7 +293,8 @@ fn mutate(text: &str, rng: &mut Rng) -> String {
             if !out.is_empty() && !out.ends_with('\n') {
                 out.push('\n');
             }
-            out.push_str(*rng.pick(LINES));
+            let line = LINES[rng.below(LINES.len())];
+            out.push_str(line);
             out.push('\n');
             out.push_str(&lines[k..].concat());
             out

@@ -1009,114 +1009,45 @@ fn names_that_would_leave_the_output_folder_are_rejected() {
 #[test]
 fn overflowing_values_are_rejected_with_their_physical_range() {
     let length = "must be in [1e-6, 1e9] (m): a micrometre to 2.6 times the Earth-Moon distance";
-    assert_invalid(
-        &edit("mass = 3.5", "mass = 1e308"),
-        "target.mass",
-        "fake/case.toml: field `target.mass` = 1e308: must be in [1e-6, 1e15] (kg): a milligram to a 10 km asteroid",
-    );
-    assert_invalid(
-        &edit("mass = 3.5", "mass = 1e-300"),
-        "target.mass",
-        "fake/case.toml: field `target.mass` = 1e-300: must be in [1e-6, 1e15] (kg): a milligram to a 10 km asteroid",
-    );
-    assert_invalid(
-        &edit("diameter = 0.005", "diameter = 1e200"),
-        "tether.diameter",
-        "fake/case.toml: field `tether.diameter` = 1e200: must be in [1e-6, 10] (m): a micrometre fibre to a 10 m thick cable",
-    );
-    assert_invalid(
-        &edit("length = 2.25", "length = 1e308"),
-        "tether.length",
-        &format!("fake/case.toml: field `tether.length` = 1e308: {length}"),
-    );
-    assert_invalid(
-        &edit("cube_edge = 0.6", "cube_edge = 1e-9"),
-        "chaser.cube_edge",
-        &format!("fake/case.toml: field `chaser.cube_edge` = 1e-9: {length}"),
-    );
-    assert_invalid(
-        &edit("cube_edge = 0.6", "size = [0.6, 1e10, 0.6]"),
-        "chaser.size",
-        &format!("fake/case.toml: field `chaser.size` = [0.6, 1e10, 0.6]: every edge {length}"),
-    );
-    assert_invalid(
-        &edit("position = [2.76, 0.0, 0.0]", "position = [1e308, 0.0, 0.0]"),
-        "target.position",
-        "fake/case.toml: field `target.position` = [1e308, 0, 0]: every coordinate must be within ±1e9 m (a micrometre to 2.6 times the Earth-Moon distance)",
-    );
-    assert_invalid_contains(
-        &edit(
-            "attachment = [0.3, 0.0, 0.0]",
-            "attachment = [0.3, -2e9, 0.0]",
-        ),
-        "chaser.attachment",
-        "every coordinate must be within ±1e9 m",
-    );
-    assert_invalid(
-        &edit("attachment = [0.3, 0.0, 0.0]", "attachment = [0.3, 0.0, 0.0]\nvelocity = [1e308, 0.0, 0.0]"),
-        "chaser.velocity",
-        "fake/case.toml: field `chaser.velocity` = [1e308, 0, 0]: |v| = 1e308 m/s: must be below the speed of light (299792458 m/s)",
-    );
-    assert_invalid(
-        &edit("angular_velocity = [0.0, 0.0, 0.3]", "angular_velocity = [0.0, 0.0, 1e9]"),
-        "target.angular_velocity",
-        "fake/case.toml: field `target.angular_velocity` = [0, 0, 1e9]: the rim speed |ω|·r at the half-diagonal r = 0.3464101615137755 m = 3.464101615137755e8 m/s: must be below the speed of light (299792458 m/s)",
-    );
-    assert_invalid(
-        &edit("youngs_modulus = 4.456e7", "youngs_modulus = 1e308"),
-        "tether.youngs_modulus",
-        "fake/case.toml: field `tether.youngs_modulus` = 1e308: must be in [1, 1e13] (Pa): softer than any foam to 10 times graphene's 1 TPa",
-    );
-    assert_invalid(
-        &edit("density = 429.3", "density = 1e308"),
-        "tether.density",
-        "fake/case.toml: field `tether.density` = 1e308: must be in [0.001, 100000] (kg/m³): a thousandth of air's to 4 times osmium's 22600",
-    );
-    assert_invalid(
-        &edit("damping = 0.1", "damping = 1e300"),
-        "tether.damping",
-        "fake/case.toml: field `tether.damping` = 1e300: must be in [0, 1e12] (N·s/m): up to 1e13 times the paper's 0.1",
-    );
-    assert_invalid(
-        &edit("diameter = 0.005", "area = 1e300"),
-        "tether.area",
-        "fake/case.toml: field `tether.area` = 1e300: the equivalent diameter √(4A/π) = 1.1283791670955127e150 m must be in [1e-6, 10] (m): a micrometre fibre to a 10 m thick cable",
-    );
-    // EI = 1e300 N·m² on EA = 875 N: a section radius of gyration of 3e148 m.
-    assert_invalid_contains(
-        &edit("damping = 0.1", "damping = 0.1\nbending_stiffness = 1e300"),
-        "tether.bending_stiffness",
-        "must be <= EA·(1e9 m)² = 8.749",
-    );
-    assert_invalid(
-        &format!("{BASE}\n[solver]\nbaumgarte = 1e300\n"),
-        "solver.baumgarte",
-        "fake/case.toml: field `solver.baumgarte` = 1e300: must be in [0, 1e6] (1/s): useful values are 1-100; its square enters the joint accelerations",
-    );
-    // An inertia whose moments are tiny or huge for the body's mass (radius of gyration √(I/m)).
-    for inertia in [
-        "[[1e-300, 0, 0], [0, 1e-300, 0], [0, 0, 1e-300]]",
-        "[[1e300, 0, 0], [0, 1e300, 0], [0, 0, 1e300]]",
-    ] {
-        assert_invalid_contains(
-            &edit(
-                "cube_edge = 0.4\n",
-                &format!("cube_edge = 0.4\ninertia = {inertia}\n"),
-            ),
-            "target.inertia",
-            "give radii of gyration √(I/m) from",
+    let light = "must be below the speed of light (299792458 m/s)";
+    // (edit of BASE: from, to; field; the message after "fake/case.toml: field `FIELD` = ")
+    let exact: [(&str, &str, &str, String); 15] = [
+        ("mass = 3.5", "mass = 1e308", "target.mass", "1e308: must be in [1e-6, 1e15] (kg): a milligram to a 10 km asteroid".into()),
+        ("mass = 3.5", "mass = 1e-300", "target.mass", "1e-300: must be in [1e-6, 1e15] (kg): a milligram to a 10 km asteroid".into()),
+        ("diameter = 0.005", "diameter = 1e200", "tether.diameter", "1e200: must be in [1e-6, 10] (m): a micrometre fibre to a 10 m thick cable".into()),
+        ("length = 2.25", "length = 1e308", "tether.length", format!("1e308: {length}")),
+        ("cube_edge = 0.6", "cube_edge = 1e-9", "chaser.cube_edge", format!("1e-9: {length}")),
+        ("cube_edge = 0.6", "size = [0.6, 1e10, 0.6]", "chaser.size", format!("[0.6, 1e10, 0.6]: every edge {length}")),
+        ("position = [2.76, 0.0, 0.0]", "position = [1e308, 0.0, 0.0]", "target.position", "[1e308, 0, 0]: every coordinate must be within ±1e9 m (a micrometre to 2.6 times the Earth-Moon distance)".into()),
+        ("attachment = [0.3, 0.0, 0.0]", "attachment = [0.3, 0.0, 0.0]\nvelocity = [1e308, 0.0, 0.0]", "chaser.velocity", format!("[1e308, 0, 0]: |v| = 1e308 m/s: {light}")),
+        ("angular_velocity = [0.0, 0.0, 0.3]", "angular_velocity = [0.0, 0.0, 1e9]", "target.angular_velocity", format!("[0, 0, 1e9]: the rim speed |ω|·r at the half-diagonal r = 0.3464101615137755 m = 3.464101615137755e8 m/s: {light}")),
+        ("youngs_modulus = 4.456e7", "youngs_modulus = 1e308", "tether.youngs_modulus", "1e308: must be in [1, 1e13] (Pa): softer than any foam to 10 times graphene's 1 TPa".into()),
+        ("density = 429.3", "density = 1e308", "tether.density", "1e308: must be in [0.001, 100000] (kg/m³): a thousandth of air's to 4 times osmium's 22600".into()),
+        ("damping = 0.1", "damping = 1e300", "tether.damping", "1e300: must be in [0, 1e12] (N·s/m): up to 1e13 times the paper's 0.1".into()),
+        ("diameter = 0.005", "area = 1e300", "tether.area", "1e300: the equivalent diameter √(4A/π) = 1.1283791670955127e150 m must be in [1e-6, 10] (m): a micrometre fibre to a 10 m thick cable".into()),
+        ("damping = 0.1\n", "damping = 0.1\n[solver]\nbaumgarte = 1e300\n", "solver.baumgarte", "1e300: must be in [0, 1e6] (1/s): useful values are 1-100; its square enters the joint accelerations".into()),
+        ("damping = 0.1\n", "damping = 0.1\n[initial]\nassembly_angular_velocity = [0.0, 0.0, 1e8]\n", "initial.assembly_angular_velocity", format!("[0, 0, 1e8]: |Ω|·R at the assembly's extent R = 6.21282032302755 m (a bound on any point's distance from the centre of mass) = 6.21282032302755e8 m/s: {light}")),
+    ];
+    for (from, to, field, message) in exact {
+        assert_invalid(
+            &edit(from, to),
+            field,
+            &format!("fake/case.toml: field `{field}` = {message}"),
         );
     }
-    assert_invalid_contains(
-        &format!("{BASE}{SUB_TETHER}anchors = [[-0.2, 0.2, 0.2], [-0.2, -0.2, 0.2], [-0.2, -0.2, -0.2], [-0.2, 0.2, 1e300]]\n"),
-        "configuration.anchors",
-        "every coordinate must be within ±1e9 m",
-    );
-    assert_invalid(
-        &format!("{BASE}\n[initial]\nassembly_angular_velocity = [0.0, 0.0, 1e8]\n"),
-        "initial.assembly_angular_velocity",
-        "fake/case.toml: field `initial.assembly_angular_velocity` = [0, 0, 1e8]: |Ω|·R at the assembly's extent R = 6.21282032302755 m (a bound on any point's distance from the centre of mass) = 6.21282032302755e8 m/s: must be below the speed of light (299792458 m/s)",
-    );
+    // (text, field, part of the message)
+    let partial = [
+        (edit("attachment = [0.3, 0.0, 0.0]", "attachment = [0.3, -2e9, 0.0]"), "chaser.attachment", "every coordinate must be within ±1e9 m"),
+        // EI = 1e300 N·m² on EA = 875 N: a section radius of gyration of 3e148 m.
+        (edit("damping = 0.1", "damping = 0.1\nbending_stiffness = 1e300"), "tether.bending_stiffness", "must be <= EA·(1e9 m)² = 8.749"),
+        // Moments tiny or huge for the body's mass (radius of gyration √(I/m)).
+        (edit("cube_edge = 0.4\n", "cube_edge = 0.4\ninertia = [[1e-300, 0, 0], [0, 1e-300, 0], [0, 0, 1e-300]]\n"), "target.inertia", "give radii of gyration √(I/m) from 5.3452248382484874e-151 to 5.3452248382484874e-151 m: must be in [1e-7, 1e9] (m)"),
+        (edit("cube_edge = 0.4\n", "cube_edge = 0.4\ninertia = [[1e300, 0, 0], [0, 1e300, 0], [0, 0, 1e300]]\n"), "target.inertia", "give radii of gyration √(I/m) from"),
+        (format!("{BASE}{SUB_TETHER}anchors = [[-0.2, 0.2, 0.2], [-0.2, -0.2, 0.2], [-0.2, -0.2, -0.2], [-0.2, 0.2, 1e300]]\n"), "configuration.anchors", "every coordinate must be within ±1e9 m"),
+    ];
+    for (text, field, part) in partial {
+        assert_invalid_contains(&text, field, part);
+    }
 }
 
 #[test]

@@ -16,7 +16,7 @@ use clap::Parser;
 use tether_dae::cli::SolverFlags;
 use tether_dae::compare::{compare_case, fitted_exponent, scaling, table, write, Case, Settings};
 use tether_dae::config::IntegratorKind;
-use tether_dae::scenario::{load_with, Overrides};
+use tether_dae::scenario::{load_with, output_samples, Overrides, MAX_OUTPUT_SAMPLES};
 
 /// Default number of ANCF elements of the Kevlar case: enough for the axial stiffness to bite
 /// (RK4's stable step falls as 1/elements).
@@ -205,11 +205,20 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
     }
     let mut rows = Vec::new();
     for (case, t_end) in &cases {
+        let output_interval = (t_end / 200.0).min(0.01);
+        // The scenario layer bounded the samples at the file's interval, not at this one.
+        let samples = output_samples(*t_end, output_interval);
+        if samples > MAX_OUTPUT_SAMPLES {
+            return Err(usage(&format!(
+                "{}: t_end = {t_end} s at the comparison's output interval {output_interval} s gives {samples} output samples: at most {MAX_OUTPUT_SAMPLES:e} (shorten --t-end)",
+                case.label
+            )));
+        }
         let settings = Settings {
             t_end: *t_end,
             tolerances: cli.rtol.clone(),
             rk4_runs: cli.rk4_runs,
-            output_interval: (t_end / 200.0).min(0.01),
+            output_interval,
             methods: methods.clone(),
         };
         rows.extend(compare_case(case, &settings, &mut |what| {

@@ -15,7 +15,10 @@
 //! Command-line [`Overrides`] are written into the mirror before validation, so they are
 //! checked exactly like file values; messages then name the field and the flag that set it.
 //! NaN and ±inf are rejected everywhere (TOML can spell them `nan`, `inf`). Integers are
-//! accepted where a real number is expected (`mass = 10`).
+//! accepted where a real number is expected (`mass = 10`). Arrays must have exactly their
+//! length (`expected 3 entries, got 4`). Every quantity lies within physical bounds stated in
+//! its message (see [`Bounds`]) that keep every derived quantity finite, and the number of
+//! output samples is at most [`MAX_OUTPUT_SAMPLES`].
 //!
 //! # The file format
 //!
@@ -24,43 +27,48 @@
 //! default.
 //!
 //! ```toml
-//! name = "paper-single-tether"       # optional; default: the file stem. Names output files:
-//!                                    #   non-empty, no '/', '\' or control characters
+//! name = "paper-single-tether"       # optional; default: the file stem. Names the output
+//!                                    #   folder out/<name>: non-empty, at most 255 bytes, not
+//!                                    #   "." or "..", no '/', '\', ':' or control characters
 //! description = "..."                # optional free text, not used by the code
 //!
 //! [chaser]                           # the service satellite; [target] has the same keys
-//! mass = 10.0                        # kg, > 0
-//! cube_edge = 0.6                    # m, > 0: a cube of edge a, inertia m a²/6 on the diagonal
-//! # size = [0.6, 0.6, 0.6]           # m, > 0: box edges a, b, c along the body axes instead of
+//! mass = 10.0                        # kg, in [1e-6, 1e15]
+//! cube_edge = 0.6                    # m, in [1e-6, 1e9]: a cube of edge a, inertia m a²/6 on
+//!                                    #   the diagonal
+//! # size = [0.6, 0.6, 0.6]           # m, each in [1e-6, 1e9]: box edges a, b, c along the body axes instead of
 //!                                    #   cube_edge (exactly one of the two), inertia
 //!                                    #   m/12 · diag(b² + c², a² + c², a² + b²)
 //! # inertia = [[0.6, 0, 0], [0, 0.6, 0], [0, 0, 0.6]]
 //!                                    # kg m², about the centre of mass, body frame; optional,
 //!                                    #   replaces the box inertia. Must be symmetric (within 1e-9
 //!                                    #   of its largest entry), positive definite, and its
-//!                                    #   principal moments must satisfy I3 <= I1 + I2 (physical).
+//!                                    #   principal moments must satisfy I3 <= I1 + I2 (physical),
+//!                                    #   each with a radius of gyration √(I/m) in [1e-7, 1e9] m.
 //!                                    #   cube_edge / size are still required (drawing).
-//! position = [0.0, 0.0, 0.0]         # m, centre of mass, inertial frame; required
+//! position = [0.0, 0.0, 0.0]         # m, centre of mass, inertial frame; required; every
+//!                                    #   coordinate (also of attachments, anchors) within ±1e9
 //! orientation = [1.0, 0.0, 0.0, 0.0] # unit quaternion [w, x, y, z], body → inertial; default
 //!                                    #   identity; |q| within 1e-6 of 1, then normalised
-//! velocity = [0.0, 0.0, 0.0]         # m/s, inertial frame; default 0
-//! angular_velocity = [0.0, 0.0, 0.0] # rad/s, BODY frame; default 0
+//! velocity = [0.0, 0.0, 0.0]         # m/s, inertial frame; default 0; |v| below light speed
+//! angular_velocity = [0.0, 0.0, 0.0] # rad/s, BODY frame; default 0; the rim speed |ω|·r at
+//!                                    #   the box's half-diagonal r below light speed
 //! attachment = [0.3, 0.0, 0.0]       # m, body frame; required: where the main tether attaches.
 //!                                    #   Target in the sub-tether configuration: a point on the
 //!                                    #   face the sub-tethers run to (it selects the default
 //!                                    #   anchors, see below)
 //!
 //! [tether]                           # the main tether; the sub-tethers share its material
-//! length = 2.25                      # m, > 0: natural length L0 of the main tether
-//! youngs_modulus = 4.456e7           # Pa, > 0
-//! diameter = 0.005                   # m, > 0; exactly one of diameter and area
-//! # area = 1.9635e-5                 # m², > 0 (A = π d²/4)
-//! density = 429.3                    # kg/m³, > 0
-//! damping = 0.1                      # N·s/m, >= 0: the c of the paper's Eq. 1 for the whole
+//! length = 2.25                      # m, in [1e-6, 1e9]: natural length L0 of the main tether
+//! youngs_modulus = 4.456e7           # Pa, in [1, 1e13]
+//! diameter = 0.005                   # m, in [1e-6, 10]; exactly one of diameter and area
+//! # area = 1.9635e-5                 # m², > 0 (A = π d²/4; √(4A/π) as the diameter)
+//! density = 429.3                    # kg/m³, in [1e-3, 1e5]
+//! damping = 0.1                      # N·s/m, in [0, 1e12]: the c of the paper's Eq. 1 for the whole
 //!                                    #   main tether. Stored as the Kelvin–Voigt coefficient
 //!                                    #   η·A = c·L0 (N·s), so a segment of natural length l has
 //!                                    #   damping η·A/l (c·N for N equal segments, like EA/l)
-//! # bending_stiffness = 1.367e-3     # N·m², >= 0; default E·π d⁴/64
+//! # bending_stiffness = 1.367e-3     # N·m², in [0, EA·(1e9 m)²]; default E·π d⁴/64
 //!
 //! [configuration]
 //! kind = "single"                    # "single" | "sub-tether"; default "single"
@@ -85,7 +93,8 @@
 //! # sub_lumped_points = 2            # each sub-tether, >= 1; default max(1, round(N·l/L0))
 //! ancf_elements = 7                  # ANCF elements n of the main tether, >= 1; default 7
 //! # sub_ancf_elements = 1            # each sub-tether, >= 1; default max(1, round(n·l/L0))
-//!                                    # (counts are at most 100000; for a single tether the
+//!                                    # (counts are at most 100000, and every element or
+//!                                    #  segment at least 1e-6 m long; for a single tether the
 //!                                    #  sub-tether counts are unused and default to 1)
 //!
 //! [solver]
@@ -103,7 +112,7 @@
 //! # max_order = 2                    # BDF only: largest order, 1..=5; default 5. Orders 3-5
 //!                                    #   are not A-stable: cap at 2 for lightly damped stiff
 //!                                    #   tethers (Kevlar)
-//! baumgarte = 10.0                   # 1/s, >= 0: Baumgarte natural frequency; default 10
+//! baumgarte = 10.0                   # 1/s, in [0, 1e6]: Baumgarte natural frequency; default 10
 //!
 //! [initial]
 //! # assembly_angular_velocity = [0.0, 0.0, 0.25]
@@ -111,10 +120,12 @@
 //!                                    #   the whole assembly about the system centre of mass r_c
 //!                                    #   (bodies and tether mass, the tethers straight as
 //!                                    #   placed), added to what the bodies give: every point
-//!                                    #   gets Ω × (r − r_c), each body Ω in its angular velocity
+//!                                    #   gets Ω × (r − r_c), each body Ω in its angular velocity;
+//!                                    #   |Ω| times a bound on the assembly's extent below light speed
 //!
 //! [output]
-//! interval = 0.01                    # s, 0 < interval <= t_end; default min(0.01, t_end)
+//! interval = 0.01                    # s, 0 < interval <= t_end; default min(0.01, t_end);
+//!                                    #   at most 1e7 samples (t_end / interval)
 //! ```
 //!
 //! ## Sub-tether geometry
@@ -141,9 +152,11 @@ pub use table::{
     TetherTable,
 };
 pub use validate::{
-    DEFAULT_ANCF_ELEMENTS, DEFAULT_ATOL_POSITION, DEFAULT_ATOL_VELOCITY, DEFAULT_BAUMGARTE,
-    DEFAULT_INTERVAL, DEFAULT_LUMPED_POINTS, DEFAULT_MAX_STEPS, DEFAULT_RTOL, DEFAULT_T_END,
-    MAX_COUNT,
+    folder_name_problem, output_samples, Bounds, BAUMGARTE, DAMPING, DEFAULT_ANCF_ELEMENTS,
+    DEFAULT_ATOL_POSITION, DEFAULT_ATOL_VELOCITY, DEFAULT_BAUMGARTE, DEFAULT_INTERVAL,
+    DEFAULT_LUMPED_POINTS, DEFAULT_MAX_STEPS, DEFAULT_RTOL, DEFAULT_T_END, DENSITY, DIAMETER,
+    LENGTH, MASS, MAX_COUNT, MAX_OUTPUT_SAMPLES, MIN_ELEMENT_LENGTH, RADIUS_OF_GYRATION,
+    SPEED_OF_LIGHT, YOUNGS_MODULUS,
 };
 
 /// A scenario that cannot be read, parsed or validated. Every message is one line and names

@@ -31,13 +31,14 @@ pub const MAX_OUTPUT_SAMPLES: f64 = 1e7;
 /// range of `f64`, so that every quantity derived from them is finite (bounds in SI):
 /// cross-section A = π d²/4 ≤ 78.5 m², axial stiffness EA ≤ 7.9e14 N, tether mass
 /// ρ A L₀ ≤ 7.9e15 kg, element length L₀/n ≥ [`MIN_ELEMENT_LENGTH`], box inertia
-/// m (b² + c²)/12 ≤ 1.7e32 kg m², kinetic energy below ½ m c² (every initial speed is below
-/// the speed of light): ≤ 4.5e31 J per body and 3.6e32 J for the tether, elastic wave speed
+/// m (b² + c²)/12 ≤ 1.7e32 kg m², kinetic energy below ½ m (3c)² (the body speed |v|, the rim
+/// speed |ω|·r and the assembly's |Ω|·R are each below the speed of light c): ≤ 4.1e32 J per
+/// body and 3.2e33 J for the tether, elastic wave speed
 /// √(E/ρ) ≤ 1e8 m/s, initial elastic energy ½ EA L₀ ε² ≤ 4e21 J (`System::new` accepts an
 /// initial strain ε of at most 10 %). Values beyond them used to pass and fail later as "joint
 /// constraints are singular" or NaN energies at t = 0. Inside the ranges, combinations of
-/// extremes can still be too ill-conditioned for double precision (a 1e15 kg body spinning
-/// near its limit on a planet-mass tether); the solver then stops with its own reason.
+/// extremes (a stiff, micrometre-thin tether on milligram bodies) can make the equations too
+/// stiff to integrate; the solver then stops with its own reason (e.g. `max_steps`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Bounds {
     /// Smallest accepted value.
@@ -50,66 +51,58 @@ pub struct Bounds {
     pub why: &'static str,
 }
 
+impl Bounds {
+    const fn new(min: f64, max: f64, unit: &'static str, why: &'static str) -> Bounds {
+        Bounds {
+            min,
+            max,
+            unit,
+            why,
+        }
+    }
+}
+
 /// Lengths, m (tether and sub-tether lengths, box edges), and the largest coordinate of a
 /// position, attachment or anchor.
-pub const LENGTH: Bounds = Bounds {
-    min: 1e-6,
-    max: 1e9,
-    unit: "m",
-    why: "a micrometre to 2.6 times the Earth-Moon distance",
-};
-/// Tether diameter, m, and the equivalent diameter √(4A/π) of a given area. (A thicker
-/// "tether" is a beam far outside the cable models, and its mass swamps the joints' Schur
-/// complement in double precision.)
-pub const DIAMETER: Bounds = Bounds {
-    min: 1e-6,
-    max: 10.0,
-    unit: "m",
-    why: "a micrometre fibre to a 10 m thick cable",
-};
+pub const LENGTH: Bounds = Bounds::new(
+    1e-6,
+    1e9,
+    "m",
+    "a micrometre to 2.6 times the Earth-Moon distance",
+);
+/// Tether diameter, m, and the equivalent diameter √(4A/π) of a given area (a thicker
+/// "tether" is a beam, far outside the cable models).
+pub const DIAMETER: Bounds =
+    Bounds::new(1e-6, 10.0, "m", "a micrometre fibre to a 10 m thick cable");
 /// Body masses, kg.
-pub const MASS: Bounds = Bounds {
-    min: 1e-6,
-    max: 1e15,
-    unit: "kg",
-    why: "a milligram to a 10 km asteroid",
-};
+pub const MASS: Bounds = Bounds::new(1e-6, 1e15, "kg", "a milligram to a 10 km asteroid");
 /// Young's modulus, Pa.
-pub const YOUNGS_MODULUS: Bounds = Bounds {
-    min: 1.0,
-    max: 1e13,
-    unit: "Pa",
-    why: "softer than any foam to 10 times graphene's 1 TPa",
-};
+pub const YOUNGS_MODULUS: Bounds = Bounds::new(
+    1.0,
+    1e13,
+    "Pa",
+    "softer than any foam to 10 times graphene's 1 TPa",
+);
 /// Tether density, kg/m³.
-pub const DENSITY: Bounds = Bounds {
-    min: 1e-3,
-    max: 1e5,
-    unit: "kg/m³",
-    why: "a thousandth of air's to 4 times osmium's 22600",
-};
+pub const DENSITY: Bounds = Bounds::new(
+    1e-3,
+    1e5,
+    "kg/m³",
+    "a thousandth of air's to 4 times osmium's 22600",
+);
 /// Tether damping c of Eq. 1, N·s/m.
-pub const DAMPING: Bounds = Bounds {
-    min: 0.0,
-    max: 1e12,
-    unit: "N·s/m",
-    why: "up to 1e13 times the paper's 0.1",
-};
+pub const DAMPING: Bounds = Bounds::new(0.0, 1e12, "N·s/m", "up to 1e13 times the paper's 0.1");
 /// Baumgarte natural frequency, 1/s.
-pub const BAUMGARTE: Bounds = Bounds {
-    min: 0.0,
-    max: 1e6,
-    unit: "1/s",
-    why: "useful values are 1-100; its square enters the joint accelerations",
-};
+pub const BAUMGARTE: Bounds = Bounds::new(
+    0.0,
+    1e6,
+    "1/s",
+    "useful values are 1-100; its square enters the joint accelerations",
+);
 /// Radius of gyration √(I/m) of every principal moment of a body, m (the box inertia of edges
 /// within [`LENGTH`] has at least 4.1e-7 m).
-pub const RADIUS_OF_GYRATION: Bounds = Bounds {
-    min: 1e-7,
-    max: 1e9,
-    unit: "m",
-    why: "the body sizes allowed for box edges",
-};
+pub const RADIUS_OF_GYRATION: Bounds =
+    Bounds::new(1e-7, 1e9, "m", "the body sizes allowed for box edges");
 /// Speed of light, m/s: no point of the initial state (body velocity, a body's rim |ω|·r, the
 /// assembly's rotation |Ω|·extent) may move this fast.
 pub const SPEED_OF_LIGHT: f64 = 299_792_458.0;
@@ -247,6 +240,15 @@ fn extent(chaser: &BodyConfig, target: &BodyConfig, configuration: &Configuratio
     let chaser_r = chaser.position.norm() + reach(chaser);
     let target_r = target.position.norm() + reach(target).max(sub_reach);
     2.0 * chaser_r.max(target_r)
+}
+
+/// The number of output samples 0, Δ, 2Δ, …, t_end (t_end always included, as
+/// `SolveOptions::output_times` makes them), in floating point so that no count overflows:
+/// ⌊t_end/Δ⌋ + 1, plus 1 when t_end is not a multiple of Δ (within 1e-9 Δ).
+pub fn output_samples(t_end: f64, interval: f64) -> f64 {
+    let whole = (t_end / interval).floor();
+    let partial = t_end - whole * interval > 1e-9 * interval;
+    whole + if partial { 2.0 } else { 1.0 }
 }
 
 /// `must be in [min, max] (unit): why` for a value outside `bounds`.
@@ -1207,8 +1209,7 @@ impl Checker<'_> {
                 ))
             }
         };
-        let whole = (t_end / interval).floor();
-        let samples = whole + 1.0 + f64::from(u8::from(t_end - whole * interval > 1e-9 * interval));
+        let samples = output_samples(t_end, interval);
         if samples > MAX_OUTPUT_SAMPLES {
             // Name what was set: the flag, else the interval if given, else the end time.
             let t_end_flag = self.field("solver.t_end") != "solver.t_end";
