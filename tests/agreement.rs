@@ -310,52 +310,107 @@ fn ancf_tension_follows_a_spring_damper_quasi_statically() {
     // far below the tether's own first axial mode (71.6 Hz), so the ANCF tether is loaded
     // quasi-statically. The force it exerts on the chaser must then equal, at every sample,
     // the force of a single spring–damper spanning the two attachment points with the same
-    // (engineering) strain: N = EA(λ − 1) + ηA·λ̇ with λ = ℓ/L₀. Measured over 2 s: within
-    // 0.0052 N of a 10.3 N peak (0.05 %; the rest is the tether's 0.019 kg inertia and its axial
-    // ringing); tolerance 0.2 % of the peak. The Green law's force on the body,
-    // EA(λ² − 1)/2·λ + ηA·λ²·λ̇, differs by 0.18 N (3ε/2 at ε ≈ 1.1 %), which the tolerance
-    // excludes, so the check does tell the two apart.
+    // strain law, λ = ℓ/L₀: engineering EA(λ − 1) + ηA·λ̇; Green (Eq. 12, force on the body
+    // N·|r′|) (EA(λ² − 1)/2 + ηA·λ·λ̇)·λ. Measured over 2 s, each cable against its own law:
+    // within 0.0052 N of a 10.3 N peak (0.05 %; the rest is the tether's 0.019 kg inertia and
+    // its axial ringing); tolerance 0.2 % of the peak. Against the other law they differ by
+    // 0.18 N (3ε/2 at ε ≈ 1.1 %), which the tolerance excludes, so the check does tell the two
+    // apart.
     use tether_dae::system::{point::Point, System};
-    let mut c = scenario("paper-single-tether.toml", "ancf", 10, 7);
-    spin_assembly(&mut c, 1.0);
-    let mut o = SolveOptions::from_config(&c);
-    o.integrator = IntegratorKind::Rk4;
-    o.t_end = 2.0;
-    o.output_interval = 0.002;
-    let system = System::new(&c).unwrap();
-    let s = tether_dae::solve_system(system.clone(), &o).unwrap();
-    let (ea, eta, l0) = (
-        c.tether.material.ea(),
-        c.tether.material.damping_ea,
-        c.tether.length,
-    );
-    let (pa, pb) = (
-        Point::Body {
-            body: 0,
-            local: c.chaser.attachment,
-        },
-        Point::Body {
-            body: 1,
-            local: c.target.attachment,
-        },
-    );
-    let (mut green_err, mut engineering_err, mut peak) = (0.0f64, 0.0f64, 0.0f64);
-    for (r, (q, v)) in s.trajectory.records.iter().zip(&s.trajectory.states) {
-        let f = system.frames(q, v);
-        let d = pb.position(&f, q) - pa.position(&f, q);
-        let w = pb.velocity(&f, v) - pa.velocity(&f, v);
-        let (l, ldot) = (d.norm(), d.dot(&w) / d.norm());
-        let stretch = l / l0;
-        let green = (ea * 0.5 * (stretch * stretch - 1.0) + eta * stretch * ldot / l0) * stretch;
-        let engineering = ea * (stretch - 1.0) + eta * ldot / l0;
-        green_err = green_err.max((r.tension_chaser - green).abs());
-        engineering_err = engineering_err.max((r.tension_chaser - engineering).abs());
-        peak = peak.max(r.tension_chaser);
+    for strain in [StrainMeasure::Engineering, StrainMeasure::Green] {
+        let mut c = scenario("paper-single-tether.toml", "ancf", 10, 7);
+        c.tether.material.strain = strain;
+        spin_assembly(&mut c, 1.0);
+        let mut o = SolveOptions::from_config(&c);
+        o.integrator = IntegratorKind::Rk4;
+        o.t_end = 2.0;
+        o.output_interval = 0.002;
+        let system = System::new(&c).unwrap();
+        let s = tether_dae::solve_system(system.clone(), &o).unwrap();
+        let (ea, eta, l0) = (
+            c.tether.material.ea(),
+            c.tether.material.damping_ea,
+            c.tether.length,
+        );
+        let (pa, pb) = (
+            Point::Body {
+                body: 0,
+                local: c.chaser.attachment,
+            },
+            Point::Body {
+                body: 1,
+                local: c.target.attachment,
+            },
+        );
+        let (mut own_err, mut other_err, mut peak) = (0.0f64, 0.0f64, 0.0f64);
+        for (r, (q, v)) in s.trajectory.records.iter().zip(&s.trajectory.states) {
+            let f = system.frames(q, v);
+            let d = pb.position(&f, q) - pa.position(&f, q);
+            let w = pb.velocity(&f, v) - pa.velocity(&f, v);
+            let (l, ldot) = (d.norm(), d.dot(&w) / d.norm());
+            let stretch = l / l0;
+            let green =
+                (ea * 0.5 * (stretch * stretch - 1.0) + eta * stretch * ldot / l0) * stretch;
+            let engineering = ea * (stretch - 1.0) + eta * ldot / l0;
+            let (own, other) = match strain {
+                StrainMeasure::Engineering => (engineering, green),
+                StrainMeasure::Green => (green, engineering),
+            };
+            own_err = own_err.max((r.tension_chaser - own).abs());
+            other_err = other_err.max((r.tension_chaser - other).abs());
+            peak = peak.max(r.tension_chaser);
+        }
+        eprintln!(
+            "{} ANCF vs quasi-static spring: own law {own_err:.4} N, other law {other_err:.4} N, peak {peak:.3} N",
+            strain.name()
+        );
+        assert!(own_err < 2e-3 * peak, "{own_err} N of {peak} N");
+        assert!(other_err > 2e-3 * peak, "{other_err} N");
     }
-    eprintln!("ANCF vs quasi-static spring: Green {green_err:.4} N, engineering {engineering_err:.4} N, peak {peak:.3} N");
-    assert!(
-        engineering_err < 2e-3 * peak,
-        "{engineering_err} N of {peak} N"
-    );
-    assert!(green_err > 2e-3 * peak, "{green_err} N");
+}
+
+#[test]
+fn the_lumped_chain_converges_onto_the_engineering_strain_cable_and_not_the_green_one() {
+    // Taut run: the paper's system with the whole assembly rotating at 1 rad/s (tension
+    // 3.9–10 N, strain 0.4–1.2 %), 5 s, RK4 at its proposed step. The lumped-mass chain and the
+    // engineering-strain ANCF cable carry the same axial law, so as points are added the chain
+    // converges onto the cable (8 elements: converged, 4 and 16 elements differ from it by
+    // 1.3e-9 and 1.9e-10 rad/s, measured). Measured largest |ω| differences over 5 s, chain of
+    // N = 10 / 20 / 40 points against the cable: 5.6e-5 / 3.1e-5 / 1.6e-5 rad/s (first order in
+    // 1/N; 80 points: 8.3e-6). Asserted: each refinement reduces the difference by at least
+    // 1.5× and the finest is below 1e-4 rad/s (the bar; 5e-5 here).
+    // The Green cable (paper Eq. 12) is stiffer by 3ε/2 and differs from every chain by
+    // 1.0e-3 rad/s (measured); asserted > 20× the finest chain's difference. (That its force
+    // on the body is EA ε(1 + ε/2)(1 + ε) ≈ (1 + 3ε/2)·EA ε sample by sample is
+    // `ancf_tension_follows_a_spring_damper_quasi_statically`.)
+    let spun = |model: &str, n: usize, strain: StrainMeasure| {
+        let mut c = scenario("paper-single-tether.toml", model, n, n);
+        c.tether.material.strain = strain;
+        spin_assembly(&mut c, 1.0);
+        c
+    };
+    let solve = |c: &Config| {
+        let mut o = SolveOptions::from_config(c);
+        o.integrator = IntegratorKind::Rk4;
+        o.t_end = 5.0;
+        o.output_interval = 0.01;
+        solve_dae(c, &o).expect("RK4 at the proposed step is stable")
+    };
+    let cable = solve(&spun("ancf", 8, StrainMeasure::Engineering));
+    let green = solve(&spun("ancf", 8, StrainMeasure::Green));
+    let omega = |a: &[Record], b: &[Record]| differences(a, b, 5.0).1;
+    let mut chain_errors = Vec::new();
+    for n in [10, 20, 40] {
+        let chain = solve(&spun("lumped-mass", n, StrainMeasure::Engineering));
+        let e = omega(&chain.trajectory.records, &cable.trajectory.records);
+        let g = omega(&chain.trajectory.records, &green.trajectory.records);
+        eprintln!("chain of {n}: |ω| vs engineering cable {e:.2e} rad/s, vs Green cable {g:.2e}");
+        chain_errors.push((e, g));
+    }
+    for w in chain_errors.windows(2) {
+        assert!(w[1].0 * 1.5 < w[0].0, "{chain_errors:?}");
+    }
+    let finest = chain_errors[2];
+    assert!(finest.0 < 1e-4, "{chain_errors:?}");
+    assert!(finest.1 > 20.0 * finest.0, "{chain_errors:?}");
 }
