@@ -56,7 +56,8 @@ fn paper_start_models_agree_over_five_seconds_with_the_tension_only_cable() {
     // again. With the default ANCF cable (engineering strain, tension-only) the three models
     // carry the same axial law. Measured up to 0.12 s: at most 8.4e-6 m and 2.6e-5 rad/s
     // (tolerance 1e-4 for both). Over 5 s: dumbbell vs lumped mass 2.4e-4 m and 3.2e-4 rad/s,
-    // dumbbell vs ANCF 3.0e-4 m and 1.4e-4 rad/s, of the order of the tether-to-target mass
+    // dumbbell vs ANCF 3.0e-4 m and 1.4e-4 rad/s, lumped mass vs ANCF 1.6e-4 m and 4.6e-4
+    // rad/s, of the order of the tether-to-target mass
     // ratio (0.019/3.5 = 5e-3) times the motion; tolerance 1e-3 m and 1e-3 rad/s, inside the
     // issue's bar (|ω| within 1 % ≈ 3e-3 rad/s, position within 2 cm).
     let runs = three_models("paper-single-tether.toml", None, 5.0);
@@ -179,9 +180,10 @@ fn spring_force_is_zero_exactly_where_the_unclamped_law_is_negative() {
 fn models_agree_over_the_run_when_the_tether_stays_taut() {
     // The same system with the whole assembly rotating at 1 rad/s about its centre of mass:
     // centrifugal tension (≈ 7 N mean, never below 3.9 N) keeps every model taut. Measured
-    // over 5 s: target position within 1.0e-2 m (of ~3 m travelled), |ω| within 1.1e-3 rad/s;
-    // tolerances 2e-2 m and 3e-3 rad/s (the ANCF and lumped models carry axial waves that the
-    // dumbbell cannot, so their phases drift apart slowly).
+    // over 5 s: target position within 5.9e-3 m (of ~3 m travelled), |ω| within 2.7e-4 rad/s
+    // (lumped mass vs ANCF: 9.9e-4 m, 5.7e-5 rad/s); with the Green cable it was 1.0e-2 m and
+    // 1.1e-3 rad/s. Tolerances 1.5e-2 m and 1e-3 rad/s (the ANCF and lumped models carry axial
+    // waves that the dumbbell cannot, so their phases drift apart slowly).
     let runs = three_models("paper-single-tether.toml", Some(1.0), 5.0);
     for i in 0..3 {
         for j in i + 1..3 {
@@ -191,7 +193,7 @@ fn models_agree_over_the_run_when_the_tether_stays_taut() {
                 runs[i].0, runs[j].0
             );
             assert!(
-                dp < 2e-2 && dw < 3e-3,
+                dp < 1.5e-2 && dw < 1e-3,
                 "{} vs {}: {dp} m, {dw} rad/s",
                 runs[i].0,
                 runs[j].0
