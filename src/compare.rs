@@ -160,8 +160,28 @@ fn run(config: &Config, o: &SolveOptions) -> (Solution, String) {
 /// above one) needs hundreds of steps to show.
 pub const PROBE_STEPS: f64 = 1000.0;
 
+/// Largest relative growth of the total energy over a probe run for its step to count as
+/// stable. The systems are passive, so any growth is the integrator's: an RK4 step above its
+/// stability limit can pump energy into a taut tether for a while without reaching RK4's own
+/// failure test (10×) before the tether goes slack and the growth stops, leaving a finished
+/// but wrong run (seen on the paper start with the tension-only cable: a 2× too large step
+/// passed the old test and missed the peak tension by 360 %).
+pub const PROBE_ENERGY_GROWTH: f64 = 1e-3;
+
+/// Whether a run's sampled energy ever grew by more than [`PROBE_ENERGY_GROWTH`] of its
+/// initial value (for a passive system: the integrator's instability).
+fn gains_energy(solution: &Solution) -> bool {
+    let records = &solution.trajectory.records;
+    let e0 = records.first().map_or(0.0, |r| r.energy);
+    records
+        .iter()
+        .any(|r| r.energy - e0 > PROBE_ENERGY_GROWTH * e0.abs())
+}
+
 /// The largest RK4 step (from the proposed one, growing by 1.25× while stable, shrinking by
-/// 0.8× while not) that stays stable over max(`probe`, [`PROBE_STEPS`] steps) seconds.
+/// 0.8× while not) that stays stable over max(`probe`, [`PROBE_STEPS`] steps) seconds: the run
+/// finishes and its energy, sampled 100 times, never grows by more than
+/// [`PROBE_ENERGY_GROWTH`] of its initial value.
 pub fn largest_stable_rk4_step(config: &Config, probe: f64) -> f64 {
     let dae = crate::dae::TetherDae::new(System::new(config).expect("case assembles"));
     let mut h = rk4::proposed_step(&dae);
@@ -170,8 +190,8 @@ pub fn largest_stable_rk4_step(config: &Config, probe: f64) -> f64 {
         o.integrator = IntegratorKind::Rk4;
         o.step = Some(h);
         o.t_end = probe.max(PROBE_STEPS * h);
-        o.output_interval = o.t_end;
-        solve_system(System::new(config).unwrap(), &o).is_ok()
+        o.output_interval = o.t_end / 100.0;
+        solve_system(System::new(config).unwrap(), &o).is_ok_and(|s| !gains_energy(&s))
     };
     if stable(h) {
         while h < 1e-3 && stable(h * 1.25) {
@@ -194,14 +214,14 @@ pub fn compare_case(
     System::new(&case.config).map_err(SolveError::from)?;
     progress(&format!("{}: largest stable RK4 step", case.label));
     let mut h = largest_stable_rk4_step(&case.config, (settings.t_end / 20.0).min(0.2));
-    // The probe is shorter than the run: confirm over the whole horizon, shrinking if needed,
-    // and keep that run as the first RK4 row.
+    // The probe is shorter than the run: confirm over the whole horizon (finished, no energy
+    // gained), shrinking if needed, and keep that run as the first RK4 row.
     let first_rk4 = loop {
         progress(&format!("{}: rk4 h = {h:.3e} s", case.label));
         let mut o = options(&case.config, settings, IntegratorKind::Rk4);
         o.step = Some(h);
         let (sol, status) = run(&case.config, &o);
-        if status == "ok" || h < 1e-9 {
+        if (status == "ok" && !gains_energy(&sol)) || h < 1e-9 {
             break (sol, status);
         }
         h *= 0.8;

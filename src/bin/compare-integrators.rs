@@ -5,9 +5,10 @@
 //!     [--atol-position M] [--atol-velocity M/S] [--max-order K] [--norm NORM] [--json]
 //!     [--out DIR]
 //! ```
-//! Without SCENARIO it runs the built-in default: the stiff Kevlar scenario
-//! (models/kevlar-tumbling-target.toml, Table 6) with the ANCF model, and the paper's
-//! single-tether ANCF case (models/paper-single-tether.toml). See `tether_dae::compare`.
+//! Without SCENARIO it runs the built-in default: the stiff Kevlar tether kept taut by the
+//! assembly's rotation (models/kevlar-taut-rotating.toml, Table 6) with the ANCF model, and the
+//! paper's single-tether ANCF case (models/paper-single-tether.toml). See
+//! `tether_dae::compare`.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -29,11 +30,10 @@ const DEFAULT_ELEMENTS: usize = 20;
     about = "Work–precision comparison of the integrators (RK4 reference and baseline; BDF, ESDIRK34, TR-BDF2, ESDIRK436, ESDIRK547)"
 )]
 struct Cli {
-    /// Scenario file (default: the built-in Kevlar and paper single-tether ANCF cases).
+    /// Scenario file (default: the built-in taut Kevlar and paper single-tether ANCF cases).
     scenario: Option<PathBuf>,
     /// Simulated time, s (default: 2 s for the Kevlar case; 0.2 s for the paper case — through
-    /// the first taut→slack transition at 0.129 s, before the buckled ANCF cable's motion stops
-    /// converging (FACTS.md); the file's t_end for a given scenario).
+    /// the first taut→slack transition at 0.129 s; the file's t_end for a given scenario).
     #[arg(long, value_name = "S")]
     t_end: Option<f64>,
     /// Number of ANCF elements (default: 20 for the Kevlar case, the file's for others).
@@ -141,8 +141,8 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
         Some(p) => vec![case(p, &p.display().to_string(), cli.elements, cli.t_end)?],
         None => vec![
             case(
-                &models.join("kevlar-tumbling-target.toml"),
-                "Kevlar tumbling target",
+                &models.join("kevlar-taut-rotating.toml"),
+                "Kevlar taut, rotating",
                 Some(cli.elements.unwrap_or(DEFAULT_ELEMENTS)),
                 Some(cli.t_end.unwrap_or(2.0)),
             )?,
