@@ -23,6 +23,7 @@ pub mod compare;
 pub mod config;
 pub mod dae;
 pub mod error;
+pub mod events;
 pub mod integrate;
 pub mod math;
 pub mod modal;

@@ -8,6 +8,7 @@ use nalgebra::Vector3;
 
 use crate::config::Config;
 use crate::dae::TetherDae;
+use crate::events::{EventLocator, TetherEvents};
 use crate::integrate::{integrate, Counters, DenseOutput, SolveOptions, StepFailure};
 use crate::system::{AssemblyError, System, TensionProbe};
 
@@ -89,6 +90,9 @@ pub struct Statistics {
     pub peak_tension: Extremum,
     /// Smallest chaser-end tension on the solution, N, and when, s.
     pub min_tension: Extremum,
+    /// The located slack and taut events of every tether segment and the snap loads after
+    /// each re-tensioning of the chaser end ([`crate::events`]).
+    pub tether_events: TetherEvents,
 }
 
 /// A located extreme value.
@@ -128,7 +132,7 @@ pub struct Extrema {
 }
 
 /// The probe's value at t on a step's dense output.
-fn probe_value(
+pub(crate) fn probe_value(
     system: &System,
     probe: &TensionProbe,
     dense: &mut dyn DenseOutput,
@@ -169,14 +173,21 @@ impl Extrema {
     /// A tracker of `probe` on `system`, started with its value at t = 0 in (q, v).
     pub fn new(system: &System, probe: TensionProbe, q: &[f64], v: &[f64]) -> Extrema {
         let value = system.tension(&probe, q, v);
-        let start = Extremum { value, time: 0.0 };
+        Extrema::starting_at(system, probe, 0.0, value)
+    }
+
+    /// A tracker of `probe` on `system` started at `time` with the probe's `value` there; the
+    /// steps it is given next start at `time` (a later part of a step: pass the step's dense
+    /// output restricted to it).
+    pub fn starting_at(system: &System, probe: TensionProbe, time: f64, value: f64) -> Extrema {
+        let start = Extremum { value, time };
         Extrema {
             probe,
             max: start,
             min: start,
-            last: Some((0.0, value)),
+            last: Some((time, value)),
             before_last: None,
-            qv: vec![0.0; q.len() + v.len()],
+            qv: vec![0.0; system.nq + system.nv],
             lambda: vec![0.0; system.nc()],
         }
     }
@@ -542,6 +553,7 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
     let start = Instant::now();
     let (q0, v0) = dae.system.initial_state();
     let mut extrema = Extrema::new(&dae.system, dae.system.chaser_tension, &q0, &v0);
+    let mut events = EventLocator::new(&dae.system, &q0, &v0);
     let mut sample_statistics = SampleStatistics::default();
     let (mut first, mut last) = (None, None);
     let mut samples = 0;
@@ -569,6 +581,7 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
         let system = &dae.system;
         integrate(&dae, options, times, &mut observe, &mut |dense| {
             extrema.step(system, dense);
+            events.step(system, dense);
             t_step = dense.interval().1;
             let flow = sink.borrow_mut().step(t_step);
             if stop.get() {
@@ -610,6 +623,7 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
         },
         peak_tension: extrema.max(),
         min_tension: extrema.min(),
+        tether_events: events.finish(),
     };
     Outcome {
         end,

@@ -388,6 +388,17 @@ impl AncfCable {
             .n
     }
 
+    /// Axial force at ξ before the tension-only ramp, N: EA ε + ηA ε̇, negative in compression
+    /// whatever `tension_only` says (what the slack/taut events watch, `crate::events`).
+    #[inline]
+    pub fn axial_force_unramped(&self, e: &ElementVector, edot: &ElementVector, xi: f64) -> f64 {
+        let raw = AncfCable {
+            tension_only: false,
+            ..*self
+        };
+        raw.axial_force(e, edot, xi)
+    }
+
     /// The axial terms at a point with slope a and slope rate ȧ (module documentation).
     #[inline(always)]
     fn axial_point(&self, a: &Vector3<f64>, adot: &Vector3<f64>, tangent: bool) -> AxialPoint {
