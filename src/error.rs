@@ -42,6 +42,16 @@ pub enum Error {
         /// Time the integrator reached, s.
         time: f64,
     },
+    /// A restart file (`--initial-state`) that cannot be read or does not fit the system.
+    #[error("{path}: {field}: {reason}")]
+    InitialState {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The field that is wrong (`(file)` when the file itself cannot be read).
+        field: String,
+        /// Why.
+        reason: String,
+    },
     /// A plot that cannot be drawn.
     #[error("cannot draw {path}: {reason}")]
     Plot {

@@ -505,6 +505,21 @@ pub struct Outcome {
     pub first: Option<Record>,
     /// The last sample taken.
     pub last: Option<Record>,
+    /// The state the run ended in (what `final_state.json` holds): for a completed run the
+    /// output sample at t_end; otherwise the state at the end of the last accepted step (on
+    /// the integrator's dense output), or the initial state when no step was taken.
+    pub final_state: EndState,
+}
+
+/// A state (t, q, v) of a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EndState {
+    /// Time, s.
+    pub t: f64,
+    /// Generalised coordinates.
+    pub q: Vec<f64>,
+    /// Generalised velocities.
+    pub v: Vec<f64>,
 }
 
 /// The statistics over the output samples, accumulated one sample at a time.
@@ -537,6 +552,14 @@ impl SampleStatistics {
 /// the running statistics and the first and last record.
 pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn Sink) -> Outcome {
     let dae = TetherDae::new(system);
+    // The DAE is autonomous: the integrator runs on τ = t − t_start from τ = 0.
+    let t_start = options.t_start;
+    let local = SolveOptions {
+        t_start: 0.0,
+        t_end: options.t_end - t_start,
+        ..options.clone()
+    };
+    let options = &local;
     let times = options.output_grid();
     let (nq, nv) = (dae.layout.nq, dae.layout.nv);
     let start = Instant::now();
@@ -546,6 +569,10 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
     let (mut first, mut last) = (None, None);
     let mut samples = 0;
     let mut t_step = 0.0;
+    // (q, v) of the last sample and at the end of the last step.
+    let mut sample_state = [q0.clone(), v0.clone()].concat();
+    let mut step_state = sample_state.clone();
+    let mut stepped = false;
     // Both callbacks hand over to the sink; they never run at the same time. A sample's
     // request to stop (it cannot write) is honoured at the end of the next step.
     let sink = RefCell::new(sink);
@@ -553,7 +580,9 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
     let result = {
         let layout = dae.layout;
         let mut observe = |t: f64, y: &[f64]| {
+            let t = t_start + t;
             let (q, v) = (&y[..nq], &y[nq..nq + nv]);
+            sample_state.copy_from_slice(&y[..nq + nv]);
             let lambda = layout.constrained.then(|| &y[layout.lambda()..]);
             let r = record_with(&dae.system, t, q, v, lambda);
             sample_statistics.add(&r);
@@ -570,7 +599,9 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
         integrate(&dae, options, times, &mut observe, &mut |dense| {
             extrema.step(system, dense);
             t_step = dense.interval().1;
-            let flow = sink.borrow_mut().step(t_step);
+            dense.state_at(t_step, &mut step_state);
+            stepped = true;
+            let flow = sink.borrow_mut().step(t_start + t_step);
             if stop.get() {
                 ControlFlow::Break(())
             } else {
@@ -582,7 +613,22 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
     let (counters, end) = match result {
         Ok(c) if samples == times.len() => (c, End::Completed),
         Ok(c) => (c, End::Stopped),
-        Err((c, f)) => (c, End::Failed(f)),
+        Err((c, f)) => (
+            c,
+            End::Failed(StepFailure {
+                time: t_start + f.time,
+                ..f
+            }),
+        ),
+    };
+    let final_state = match (&end, stepped) {
+        (End::Completed, _) | (_, false) => (last.as_ref().map_or(t_start, |r| r.t), sample_state),
+        _ => (t_start + t_step, step_state),
+    };
+    let final_state = EndState {
+        t: final_state.0,
+        q: final_state.1[..nq].to_vec(),
+        v: final_state.1[nq..].to_vec(),
     };
     let statistics = Statistics {
         integrator: options.integrator.name().to_string(),
@@ -604,17 +650,24 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
         max_quaternion_norm_error: sample_statistics.max_quaternion_norm_error,
         // The integrator's time, not the last sample's: a failure between samples says where.
         t_reached: match &end {
-            End::Completed => options.t_end,
-            End::Stopped => t_step,
+            End::Completed => t_start + options.t_end,
+            End::Stopped => t_start + t_step,
             End::Failed(f) => f.time,
         },
-        peak_tension: extrema.max(),
-        min_tension: extrema.min(),
+        peak_tension: Extremum {
+            time: t_start + extrema.max().time,
+            ..extrema.max()
+        },
+        min_tension: Extremum {
+            time: t_start + extrema.min().time,
+            ..extrema.min()
+        },
     };
     Outcome {
         end,
         statistics,
         first,
         last,
+        final_state,
     }
 }

@@ -33,18 +33,27 @@ fn temp_dir(name: &str) -> PathBuf {
 
 /// `tether simulate` of the sub-tether configuration, lumped-mass model, RK4, to `t_end`.
 fn sub_tether_lumped_rk4(t_end: &str, out: &Path) -> (i32, String, String) {
-    tether(&[
+    sub_tether_rk4("lumped-mass", t_end, out, &[])
+}
+
+/// `tether simulate` of the sub-tether configuration, `model`, RK4, to `t_end`, with `extra`
+/// arguments.
+fn sub_tether_rk4(model: &str, t_end: &str, out: &Path, extra: &[&str]) -> (i32, String, String) {
+    let out = out.to_str().unwrap();
+    let mut args = vec![
         "simulate",
         "models/paper-sub-tether.toml",
         "--model",
-        "lumped-mass",
+        model,
         "--integrator",
         "rk4",
         "--t-end",
         t_end,
         "--out",
-        out.to_str().unwrap(),
-    ])
+        out,
+    ];
+    args.extend_from_slice(extra);
+    tether(&args)
 }
 
 #[test]
@@ -811,4 +820,42 @@ fn malformed_flags_are_usage_errors_and_write_nothing() {
         assert!(!stderr.contains("panicked"), "{label}: {stderr}");
         assert_eq!(entries, ["case.toml"], "{label}: nothing may be written");
     }
+}
+
+/// `--initial-state`: a run restarted from another's `final_state.json` samples from the
+/// file's time on (first row t = 0.2 s, the file's `t`, to 1e-12) and ends at t_end; a file
+/// of another model is one line naming the file and `model`, exit 1.
+#[test]
+fn simulate_restarts_from_a_final_state_and_refuses_one_that_does_not_fit() {
+    let first = temp_dir("restart-first");
+    let (code, stdout, stderr) = sub_tether_lumped_rk4("0.2", &first);
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    let state_path = first.join("final_state.json");
+    let state: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&state_path).unwrap()).unwrap();
+    assert_eq!(state["t"].as_f64(), Some(0.2));
+    assert_eq!(state["model"], "lumped-mass");
+    let second = temp_dir("restart-second");
+    let state_arg = state_path.to_str().unwrap();
+    let restart = ["--initial-state", state_arg];
+    let (code, stdout, stderr) = sub_tether_rk4("lumped-mass", "0.3", &second, &restart);
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    let csv = std::fs::read_to_string(second.join("trajectory.csv")).unwrap();
+    let t: Vec<f64> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert!((t[0] - 0.2).abs() < 1e-12, "{}", t[0]);
+    assert!((t[t.len() - 1] - 0.3).abs() < 1e-12, "{}", t[t.len() - 1]);
+    assert_eq!(t.len(), 11, "0.2, 0.21, …, 0.3");
+    let (code, _, stderr) = sub_tether_rk4("ancf", "0.3", &second, &restart);
+    assert_eq!(code, 1, "{stderr}");
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.contains(state_arg) && stderr.contains(": model: "),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&first);
+    let _ = std::fs::remove_dir_all(&second);
 }

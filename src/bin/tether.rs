@@ -4,6 +4,7 @@
 //! tether modes SCENARIO [--json] [--lumped-points N] [--ancf-elements N]
 //! tether convergence SCENARIO --out DIR
 //! tether simulate SCENARIO [--model M] [--integrator I] [--t-end S] [--step S] [--out DIR]
+//!                [--initial-state FILE]
 //! tether reproduce [--out DIR] [--quick]
 //! ```
 //!
@@ -24,6 +25,7 @@ use tether_dae::cli::SolverFlags;
 use tether_dae::error::one_line;
 use tether_dae::integrate::SolveOptions;
 use tether_dae::output::run::{default_dir, RunStatus, RunWriter};
+use tether_dae::output::state::{FinalState, StateHeader};
 use tether_dae::scenario::{self, Overrides};
 use tether_dae::solve::{End, Record, Sink, Trajectory};
 use tether_dae::system::System;
@@ -53,7 +55,7 @@ enum Command {
     /// and the paper's plots (target position, target angular velocity, tether force). A
     /// failed run still writes everything up to the failure, then exits with status 1; SIGINT
     /// or SIGTERM stops the run at the next step, writes the same, and exits with 130 or 143.
-    Simulate(SimulateArgs),
+    Simulate(Box<SimulateArgs>),
     /// Reproduce the paper's Sections 4.1-4.4 from models/: the six simulations, snapshots,
     /// Tables 4-5, Figs. 10-19 and the Kevlar sweep, into DIR/REPORT.md and DIR/figures/.
     Reproduce(ReproduceArgs),
@@ -94,6 +96,10 @@ struct SimulateArgs {
     /// Output directory (default: `out/<scenario name>`).
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
+    /// Start from the state in FILE (a run's `final_state.json`), at its time; t_end stays
+    /// the end time.
+    #[arg(long, value_name = "FILE")]
+    initial_state: Option<PathBuf>,
     #[command(flatten)]
     discretisation: Discretisation,
 }
@@ -197,7 +203,7 @@ fn run(command: Command) -> Result<(), Error> {
                 emit(&format!("Scenario {}\n{}", config.name, report.table()))?;
             }
         }
-        Command::Simulate(args) => simulate(args)?,
+        Command::Simulate(args) => simulate(*args)?,
         Command::Reproduce(args) => {
             let integrator: tether_dae::config::IntegratorKind =
                 args.integrator.parse().map_err(|e| Error::Usage {
@@ -253,14 +259,22 @@ fn simulate(args: SimulateArgs) -> Result<(), Error> {
             .overrides(args.discretisation.overrides())
     };
     let config = scenario::load_with(&args.scenario, &overrides)?;
-    let options = SolveOptions::from_config(&config);
+    let mut options = SolveOptions::from_config(&config);
     let dir = match args.out {
         Some(dir) => dir,
         None => default_dir(&config.name)?,
     };
-    let system = System::new(&config).map_err(SolveError::from)?;
+    let mut system = System::new(&config).map_err(SolveError::from)?;
+    if let Some(path) = &args.initial_state {
+        FinalState::read(path)?.apply(path, &config, &mut system, &mut options)?;
+    }
     // The output is created before solving: an unwritable folder fails here.
-    let writer = RunWriter::create(&dir, &config.name, system.sub_tensions.len(), options.t_end)?;
+    let writer = RunWriter::create(
+        &dir,
+        StateHeader::of(&config, &system),
+        system.sub_tensions.len(),
+        options.t_end,
+    )?;
     let signal = watch_signals()?;
     let bar = ProgressBar::new(1000).with_style(
         ProgressStyle::with_template(

@@ -21,6 +21,11 @@ use crate::dae::TetherDae;
 pub struct SolveOptions {
     /// Method.
     pub integrator: IntegratorKind,
+    /// Time of the initial state, s: 0, or the time of the state a run restarts from
+    /// ([`crate::output::state`]). The DAE is autonomous, so the integrator runs over
+    /// τ ∈ [0, t_end − t_start] and [`crate::solve_system_into`] reports every output time,
+    /// statistic and failure at t = t_start + τ (output samples at t_start + kΔ and t_end).
+    pub t_start: f64,
     /// End time, s.
     pub t_end: f64,
     /// RK4 fixed step, s (`None`: proposed from the stiffest element, see [`rk4::proposed_step`]).
@@ -48,6 +53,7 @@ impl SolveOptions {
     pub fn from_config(config: &crate::Config) -> SolveOptions {
         SolveOptions {
             integrator: config.solver.integrator,
+            t_start: 0.0,
             t_end: config.solver.t_end,
             step: config.solver.step,
             rtol: config.solver.rtol,

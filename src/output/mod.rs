@@ -3,3 +3,4 @@
 pub mod plot;
 pub mod run;
 pub mod snapshot;
+pub mod state;

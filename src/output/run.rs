@@ -5,8 +5,9 @@
 //! [`RunWriter`] writes them as the run goes (it is the run's [`Sink`]): the output folder and
 //! `trajectory.csv` with its header are created before anything is solved, so an output that
 //! cannot be written fails at once; rows follow as samples come ([`TrajectoryCsv`]), in whole
-//! rows; `summary.json` and the plots are written by [`RunWriter::finish`], whether the run
-//! completed, failed or was interrupted. Memory does not grow with the number of samples: the
+//! rows; `summary.json`, `final_state.json` (the state the run ended in, from which
+//! `--initial-state` restarts it: [`super::state`]) and the plots are written by
+//! [`RunWriter::finish`], whether the run completed, failed or was interrupted. Memory does not grow with the number of samples: the
 //! plots keep at most two points per line and time bucket ([`PlotRecorder`]).
 
 use std::fmt::Write as _;
@@ -17,6 +18,7 @@ use std::path::{Component, Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use super::plot::{self, LinePlot, Series};
+use super::state::{FinalState, StateHeader};
 use crate::error::Error;
 use crate::solve::{End, Outcome, Record, Sink, Statistics};
 
@@ -424,6 +426,7 @@ pub fn default_dir(name: &str) -> Result<PathBuf, Error> {
 pub struct RunWriter {
     dir: PathBuf,
     scenario: String,
+    header: StateHeader,
     csv: TrajectoryCsv,
     plots: PlotRecorder,
     /// The first write that failed.
@@ -432,11 +435,12 @@ pub struct RunWriter {
 
 impl RunWriter {
     /// Creates `dir` (and its parents) and `trajectory.csv` in it with its header, for a run
-    /// of `scenario` over [0, `t_end`] s with `sub_tethers` sub-tethers: an output that cannot
-    /// be written fails here, with the path and the system's reason.
+    /// of the system `header` describes (its scenario names the run) up to `t_end` s with
+    /// `sub_tethers` sub-tethers: an output that cannot be written fails here, with the path
+    /// and the system's reason.
     pub fn create(
         dir: &Path,
-        scenario: &str,
+        header: StateHeader,
         sub_tethers: usize,
         t_end: f64,
     ) -> Result<RunWriter, Error> {
@@ -444,7 +448,8 @@ impl RunWriter {
         let csv = TrajectoryCsv::create(&dir.join("trajectory.csv"), sub_tethers)?;
         Ok(RunWriter {
             dir: dir.to_path_buf(),
-            scenario: scenario.to_string(),
+            scenario: header.scenario.clone(),
+            header,
             csv,
             plots: PlotRecorder::new(t_end, sub_tethers),
             error: None,
@@ -452,18 +457,25 @@ impl RunWriter {
     }
 
     /// Completes `trajectory.csv` and writes `summary.json` (with `status` and the run's
-    /// statistics so far) and, with two samples or more, the plots; returns the files
-    /// written. A write that failed during the run is the error (after a `failed` summary
+    /// statistics so far), `final_state.json` (`outcome.final_state`) and, with two samples or
+    /// more, the plots; returns the files written. A write that failed during the run is the error (after a `failed` summary
     /// has been attempted).
     pub fn finish(self, outcome: &Outcome, status: &RunStatus) -> Result<Vec<PathBuf>, Error> {
         let RunWriter {
             dir,
             scenario,
+            header,
             csv,
             plots,
             error,
         } = self;
         let json_path = dir.join("summary.json");
+        let state_path = dir.join("final_state.json");
+        let state = |status: &RunStatus| FinalState {
+            header: header.clone(),
+            status: status.name().to_string(),
+            state: outcome.final_state.clone(),
+        };
         let csv = match (error, csv.finish()) {
             (None, Ok(path)) => path,
             (Some(e), _) | (None, Err(e)) => {
@@ -471,11 +483,13 @@ impl RunWriter {
                 // can be written.
                 let failed = RunStatus::Failed(crate::error::one_line(&e.to_string()));
                 let _ = write_summary(&json_path, &scenario, outcome, &failed);
+                let _ = state(&failed).write(&state_path);
                 return Err(e);
             }
         };
         write_summary(&json_path, &scenario, outcome, status)?;
-        let mut files = vec![csv, json_path];
+        state(status).write(&state_path)?;
+        let mut files = vec![csv, json_path, state_path];
         if plots.samples_at_least_two() {
             files.extend(plots.draw(&dir, &scenario)?);
         }

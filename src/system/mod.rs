@@ -624,6 +624,24 @@ impl System {
         (self.initial_q.clone(), self.initial_v.clone())
     }
 
+    /// Replaces the initial positions and velocities (a restart from a saved state,
+    /// [`crate::output::state`]); the DAE makes the accelerations and joint forces consistent
+    /// with them as at any start. The lengths must be nq and nv.
+    pub fn set_initial_state(&mut self, q: &[f64], v: &[f64]) -> Result<(), String> {
+        if q.len() != self.nq || v.len() != self.nv {
+            return Err(format!(
+                "{} coordinates and {} velocities, the system has {} and {}",
+                q.len(),
+                v.len(),
+                self.nq,
+                self.nv
+            ));
+        }
+        self.initial_q = q.to_vec();
+        self.initial_v = v.to_vec();
+        Ok(())
+    }
+
     /// The two bodies' frames at (q, v).
     pub fn frames(&self, q: &[f64], v: &[f64]) -> [BodyFrame; 2] {
         body_frames(&self.bodies, q, v)
