@@ -152,8 +152,12 @@ pub struct SubTetherGeometry {
     pub length: f64,
     /// The four anchors on the target, target body frame, m.
     pub anchors: [Vector3<f64>; 4],
+    /// Initial engineering strain s of every sub-tether (`configuration.sub_tether_stretch`,
+    /// in [0, 0.1], default 0).
+    pub stretch: f64,
     /// Junction point P in the target body frame at the initial state, m: the point on the
-    /// outward normal through the anchors' centroid at distance `length` from every anchor.
+    /// outward normal through the anchors' centroid at distance (1 + s)·`length` from every
+    /// anchor.
     pub junction: Vector3<f64>,
 }
 

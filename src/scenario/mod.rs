@@ -74,6 +74,10 @@
 //! kind = "single"                    # "single" | "sub-tether"; default "single"
 //! # sub_tether_length = 0.4123       # m, > 0: natural length of each sub-tether; required for
 //!                                    #   "sub-tether", not allowed for "single"
+//! # sub_tether_stretch = 0.01        # in [0, 0.1], "sub-tether" only; default 0: initial
+//!                                    #   engineering strain s of every sub-tether (the junction
+//!                                    #   is placed at (1 + s)·l from every anchor; the main
+//!                                    #   tether spans what the bodies' positions leave)
 //! # anchors = [[-0.2, 0.2, 0.2], [-0.2, -0.2, 0.2], [-0.2, -0.2, -0.2], [-0.2, 0.2, -0.2]]
 //!                                    # m, target body frame: the four sub-tether anchors
 //!                                    #   ("sub-tether" only). Default: the four corners of the
@@ -134,7 +138,9 @@
 //! lies on the normal n of the anchors' plane through c, on the side away from the target's
 //! centre of mass (n·c > 0, the body origin being the centre of mass), at the height
 //! h = √(l² − ρ²) that makes every sub-tether exactly its natural length l:
-//! P = c + h·n. This needs l > ρ. For the paper's target (0.4 m cube, anchors at the corners of
+//! P = c + h·n. This needs l > ρ. With `sub_tether_stretch = s` the height is
+//! h = √(((1 + s)·l)² − ρ²): every sub-tether starts at (1 + s)·l, its tension EA·s (the
+//! junction moves outward, so the main tether starts shorter by about the change of h). For the paper's target (0.4 m cube, anchors at the corners of
 //! the face x = −0.2 m, l = 0.4123 m): ρ = √0.08 m, h = 0.29998… m, P ≈ (−0.49999, 0, 0) m.
 
 mod names;
@@ -156,7 +162,7 @@ pub use validate::{
     DEFAULT_ATOL_POSITION, DEFAULT_ATOL_VELOCITY, DEFAULT_BAUMGARTE, DEFAULT_INTERVAL,
     DEFAULT_LUMPED_POINTS, DEFAULT_MAX_STEPS, DEFAULT_RTOL, DEFAULT_T_END, DENSITY, DIAMETER,
     LENGTH, MASS, MAX_COUNT, MAX_OUTPUT_SAMPLES, MIN_ELEMENT_LENGTH, RADIUS_OF_GYRATION,
-    SPEED_OF_LIGHT, YOUNGS_MODULUS,
+    SPEED_OF_LIGHT, SUB_TETHER_STRETCH, YOUNGS_MODULUS,
 };
 
 /// A scenario that cannot be read, parsed or validated. Every message is one line and names

@@ -147,6 +147,9 @@ pub struct ConfigurationTable {
     /// Natural length of each sub-tether, m (sub-tether only, required there).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sub_tether_length: Option<f64>,
+    /// Initial engineering strain of every sub-tether (sub-tether only), in [0, 0.1]; default 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sub_tether_stretch: Option<f64>,
     /// The four sub-tether anchors, target body frame, m (sub-tether only).
     #[serde(
         default,

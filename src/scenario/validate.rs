@@ -103,6 +103,14 @@ pub const BAUMGARTE: Bounds = Bounds::new(
 /// within [`LENGTH`] has at least 4.1e-7 m).
 pub const RADIUS_OF_GYRATION: Bounds =
     Bounds::new(1e-7, 1e9, "m", "the body sizes allowed for box edges");
+/// Initial engineering strain of the sub-tethers (`configuration.sub_tether_stretch`): at most
+/// the 10 % `System::new` accepts for any tether.
+pub const SUB_TETHER_STRETCH: Bounds = Bounds::new(
+    0.0,
+    0.1,
+    "strain",
+    "a slack start is not a stretch; beyond 10 % a linear-elastic tether does not apply",
+);
 /// Speed of light, m/s: no point of the initial state (body velocity, a body's rim |ω|·r, the
 /// assembly's rotation |Ω|·extent) may move this fast.
 pub const SPEED_OF_LIGHT: f64 = 299_792_458.0;
@@ -802,6 +810,13 @@ impl Checker<'_> {
                         "not allowed for configuration.kind = \"single\" (only for \"sub-tether\")",
                     ));
                 }
+                if let Some(s) = table.sub_tether_stretch {
+                    return Err(self.invalid(
+                        "configuration.sub_tether_stretch",
+                        s,
+                        "not allowed for configuration.kind = \"single\" (only for \"sub-tether\")",
+                    ));
+                }
                 if let Some(anchors) = table.anchors {
                     return Err(self.invalid(
                         "configuration.anchors",
@@ -821,6 +836,12 @@ impl Checker<'_> {
                         ))
                     }
                     Some(l) => self.length("configuration.sub_tether_length", l)?,
+                };
+                let stretch = match table.sub_tether_stretch {
+                    None => 0.0,
+                    Some(s) => {
+                        self.bounded("configuration.sub_tether_stretch", s, SUB_TETHER_STRETCH)?
+                    }
                 };
                 let (anchors, value) = match table.anchors {
                     Some(rows) => {
@@ -850,7 +871,7 @@ impl Checker<'_> {
                         (anchors, format!("(default) {}", nested(&rows)))
                     }
                 };
-                self.sub_tether_geometry(anchors, &value, length)
+                self.sub_tether_geometry(anchors, &value, length, stretch)
                     .map(Configuration::SubTether)
             }
             other => Err(self.invalid(
@@ -903,12 +924,13 @@ impl Checker<'_> {
     }
 
     /// Junction P on the outward normal of the anchors' plane through their centroid c, at
-    /// height √(l² − ρ²).
+    /// height √(((1 + s)·l)² − ρ²) for the stretch s.
     fn sub_tether_geometry(
         &self,
         anchors: [Vector3<f64>; 4],
         value: &str,
         length: f64,
+        stretch: f64,
     ) -> Result<SubTetherGeometry, ScenarioError> {
         let field = "configuration.anchors";
         let centroid = anchors.iter().sum::<Vector3<f64>>() / 4.0;
@@ -991,9 +1013,11 @@ impl Checker<'_> {
                 format!("the sub-tethers cannot meet at a junction: must be > {rho} m (the anchors' distance from their centroid)"),
             ));
         }
-        let height = (length * length - rho * rho).sqrt();
+        let stretched = (1.0 + stretch) * length;
+        let height = (stretched * stretched - rho * rho).sqrt();
         Ok(SubTetherGeometry {
             length,
+            stretch,
             anchors,
             junction: centroid + height * outward,
         })
