@@ -118,6 +118,22 @@ pub struct TetherEvents {
     pub snap_loads_dropped: usize,
 }
 
+impl TetherEvents {
+    /// The same events with every time moved by `dt` (a run restarted at t₀ integrates from
+    /// 0 and reports at t₀ + τ).
+    pub fn shifted(mut self, dt: f64) -> TetherEvents {
+        for e in &mut self.events {
+            e.time += dt;
+        }
+        for s in &mut self.snap_loads {
+            s.taut_time += dt;
+            s.slack_time = s.slack_time.map(|t| t + dt);
+            s.peak.time += dt;
+        }
+        self
+    }
+}
+
 /// How a watch reads its g.
 #[derive(Debug, Clone, Copy)]
 enum Source {
