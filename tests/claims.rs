@@ -106,15 +106,21 @@ fn the_three_models_overlap_until_the_tether_first_goes_slack() {
 #[test]
 fn tension_only_models_overlap_over_the_paper_run() {
     // Over the full 5 s from the files' start the dumbbell and the lumped-mass chain agree:
-    // measured 2.4e-4 m and 3.2e-4 rad/s (single), 9.8e-4 m and 4.8e-3 rad/s (sub-tether).
-    // Tolerances 1e-3 m and 1e-3 / 1e-2 rad/s.
-    for (layout, tol_w) in [(Layout::Single, 1e-3), (Layout::SubTether, 1e-2)] {
+    // measured 3.5e-4 m and 3.1e-4 rad/s (single), 1.24e-3 m and 4.8e-3 rad/s (sub-tether).
+    // Before the bodies carried the tether's end masses (System::new, "Tether mass at the
+    // attachments") 2.4e-4 m, 3.2e-4 rad/s and 9.8e-4 m, 4.8e-3 rad/s: the sub-tether chains'
+    // end masses now ride on the bodies while the Eq. 4 dumbbell keeps all of it at P.
+    // Tolerances 1e-3 / 2e-3 m and 1e-3 / 1e-2 rad/s.
+    for (layout, tol_x, tol_w) in [
+        (Layout::Single, 1e-3, 1e-3),
+        (Layout::SubTether, 2e-3, 1e-2),
+    ] {
         let d = run(layout, ModelKind::Dumbbell, Variation::Scenario, 5.0);
         let l = run(layout, ModelKind::LumpedMass, Variation::Scenario, 5.0);
         let dx = max_difference(&d.records, &l.records, 5.0, |r| r.target_position[0]);
         let dw = max_difference(&d.records, &l.records, 5.0, |r| r.target_omega_norm);
         eprintln!("{layout:?}: dumbbell vs lumped mass over 5 s: {dx:.2e} m, {dw:.2e} rad/s");
-        assert!(dx < 1e-3 && dw < tol_w, "{layout:?}: {dx} m, {dw} rad/s");
+        assert!(dx < tol_x && dw < tol_w, "{layout:?}: {dx} m, {dw} rad/s");
     }
 }
 
@@ -267,9 +273,11 @@ fn sweep_settings() -> SweepSettings {
 fn impact_force_grows_nonlinearly_with_the_initial_angular_velocity() {
     // Paper 4.4 / Fig. 18, reduced: Kevlar system, 0.5 s (the first tension peak comes at
     // 0.04–0.15 s), 10 lumped points / 10 ANCF elements, four rates. Measured: peaks
-    // 6.03 / 6.77 / 6.77 N at 0.05 rad/s and 217.1 / 243.9 / 243.3 N at 0.3 rad/s
+    // 7.62 / 6.79 / 6.77 N at 0.05 rad/s and 274.2 / 245.0 / 243.3 N at 0.3 rad/s
     // (dumbbell / lumped mass / tension-only engineering-strain ANCF), log–log slopes
-    // 2.0000 / 2.0007 / 1.9995.
+    // 2.0000 / 2.0010 / 1.9995. With the tether's mass on the bodies (System::new, "Tether
+    // mass at the attachments"; before it, the dumbbell carried none and the chain dropped
+    // its end masses): 6.03 / 6.77 N and 217.1 / 243.9 N, slopes 2.0000 / 2.0007.
     let s = sweep_settings();
     let cases: Vec<SweepCase> = s
         .models
@@ -301,9 +309,10 @@ fn impact_force_grows_nonlinearly_with_the_initial_angular_velocity() {
         assert!((p - 2.0).abs() < 0.1, "{m:?}: {p}");
     }
     // "The three models present the same trend and relatively closer values": at each rate
-    // the three peaks lie within 15 % of the ANCF value (measured here 8.1 % lumped mass,
-    // 7.4 % dumbbell; with 5 lumped points the chain's peak is 22 % high, so the margin is
-    // for the discretisation, not for the physics).
+    // the three peaks lie within 15 % of the ANCF value (measured here: lumped mass 0.4–0.7 %
+    // above, dumbbell 12.6–12.7 % above — 10.8–10.9 % below while it carried no tether mass:
+    // m_t/2 = 141 kg at the chaser's attachment makes the first snap stiffer than the
+    // distributed mass of the cable).
     for &w in &s.rates {
         let at = |m| {
             cases

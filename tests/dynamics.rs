@@ -145,3 +145,93 @@ fn unstable_step_ends_in_clear_error_with_samples_kept() {
         ),
     }
 }
+
+/// The masses the dynamics integrates, in the modal analysis's order: chaser, the point masses
+/// in allocation order, target.
+fn dynamics_masses(system: &System) -> Vec<f64> {
+    let mut m = vec![system.bodies[0].mass];
+    m.extend(system.point_masses.iter().map(|p| p.mass));
+    m.push(system.bodies[1].mass);
+    m
+}
+
+#[test]
+fn lumped_mass_and_dumbbell_dynamics_carry_the_tether_mass_as_the_modal_analysis_splits_it() {
+    // System::new's "Tether mass at the attachments": the chain's end masses ride on the
+    // bodies, the single-tether dumbbell puts m_t/2 on each; the split is the modal mass matrix
+    // of modal::discrete with the bodies as tip masses (lumped mass), or that of the tether
+    // alone plus the bodies (dumbbell, whose system model Eq. 30 has the bodies only). Total
+    // mass and the momentum of a uniform translation then include ρA·L (+ 4ρA·l) exactly.
+    use tether_dae::config::{Configuration, Lumping};
+    use tether_dae::modal::discrete;
+    use tether_dae::modal::TipMasses;
+    let velocity = nalgebra::Vector3::new(0.3, -0.2, 0.1);
+    for file in [
+        "kevlar-tumbling-target.toml",
+        "paper-single-tether.toml",
+        "paper-sub-tether.toml",
+    ] {
+        for model in ["dumbbell", "lumped-mass"] {
+            for lumping in [Lumping::Uniform, Lumping::Paper] {
+                let mut c = common::scenario(file, model, 6, 4);
+                c.model.lumping = lumping;
+                c.chaser.angular_velocity = nalgebra::Vector3::zeros();
+                c.target.angular_velocity = nalgebra::Vector3::zeros();
+                c.initial.assembly_angular_velocity = nalgebra::Vector3::zeros();
+                c.chaser.velocity = velocity;
+                c.target.velocity = velocity;
+                let system = System::new(&c).unwrap();
+                let mu = c.tether.material.mass_per_length();
+                let bodies = c.chaser.mass + c.target.mass;
+                let tether = mu
+                    * (c.tether.length
+                        + match &c.configuration {
+                            Configuration::Single => 0.0,
+                            Configuration::SubTether(g) => 4.0 * g.length,
+                        });
+                let masses = dynamics_masses(&system);
+                let total: f64 = masses.iter().sum();
+                let what = format!("{file}/{model}/{lumping:?}");
+                assert!(
+                    (total - (bodies + tether)).abs() < 1e-12 * total,
+                    "{what}: total {total} against {}",
+                    bodies + tether
+                );
+                let (q, v) = system.initial_state();
+                let (p, _) = system.momentum(&q, &v);
+                assert!(
+                    (p - velocity * (bodies + tether)).norm() < 1e-12 * total,
+                    "{what}: momentum {p:?}"
+                );
+                if !matches!(c.configuration, Configuration::Single) {
+                    continue;
+                }
+                let tips = TipMasses {
+                    chaser: c.chaser.mass,
+                    target: c.target.mass,
+                };
+                let modal = match model {
+                    "dumbbell" => {
+                        let mut m = discrete::dumbbell(&c.tether, None).mass;
+                        m[(0, 0)] += tips.chaser;
+                        m[(1, 1)] += tips.target;
+                        m
+                    }
+                    _ => {
+                        discrete::lumped_mass(&c.tether, c.model.lumped_points, lumping, Some(tips))
+                            .unwrap()
+                            .mass
+                    }
+                };
+                assert_eq!(modal.nrows(), masses.len(), "{what}");
+                for (i, m) in masses.iter().enumerate() {
+                    assert!(
+                        (m - modal[(i, i)]).abs() < 1e-12 * m,
+                        "{what}: mass {i}: dynamics {m} against modal {}",
+                        modal[(i, i)]
+                    );
+                }
+            }
+        }
+    }
+}

@@ -12,7 +12,9 @@
 //! ```
 //!
 //! with m₁ = m_S, m₂ = m_T for the system and m₁ = m₂ = m_t/2 for the tether alone. Its only
-//! elastic mode is ω² = k(1/m₁ + 1/m₂).
+//! elastic mode is ω² = k(1/m₁ + 1/m₂). The dynamics' single-tether dumbbell carries both,
+//! m_S + m_t/2 and m_T + m_t/2 ([`crate::system`], *Tether mass at the attachments*); the
+//! system model here keeps the paper's Eq. 30 (bodies only), which Table 5 prints.
 //!
 //! # Lumped mass (Eq. 31)
 //!
@@ -21,7 +23,7 @@
 //! [`node_masses`] under the configured [`Lumping`] (FACTS.md: [`Lumping::Paper`], N + 2 equal
 //! masses m_t/(N + 2), reproduces Tables 4–5; the paper's own text, m_i = m_t/N with k = NEA/L,
 //! does not). K is the tridiagonal chain matrix of Eq. (31); with the bodies, m_S and m_T are
-//! **added** to the two end nodes (FACTS.md).
+//! **added** to the two end nodes (FACTS.md), the masses the dynamics' bodies carry.
 //!
 //! # ANCF cable (Eqs. 32–37)
 //!

@@ -16,6 +16,25 @@
 //! gyroscopic torque −ω×Jω), G the joint Jacobian and λ the joint forces (Eq. 15);
 //! q̇ = N(q) v (identity except the quaternion rate, see [`crate::math::rotation::quaternion_rate`]).
 //!
+//! # Tether mass at the attachments
+//! Every model carries the whole tether mass ρA·L (and the sub-tethers'), split as the modal
+//! analysis splits it ([`crate::modal::discrete`]):
+//!
+//! - lumped mass: the chain's node masses of [`node_masses`]; an end node at a body's
+//!   attachment point is carried by that body (the modal analysis adds m_S, m_T to the end
+//!   nodes: the same masses moving together), an end node at the junction P is summed into P;
+//! - single-tether dumbbell: m_t/2 at each attachment, carried by the bodies (the modal
+//!   dumbbell of the tether alone, Eqs. 28–30, m₁ = m₂ = m_t/2);
+//! - sub-tether dumbbell: the junction P carries the main tether's and the sub-tethers' mass
+//!   (Eq. 4), the bodies none;
+//! - ANCF: the consistent element mass (Eq. 10), the end nodes joined to the bodies.
+//!
+//! A body carrying a point mass m at its attachment offset **u** gets mass m_b + m and inertia
+//! J + m(|**u**|²I − **uu**ᵀ) about its own centre, which stays the reference point: the first
+//! moment m**u** is not represented (on the Kevlar dumbbell the true centre of mass of chaser
+//! plus 141 kg lies 0.28 m towards the attachment). Axial (tether-direction) motion is exact;
+//! this keeps M constant and block diagonal.
+//!
 //! # Joints
 //! Sphere joints (Eq. 16) tie two points: Φ = **p**_a − **p**_b = 0. The ANCF tether's end
 //! nodes are joined to the bodies' attachment points and, in the sub-tether configuration, the
@@ -56,6 +75,36 @@ pub struct RigidBody {
     pub qoff: usize,
     /// Offset of [v, ω] in v.
     pub voff: usize,
+}
+
+impl RigidBody {
+    /// Makes a point mass `mass` at the body-frame offset `local` part of the body: adds it to
+    /// the mass, and its inertia about the body centre, m(|u|²I − uuᵀ), to the inertia. The
+    /// reference point stays the body centre (the first moment m·u, which would shift the centre
+    /// of mass by m·u/(m_b + m), is not represented), so M stays constant and block diagonal.
+    /// This is how the tether mass at an attachment point moves with the body (the module
+    /// documentation's *Tether mass at the attachments*).
+    fn carry(&mut self, mass: f64, local: &Vector3<f64>) {
+        self.mass += mass;
+        self.inertia +=
+            (Matrix3::identity() * local.norm_squared() - local * local.transpose()) * mass;
+        self.inertia_inv = self
+            .inertia
+            .try_inverse()
+            .expect("a positive-definite inertia plus a point mass's stays invertible");
+    }
+}
+
+/// Adds `mass` to the body `point` lies on ([`RigidBody::carry`]); a node point carries its own
+/// mass and is left to the caller. Returns whether a body took it.
+fn carry_at(bodies: &mut [RigidBody], point: &Point, mass: f64) -> bool {
+    match point {
+        Point::Body { body, local } => {
+            bodies[*body].carry(mass, local);
+            true
+        }
+        Point::Node { .. } => false,
+    }
 }
 
 /// A point mass (a lumped node, or the junction P of the dumbbell sub-tether model, Eq. 4).
@@ -404,6 +453,13 @@ impl System {
                         Point::Node { q: pq, v: pv }
                     }
                 };
+                if sub.is_none() {
+                    // The modal dumbbell's tether alone (Eqs. 28–30): m_t/2 at each end, here
+                    // carried by the bodies at the attachment points.
+                    let half = 0.5 * mat.mass_per_length() * config.tether.length;
+                    carry_at(&mut bodies, &chaser_point, half);
+                    carry_at(&mut bodies, &end, half);
+                }
                 springs.push(SpringLink {
                     element: SpringDamper::from_material(mat, config.tether.length),
                     a: chaser_point,
@@ -425,8 +481,8 @@ impl System {
             ModelKind::LumpedMass => {
                 let lumping = config.model.lumping;
                 // A chain of `n` interior nodes from `a` to `b`; returns the first spring index.
-                // End-node masses of chains ending on a body are not represented (the body's mass
-                // is the scenario's); at the junction they are summed into P.
+                // End-node masses of chains ending on a body are carried by the body
+                // ([`RigidBody::carry`]); at the junction they are summed into P.
                 let chain = |q: &mut Vec<f64>,
                              v: &mut Vec<f64>,
                              b: &mut Builder,
@@ -486,6 +542,8 @@ impl System {
                     config.model.lumped_points,
                     config.tether.length,
                 );
+                carry_at(&mut bodies, &chaser_point, main_ends[0]);
+                carry_at(&mut bodies, &main_end, main_ends[1]);
                 chaser_tension = TensionProbe::Spring(first);
                 chaser_axial_force = chaser_tension;
                 if let (Some(g), Some((index, junction))) = (&sub, junction) {
@@ -503,6 +561,7 @@ impl System {
                             g.length,
                         );
                         sub_tensions.push(TensionProbe::Spring(springs.len() - 1));
+                        carry_at(&mut bodies, anchor, ends[1]);
                         junction_mass += ends[0];
                     }
                     point_masses[index].mass = junction_mass;
@@ -1142,9 +1201,10 @@ impl System {
     }
 
     /// Angular frequency (rad/s) of the tethered system's fundamental axial mode, estimated as
-    /// two bodies on the main tether's spring: √(EA/L₀ · (1/m_c + 1/m_t)) (tether mass
-    /// neglected; the Kevlar case: 74 rad/s against the 68 rad/s of Eq. 26, the paper's tether
-    /// 12.3 against 12.2). The rate of the slowest elastic motion a user resolves.
+    /// two bodies on the main tether's spring: √(EA/L₀ · (1/m_c + 1/m_t)), with the masses the
+    /// bodies carry (their own, plus any tether end mass; the scenario bodies alone give
+    /// 74 rad/s in the Kevlar case against the 68 rad/s of Eq. 26, the paper's tether 12.3
+    /// against 12.2). The rate of the slowest elastic motion a user resolves.
     pub fn fundamental_rate(&self) -> f64 {
         let k = self.main_tether_stiffness;
         (k * (1.0 / self.bodies[0].mass + 1.0 / self.bodies[1].mass)).sqrt()
