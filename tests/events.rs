@@ -49,9 +49,10 @@ fn first_chaser_slack(e: &TetherEvents) -> f64 {
 }
 
 /// Reference: the implicit run at rtol 1e-10; "converged" means the run at 1e-8 within 1e-7 s
-/// of it, and RK4 within `AGREE` of it. Measured (BDF, 0.3 s): dumbbell 0.129174322024 s,
-/// lumped-mass 0.129223716225 s, ANCF 0.129239787117 s; |t(1e-8) − t(1e-10)| = 4.1e-9, 4.7e-8,
-/// 5.7e-8 s; |t(RK4) − t(1e-10)| = 1.9e-10, 1.1e-8, 1.2e-9 s.
+/// of it, and RK4 within `AGREE` of it. Measured (BDF, 0.3 s, the tether's mass on the bodies
+/// for the spring models): dumbbell 0.129322298843 s, lumped-mass 0.129248362854 s, ANCF
+/// 0.129239787117 s; |t(1e-8) − t(1e-10)| = 2.8e-9, 4.6e-8, 5.7e-8 s; |t(RK4) − t(1e-10)| =
+/// 1.3e-11, 1.1e-8, 1.2e-9 s.
 const AGREE: f64 = 5e-8;
 
 #[test]
@@ -69,6 +70,12 @@ fn the_first_chaser_end_slack_converges_and_agrees_across_integrators() {
             (t[1] - t[2]).abs() < 1e-7 && (t[1] - t[2]).abs() < (t[0] - t[1]).abs(),
             "{model}: {t:?}"
         );
+        eprintln!(
+            "{model}: first slack {:.12} s at rtol 1e-10; |Δ| 1e-8→1e-10 {:.1e} s; RK4 {:.1e} s",
+            t[2],
+            (t[1] - t[2]).abs(),
+            (rk4 - t[2]).abs()
+        );
         assert!(
             (rk4 - t[2]).abs() < AGREE,
             "{model}: rk4 {rk4} vs bdf {}",
@@ -79,7 +86,7 @@ fn the_first_chaser_end_slack_converges_and_agrees_across_integrators() {
 
 #[test]
 fn rk4_locates_the_first_slack_to_1e_9_s_when_its_step_is_halved() {
-    // Measured: dumbbell h = 1 ms: 0.129174321831 s, h/2: 0.129174322067 s (2.4e-10 s apart).
+    // Measured: dumbbell h = 1 ms: 0.129322298856 s, h/2: 0.129322299171 s (3.2e-10 s apart).
     let h = 1e-3;
     let a = first_chaser_slack(&events("dumbbell", IntegratorKind::Rk4, 1e-6, Some(h)));
     let b = first_chaser_slack(&events(
@@ -88,6 +95,10 @@ fn rk4_locates_the_first_slack_to_1e_9_s_when_its_step_is_halved() {
         1e-6,
         Some(h / 2.0),
     ));
+    eprintln!(
+        "RK4 h = 1 ms: {a:.12} s, h/2: {b:.12} s ({:.1e} s apart)",
+        (a - b).abs()
+    );
     assert!((a - b).abs() < 1e-9, "{a} vs {b}");
 }
 
@@ -174,9 +185,11 @@ fn simulate_writes_the_events_into_summary_json() {
     assert_eq!(e["kind"], "slack");
     assert_eq!(e["segment"]["tether"], "main");
     assert_eq!(e["segment"]["index"], 0);
-    // The library's value at rtol 1e-10 (the test above): 0.129174322024 s.
+    // The library's value for the same run (BDF, rtol 1e-10, as the test above): the file
+    // holds what the solver located, to the 1e-9 s of the locator.
+    let library = first_chaser_slack(&events("dumbbell", IntegratorKind::Bdf, 1e-10, None));
     let t = e["time"].as_f64().unwrap();
-    assert!((t - 0.129174322024).abs() < 1e-9, "{t}");
+    assert!((t - library).abs() < 1e-9, "{t} vs {library}");
     assert_eq!(te["events_dropped"], 0);
     std::fs::remove_dir_all(&dir).unwrap();
 }
