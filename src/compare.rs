@@ -215,13 +215,26 @@ pub fn compare_case(
     progress(&format!("{}: largest stable RK4 step", case.label));
     let mut h = largest_stable_rk4_step(&case.config, (settings.t_end / 20.0).min(0.2));
     // The probe is shorter than the run: confirm over the whole horizon (finished, no energy
-    // gained), shrinking if needed, and keep that run as the first RK4 row.
+    // gained, and its true peak tension within 1 % of the run at h/2: a step above the
+    // stability limit of the taut tether's axial modes can pump them for a whole run without
+    // either failing or gaining a visible share of the bodies' energy — seen on the taut Kevlar
+    // case, a 73 kN peak against 4.2 kN), shrinking if needed; keep that run as the first RK4
+    // row.
     let first_rk4 = loop {
         progress(&format!("{}: rk4 h = {h:.3e} s", case.label));
         let mut o = options(&case.config, settings, IntegratorKind::Rk4);
         o.step = Some(h);
         let (sol, status) = run(&case.config, &o);
-        if (status == "ok" && !gains_energy(&sol)) || h < 1e-9 {
+        let mut accurate = || {
+            o.step = Some(h / 2.0);
+            let (half, half_status) = run(&case.config, &o);
+            let (p, p_half) = (
+                sol.statistics.peak_tension.value,
+                half.statistics.peak_tension.value,
+            );
+            half_status == "ok" && (p - p_half).abs() <= 1e-2 * p_half.abs()
+        };
+        if (status == "ok" && !gains_energy(&sol) && accurate()) || h < 1e-9 {
             break (sol, status);
         }
         h *= 0.8;
