@@ -26,8 +26,10 @@ pub fn proposed_step(dae: &TetherDae) -> f64 {
 
 /// Growth of the total energy beyond which the run is declared unstable: the models are
 /// passive (undamped or damped, no external forces), so energy can only grow by integration
-/// error; a factor 10 over the initial value is far beyond any accurate step.
-pub const ENERGY_GROWTH_LIMIT: f64 = 10.0;
+/// error; doubling it is far beyond any accurate step. (It was 10×: a tension-only Kevlar
+/// cable at ω₀ = 0.36 rad/s went unstable late in a 10 s run and finished "completed" with
+/// |E − E₀| = 4.3 E₀ and a 2e5 N peak.)
+pub const ENERGY_GROWTH_LIMIT: f64 = 2.0;
 
 /// Cubic Hermite interpolant of one step: x(t) from (x₀, ẋ₀) at t₀ and (x₁, ẋ₁) at t₁, with
 /// the joint forces λ₀, λ₁ of the two ends (and the means to solve for them inside).
