@@ -79,6 +79,9 @@ fn scaling_study_reports_its_rows_and_their_fitted_exponent() {
     let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
     let rows = v["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 2);
+    // The case is named without an element count of its own (each row carries its count).
+    let case = v["case"].as_str().unwrap();
+    assert!(!case.contains("elements"), "{case}");
     // The rows are the element counts asked for, and each run's DAE has the unknowns of its
     // layout: two bodies (position and quaternion, 7 coordinates each, in q: nq = 14; velocity and angular velocity, 6 each, in v: nv = 12), n + 1 ANCF nodes of six
     // coordinates in q and v, accelerations for v, and two sphere joints (nc = 6):

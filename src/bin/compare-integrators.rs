@@ -175,8 +175,10 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
             &mut |what| eprintln!("  running {what}"),
         );
         let p = fitted_exponent(&rows);
+        // The case's label names its own element count; the study's rows carry theirs.
+        let name = case.label.split(" (").next().unwrap_or(&case.label);
         if cli.json {
-            let v = serde_json::json!({ "case": case.label, "method": method.name(), "rtol": cli.rtol[0], "rows": rows, "fitted_exponent": p });
+            let v = serde_json::json!({ "case": name, "method": method.name(), "rtol": cli.rtol[0], "rows": rows, "fitted_exponent": p });
             println!(
                 "{}",
                 serde_json::to_string_pretty(&v).expect("rows serialise")
@@ -184,7 +186,7 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
         } else {
             println!(
                 "{} — {} at rtol {:e}, {} s simulated",
-                case.label,
+                name,
                 method.name(),
                 cli.rtol[0],
                 t_end
