@@ -220,30 +220,38 @@ pub fn compare_case(
     // either failing or gaining a visible share of the bodies' energy — seen on the taut Kevlar
     // case, a 73 kN peak against 4.2 kN), shrinking if needed; keep that run as the first RK4
     // row.
-    let first_rk4 = loop {
+    let (first_rk4, mut half) = loop {
         progress(&format!("{}: rk4 h = {h:.3e} s", case.label));
         let mut o = options(&case.config, settings, IntegratorKind::Rk4);
         o.step = Some(h);
         let (sol, status) = run(&case.config, &o);
-        let mut accurate = || {
+        if h < 1e-9 {
+            break ((sol, status), None);
+        }
+        if status == "ok" && !gains_energy(&sol) {
             o.step = Some(h / 2.0);
             let (half, half_status) = run(&case.config, &o);
             let (p, p_half) = (
                 sol.statistics.peak_tension.value,
                 half.statistics.peak_tension.value,
             );
-            half_status == "ok" && (p - p_half).abs() <= 1e-2 * p_half.abs()
-        };
-        if (status == "ok" && !gains_energy(&sol) && accurate()) || h < 1e-9 {
-            break (sol, status);
+            if half_status == "ok" && (p - p_half).abs() <= 1e-2 * p_half.abs() {
+                // The h/2 run is the next RK4 row (or the reference): kept, not run again.
+                break ((sol, status), Some((half, half_status)));
+            }
         }
         h *= 0.8;
     };
     let h_ref = h / f64::from(1u32 << settings.rk4_runs);
-    progress(&format!("{}: reference RK4 h = {h_ref:.3e} s", case.label));
-    let mut ro = options(&case.config, settings, IntegratorKind::Rk4);
-    ro.step = Some(h_ref);
-    let (reference, status) = run(&case.config, &ro);
+    let (reference, status) = match half.take_if(|_| settings.rk4_runs == 1) {
+        Some(kept) => kept,
+        None => {
+            progress(&format!("{}: reference RK4 h = {h_ref:.3e} s", case.label));
+            let mut ro = options(&case.config, settings, IntegratorKind::Rk4);
+            ro.step = Some(h_ref);
+            run(&case.config, &ro)
+        }
+    };
     if status != "ok" {
         return Err(Error::Solve(SolveError::Integration {
             failure: crate::integrate::StepFailure {
@@ -290,10 +298,15 @@ pub fn compare_case(
     );
     for k in 1..settings.rk4_runs {
         let step = h / f64::from(1u32 << k);
-        progress(&format!("{}: rk4 h = {step:.3e} s", case.label));
-        let mut o = options(&case.config, settings, IntegratorKind::Rk4);
-        o.step = Some(step);
-        let (sol, status) = run(&case.config, &o);
+        let (sol, status) = match half.take().filter(|_| k == 1) {
+            Some(kept) => kept,
+            None => {
+                progress(&format!("{}: rk4 h = {step:.3e} s", case.label));
+                let mut o = options(&case.config, settings, IntegratorKind::Rk4);
+                o.step = Some(step);
+                run(&case.config, &o)
+            }
+        };
         push(IntegratorKind::Rk4, None, Some(step), &sol, status);
     }
     for &method in settings

@@ -142,7 +142,7 @@ pub(crate) fn probe_value(
 ) -> f64 {
     if let TensionProbe::Joint(j) = *probe {
         dense.joint_forces_at(t, lambda);
-        return Vector3::from_column_slice(&lambda[3 * j..3 * j + 3]).norm();
+        return crate::system::joint_force_magnitude(lambda, j);
     }
     dense.state_at(t, qv);
     let (q, v) = qv.split_at(system.nq);

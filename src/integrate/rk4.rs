@@ -122,14 +122,11 @@ pub fn integrate<'t>(
     let (mut acc_s, mut lambda_s) = (acc.clone(), lambda.clone());
     // λ at the step's start (the previous step's end), and what solves for λ inside a step.
     let mut lambda0 = lambda.clone();
-    let (mut dense_work, mut dense_acc) = (sys.workspace(), acc.clone());
+    let mut dense_work = sys.workspace();
     let mut dense_sample = vec![0.0; n];
     let mut solve_inside = |x: &[f64], lambda: &mut [f64]| {
         let (q, v) = x.split_at(nq);
-        if sys
-            .accelerations(q, v, &mut dense_work, &mut dense_acc, lambda)
-            .is_err()
-        {
+        if sys.joint_forces(q, v, &mut dense_work, lambda).is_err() {
             lambda.iter_mut().for_each(|l| *l = f64::NAN);
         }
     };

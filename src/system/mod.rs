@@ -182,6 +182,11 @@ pub enum TensionProbe {
     },
 }
 
+/// |λ_j| (N): the magnitude of joint j's force in the joint forces `lambda`.
+pub fn joint_force_magnitude(lambda: &[f64], j: usize) -> f64 {
+    Vector3::from_column_slice(&lambda[3 * j..3 * j + 3]).norm()
+}
+
 /// An error assembling a system from a configuration.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("scenario `{scenario}`: {reason}")]
@@ -1177,9 +1182,7 @@ impl System {
         };
         for (probe, out) in probes.iter().zip(out) {
             *out = match *probe {
-                TensionProbe::Joint(j) => {
-                    Vector3::from_column_slice(&lambda[3 * j..3 * j + 3]).norm()
-                }
+                TensionProbe::Joint(j) => joint_force_magnitude(lambda, j),
                 TensionProbe::Spring(i) => {
                     let frames = self.frames(q, v);
                     let s = &self.springs[i];
