@@ -1493,3 +1493,59 @@ fn errors_convert_into_the_crate_error() {
         "fake/case.toml: field `target.mass` = -1: must be > 0 (kg)"
     );
 }
+
+/// `scenario::set_keys` writes values by dotted path: replaced values, a created table, and the
+/// file's other values untouched; the result validates like a file.
+#[test]
+fn set_keys_replaces_and_adds_values_by_dotted_path() {
+    let keys = [
+        ("target.mass".to_string(), "7".to_string()),
+        ("tether.youngs_modulus".to_string(), "1.31e11".to_string()),
+        (
+            "initial.assembly_angular_velocity".to_string(),
+            "[0.0, 0.0, 0.25]".to_string(),
+        ),
+        ("model.kind".to_string(), "\"ancf\"".to_string()),
+    ];
+    let text = scenario::set_keys(BASE, origin(), &keys).unwrap();
+    let config = parse(&text).unwrap();
+    assert_eq!(config.target.mass, 7.0);
+    assert_eq!(config.tether.material.youngs_modulus, 1.31e11);
+    assert_eq!(
+        config.initial.assembly_angular_velocity,
+        Vector3::new(0.0, 0.0, 0.25)
+    );
+    assert_eq!(config.model.kind, ModelKind::Ancf);
+    let base = parse(BASE).unwrap();
+    assert_eq!(config.chaser, base.chaser);
+    assert_eq!(config.tether.length, base.tether.length);
+}
+
+/// A key override that cannot be written, or whose value is out of range, is one line naming
+/// the key.
+#[test]
+fn set_keys_errors_name_the_key() {
+    let cases = [
+        ("target.mass.x", "1", "`mass` is a value, not a table"),
+        ("target", "1", "`target` is a table, not a value"),
+        (
+            "target.mass",
+            "abc",
+            "not a TOML value (strings need quotes)",
+        ),
+        ("target..mass", "1", "not a dotted key path"),
+    ];
+    for (key, value, reason) in cases {
+        let e = scenario::set_keys(BASE, origin(), &[(key.to_string(), value.to_string())])
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            format!("fake/case.toml: field `{key}` = {value}: {reason}"),
+            "{key}"
+        );
+    }
+    // A value of the right syntax but out of range is caught by validation, with its field.
+    let text = scenario::set_keys(BASE, origin(), &[("target.mass".into(), "-1".into())]).unwrap();
+    assert_invalid_contains(&text, "target.mass", "must be");
+}

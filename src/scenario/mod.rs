@@ -318,6 +318,88 @@ pub fn parse_with(
     Scenario::from_toml(text, origin)?.validate_with(origin, overrides)
 }
 
+/// Writes values into scenario text by dotted key path before it is parsed: the generic form of
+/// [`Overrides`], for sweeps and scripting. Each entry is a key path (`target.mass`,
+/// `initial.assembly_angular_velocity`; an integer segment indexes an array of tables) and a
+/// TOML value literal (`2.5`, `"ancf"`, `[0.0, 0.0, 0.1]`). Missing tables are created; the
+/// result is then parsed and validated like a file, so a value is checked exactly like the
+/// file's, and a wrong one is reported with its field. A path through a value that is not a
+/// table, an index past the end of an array, or a literal that is not a TOML value is an
+/// [`ScenarioError::Invalid`] naming the key.
+pub fn set_keys(
+    text: &str,
+    origin: &Path,
+    keys: &[(String, String)],
+) -> Result<String, ScenarioError> {
+    let mut document: toml_edit::DocumentMut =
+        text.parse().map_err(|e: toml_edit::TomlError| {
+            let (line, column) = line_column(text, e.span().map_or(0, |s| s.start));
+            ScenarioError::Parse {
+                path: origin.to_path_buf(),
+                line,
+                column,
+                field: None,
+                message: one_line(e.message()),
+            }
+        })?;
+    for (key, literal) in keys {
+        let invalid = |allowed: String| ScenarioError::Invalid {
+            path: origin.to_path_buf(),
+            field: key.clone(),
+            value: literal.clone(),
+            allowed,
+        };
+        let value: toml_edit::Value = literal
+            .trim()
+            .parse()
+            .map_err(|_| invalid("not a TOML value (strings need quotes)".into()))?;
+        let segments: Vec<&str> = key.split('.').map(str::trim).collect();
+        if segments.iter().any(|s| s.is_empty()) {
+            return Err(invalid("not a dotted key path".into()));
+        }
+        set_in(document.as_table_mut(), &segments, value).map_err(invalid)?;
+    }
+    Ok(document.to_string())
+}
+
+/// Sets `path` (below `table`) to `value`, creating missing tables; an integer segment indexes
+/// an array of tables.
+fn set_in(
+    table: &mut dyn toml_edit::TableLike,
+    path: &[&str],
+    value: toml_edit::Value,
+) -> Result<(), String> {
+    let (first, rest) = path.split_first().expect("a key path has a segment");
+    if rest.is_empty() {
+        if table.get(first).is_some_and(|item| !item.is_value()) {
+            return Err(format!("`{first}` is a table, not a value"));
+        }
+        table.insert(first, toml_edit::Item::Value(value));
+        return Ok(());
+    }
+    if table.get(first).is_none() {
+        table.insert(first, toml_edit::table());
+    }
+    let item = table.get_mut(first).expect("present or just inserted");
+    if let Ok(index) = rest[0].parse::<usize>() {
+        let array = item
+            .as_array_of_tables_mut()
+            .ok_or_else(|| format!("`{first}` is not an array of tables"))?;
+        let len = array.len();
+        let entry = array
+            .get_mut(index)
+            .ok_or_else(|| format!("`{first}` has {len} tables (indices from 0)"))?;
+        if rest.len() == 1 {
+            return Err("a key path must end at a value".into());
+        }
+        return set_in(entry, &rest[1..], value);
+    }
+    let inner = item
+        .as_table_like_mut()
+        .ok_or_else(|| format!("`{first}` is a value, not a table"))?;
+    set_in(inner, rest, value)
+}
+
 /// "field `x`: " for a [`ScenarioError::Parse`] about a value, else nothing.
 fn field_prefix(field: Option<&str>) -> String {
     field.map_or_else(String::new, |f| format!("field `{f}`: "))
