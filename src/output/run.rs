@@ -88,6 +88,32 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
     }
 }
 
+/// The names of a trajectory's columns, in order: [`CSV_COLUMNS`], one `tension_sub_k` per
+/// sub-tether (k from 1), [`CSV_EXTRA_COLUMNS`]; the values of a record in this order are
+/// [`row_values`].
+pub fn columns(sub_tethers: usize) -> Vec<String> {
+    let mut names: Vec<String> = CSV_COLUMNS.iter().map(|s| s.to_string()).collect();
+    names.extend((1..=sub_tethers).map(|i| format!("tension_sub_{i}")));
+    names.extend(CSV_EXTRA_COLUMNS.iter().map(|s| s.to_string()));
+    names
+}
+
+/// Replaces `row` by the values of `r` in the order of [`columns`].
+pub fn row_values(r: &Record, row: &mut Vec<f64>) {
+    row.clear();
+    row.push(r.t);
+    row.extend_from_slice(&r.target_position);
+    row.extend_from_slice(&r.target_omega);
+    row.push(r.target_omega_norm);
+    row.extend_from_slice(&r.chaser_position);
+    row.extend([r.tension_chaser, r.energy, r.constraint_residual]);
+    row.extend_from_slice(&r.sub_tensions);
+    row.extend([r.kinetic_energy, r.elastic_energy]);
+    row.extend_from_slice(&r.linear_momentum);
+    row.extend_from_slice(&r.angular_momentum);
+    row.extend([r.quaternion_norm_error, r.axial_force_chaser]);
+}
+
 /// `trajectory.csv` written one sample at a time: the header at creation, then the rows,
 /// handed to the file in whole rows every [`FLUSH_INTERVAL`] or [`FLUSH_BYTES`] and at
 /// [`TrajectoryCsv::finish`], so that the file holds complete rows only, whenever it is read
@@ -109,13 +135,10 @@ impl TrajectoryCsv {
     /// tension columns.
     pub fn create(path: &Path, sub_tethers: usize) -> Result<TrajectoryCsv, Error> {
         let file = File::create(path).map_err(io(path))?;
-        let mut header: Vec<String> = CSV_COLUMNS.iter().map(|s| s.to_string()).collect();
-        header.extend((1..=sub_tethers).map(|i| format!("tension_sub_{i}")));
-        header.extend(CSV_EXTRA_COLUMNS.iter().map(|s| s.to_string()));
         let mut csv = TrajectoryCsv {
             path: path.to_path_buf(),
             file,
-            rows: header.join(",") + "\n",
+            rows: columns(sub_tethers).join(",") + "\n",
             row: Vec::new(),
             last_flush: Instant::now(),
         };
@@ -126,18 +149,7 @@ impl TrajectoryCsv {
     /// Appends the row of `r`.
     pub fn write(&mut self, r: &Record) -> Result<(), Error> {
         let row = &mut self.row;
-        row.clear();
-        row.push(r.t);
-        row.extend_from_slice(&r.target_position);
-        row.extend_from_slice(&r.target_omega);
-        row.push(r.target_omega_norm);
-        row.extend_from_slice(&r.chaser_position);
-        row.extend([r.tension_chaser, r.energy, r.constraint_residual]);
-        row.extend_from_slice(&r.sub_tensions);
-        row.extend([r.kinetic_energy, r.elastic_energy]);
-        row.extend_from_slice(&r.linear_momentum);
-        row.extend_from_slice(&r.angular_momentum);
-        row.extend([r.quaternion_norm_error, r.axial_force_chaser]);
+        row_values(r, row);
         for (i, x) in row.iter().enumerate() {
             let sep = if i == 0 { "" } else { "," };
             // Formatting into a String cannot fail.
@@ -384,7 +396,8 @@ impl RunStatus {
         }
     }
 
-    fn name(&self) -> &'static str {
+    /// `completed`, `failed` or `interrupted`.
+    pub fn name(&self) -> &'static str {
         match self {
             RunStatus::Completed => "completed",
             RunStatus::Failed(_) => "failed",
@@ -531,6 +544,11 @@ fn write_summary(
     outcome: &Outcome,
     status: &RunStatus,
 ) -> Result<(), Error> {
+    fs::write(path, summary_json(scenario, outcome, status) + "\n").map_err(io(path))
+}
+
+/// The text of `summary.json` for a run of `scenario` that ended as `outcome` with `status`.
+pub fn summary_json(scenario: &str, outcome: &Outcome, status: &RunStatus) -> String {
     let omega = |r: &Option<Record>| r.as_ref().map_or(f64::NAN, |r| r.target_omega_norm);
     let summary = Summary {
         scenario,
@@ -542,12 +560,8 @@ fn write_summary(
         peak_tension_chaser: outcome.statistics.peak_tension.value,
         min_tension_chaser: outcome.statistics.min_tension.value,
     };
-    // Plain numbers and strings: serialising cannot fail.
-    let text = serde_json::to_string_pretty(&summary).map_err(|e| Error::Output {
-        path: path.to_path_buf(),
-        source: e.into(),
-    })?;
-    fs::write(path, text + "\n").map_err(io(path))
+    // Plain numbers, strings and options of them: serialising cannot fail.
+    serde_json::to_string_pretty(&summary).expect("a summary serialises")
 }
 
 #[cfg(test)]

@@ -1,0 +1,176 @@
+//! `tether_dae._native`: the Rust side of the Python package `tether_dae`.
+//!
+//! A thin layer over the library, in the terms of its scenario text: every function takes the
+//! scenario as TOML text and the path it came from (`origin`, used in messages and to name the
+//! scenario), validates it exactly as `tether` does, and raises the library's one-line errors
+//! as `ScenarioError` (a `ValueError`) or `SolveError` (a `RuntimeError`). Solves release the
+//! GIL; Ctrl-C stops a solve at its next step (the signal is checked every
+//! [`SIGNAL_CHECK_STEPS`] steps) and raises `KeyboardInterrupt`. The Python wrapper
+//! (`python/tether_dae/__init__.py`) builds the user-facing objects from what these return.
+
+use std::ops::ControlFlow;
+use std::path::Path;
+
+use numpy::PyArray1;
+use pyo3::create_exception;
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use tether_dae::error::one_line;
+use tether_dae::integrate::SolveOptions;
+use tether_dae::output::run::{columns, row_values, summary_json, RunStatus};
+use tether_dae::solve::{End, Record, Sink};
+use tether_dae::system::System;
+use tether_dae::{modal, scenario, solve_system_into, Config, Error, SolveError as RunError};
+
+create_exception!(
+    _native,
+    ScenarioError,
+    PyValueError,
+    "A scenario that cannot be read, parsed or validated (one line: file, field, reason)."
+);
+create_exception!(
+    _native,
+    SolveError,
+    PyRuntimeError,
+    "A run that cannot be assembled or whose integration failed (one line: when and why)."
+);
+
+/// Ctrl-C is looked for every this many accepted steps.
+const SIGNAL_CHECK_STEPS: usize = 64;
+
+/// A library error as the Python exception of its kind, with its one-line message.
+fn raise(e: Error) -> PyErr {
+    let message = one_line(&e.to_string());
+    match e {
+        Error::Scenario(_) | Error::Usage { .. } | Error::InitialState { .. } => {
+            ScenarioError::new_err(message)
+        }
+        _ => SolveError::new_err(message),
+    }
+}
+
+/// The validated configuration of scenario `text`.
+fn config(text: &str, origin: &str) -> PyResult<Config> {
+    scenario::parse(text, Path::new(origin)).map_err(|e| raise(e.into()))
+}
+
+/// Reads a scenario file's text (a missing or unreadable file is a `ScenarioError`).
+#[pyfunction]
+fn read_scenario(path: &str) -> PyResult<String> {
+    std::fs::read_to_string(path).map_err(|source| {
+        raise(Error::Scenario(scenario::ScenarioError::Read {
+            path: path.into(),
+            source,
+        }))
+    })
+}
+
+/// Writes `keys` ((dotted key, TOML literal) pairs) into `text` (`scenario::set_keys`),
+/// without validating the result.
+#[pyfunction]
+fn set_keys(text: &str, origin: &str, keys: Vec<(String, String)>) -> PyResult<String> {
+    scenario::set_keys(text, Path::new(origin), &keys).map_err(|e| raise(e.into()))
+}
+
+/// Validates scenario `text` and returns the scenario's name.
+#[pyfunction]
+fn validate(text: &str, origin: &str) -> PyResult<String> {
+    Ok(config(text, origin)?.name)
+}
+
+/// The output samples of a run, column by column.
+struct Columns<'a> {
+    py_signal: &'a mut Option<PyErr>,
+    data: Vec<Vec<f64>>,
+    row: Vec<f64>,
+    steps: usize,
+}
+
+impl Sink for Columns<'_> {
+    fn sample(&mut self, record: &Record, _q: &[f64], _v: &[f64]) -> ControlFlow<()> {
+        row_values(record, &mut self.row);
+        for (column, x) in self.data.iter_mut().zip(&self.row) {
+            column.push(*x);
+        }
+        ControlFlow::Continue(())
+    }
+
+    fn step(&mut self, _t: f64) -> ControlFlow<()> {
+        self.steps += 1;
+        if self.steps.is_multiple_of(SIGNAL_CHECK_STEPS) {
+            if let Err(e) = Python::attach(|py| py.check_signals()) {
+                *self.py_signal = Some(e);
+                return ControlFlow::Break(());
+            }
+        }
+        ControlFlow::Continue(())
+    }
+}
+
+/// Simulates the scenario: a dict with `columns` (the trajectory's column names, in the order
+/// of `trajectory.csv`), `data` (name → numpy array), `summary` (the text of `summary.json`),
+/// `status` (`completed` | `failed`) and `error` (the failure's one line, or None). A run
+/// that fails while integrating returns what it computed up to then, with its status; one
+/// that cannot start raises.
+#[pyfunction]
+fn simulate<'py>(py: Python<'py>, text: &str, origin: &str) -> PyResult<Bound<'py, PyDict>> {
+    let config = config(text, origin)?;
+    let system = System::new(&config).map_err(|e| raise(Error::Solve(RunError::from(e))))?;
+    let names = columns(system.sub_tensions.len());
+    let options = SolveOptions::from_config(&config);
+    let mut signal = None;
+    let (outcome, data) = py.detach(|| {
+        let mut sink = Columns {
+            py_signal: &mut signal,
+            data: vec![Vec::new(); names.len()],
+            row: Vec::new(),
+            steps: 0,
+        };
+        let outcome = solve_system_into(system, &options, &mut sink);
+        (outcome, sink.data)
+    });
+    if let Some(e) = signal {
+        return Err(e);
+    }
+    let status = RunStatus::of(&outcome.end, None);
+    let result = PyDict::new(py);
+    let arrays = PyDict::new(py);
+    for (name, column) in names.iter().zip(data) {
+        arrays.set_item(name, PyArray1::from_vec(py, column))?;
+    }
+    result.set_item("columns", names)?;
+    result.set_item("data", arrays)?;
+    result.set_item("summary", summary_json(&config.name, &outcome, &status))?;
+    result.set_item("status", status.name())?;
+    result.set_item(
+        "error",
+        match &outcome.end {
+            End::Failed(f) => Some(one_line(&f.to_string())),
+            _ => None,
+        },
+    )?;
+    Ok(result)
+}
+
+/// The first `count` axial natural frequencies of the main tether alone and of the tethered
+/// system by every model, as the JSON text `tether modes --json` prints.
+#[pyfunction]
+fn modes(py: Python<'_>, text: &str, origin: &str, count: usize) -> PyResult<String> {
+    let config = config(text, origin)?;
+    let report = py.detach(|| modal::modes(&config, count)).map_err(raise)?;
+    serde_json::to_string(&report).map_err(|e| SolveError::new_err(e.to_string()))
+}
+
+/// The native module.
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("ScenarioError", m.py().get_type::<ScenarioError>())?;
+    m.add("SolveError", m.py().get_type::<SolveError>())?;
+    m.add_function(wrap_pyfunction!(read_scenario, m)?)?;
+    m.add_function(wrap_pyfunction!(set_keys, m)?)?;
+    m.add_function(wrap_pyfunction!(validate, m)?)?;
+    m.add_function(wrap_pyfunction!(simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(modes, m)?)?;
+    Ok(())
+}
