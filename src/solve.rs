@@ -10,7 +10,7 @@ use crate::config::Config;
 use crate::dae::TetherDae;
 use crate::events::{EventLocator, TetherEvents};
 use crate::integrate::{integrate, Counters, DenseOutput, SolveOptions, StepFailure};
-use crate::system::{AssemblyError, System, TensionProbe};
+use crate::system::{AssemblyError, System, TensionProbe, ANCF_COLLAPSE_SLOPE};
 
 /// The state and derived quantities at one output time (SI units).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -558,7 +558,18 @@ impl SampleStatistics {
     }
 }
 
-/// Solves an assembled system, handing each output sample to `sink` as soon as it is computed
+/// Why a run stops at a collapsed ANCF node ([`System::collapsed_node`]).
+fn collapse_reason(tether: usize, node: usize, slope: f64) -> String {
+    let which = match tether {
+        0 => "the main tether".to_string(),
+        k => format!("sub-tether {k}"),
+    };
+    format!(
+        "ANCF node {node} of {which} has |r'| = {slope:.4} < {ANCF_COLLAPSE_SLOPE}: an element there has shortened to less than half its length (a tension-only cable pushed end-on, whose buckled shape its elements and bending stiffness cannot follow); the motion from here is not physical, whatever the step or tolerance"
+    )
+}
+
+/// Solves an assembled system, handing each output sample/// Solves an assembled system, handing each output sample to `sink` as soon as it is computed
 /// and asking it after every step whether to go on. Nothing of the samples is kept here but
 /// the running statistics and the first and last record.
 pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn Sink) -> Outcome {
@@ -589,6 +600,7 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
     // request to stop (it cannot write) is honoured at the end of the next step.
     let sink = RefCell::new(sink);
     let stop = Cell::new(false);
+    let mut collapse = None;
     let result = {
         let layout = dae.layout;
         let mut observe = |t: f64, y: &[f64]| {
@@ -614,6 +626,13 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
             t_step = dense.interval().1;
             dense.state_at(t_step, &mut step_state);
             stepped = true;
+            if let Some((tether, node, slope)) = system.collapsed_node(&step_state[..nq]) {
+                collapse = Some(StepFailure {
+                    time: t_step,
+                    reason: collapse_reason(tether, node, slope),
+                });
+                return ControlFlow::Break(());
+            }
             let flow = sink.borrow_mut().step(t_start + t_step);
             if stop.get() {
                 ControlFlow::Break(())
@@ -623,16 +642,25 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
         })
     };
     let wall_time = start.elapsed().as_secs_f64();
-    let (counters, end) = match result {
-        Ok(c) if samples == times.len() => (c, End::Completed),
-        Ok(c) => (c, End::Stopped),
-        Err((c, f)) => (
+    let (counters, end) = match (result, collapse) {
+        (Ok(c), Some(f)) | (Err((c, _)), Some(f)) => (
             c,
             End::Failed(StepFailure {
                 time: t_start + f.time,
                 ..f
             }),
         ),
+        (result, None) => match result {
+            Ok(c) if samples == times.len() => (c, End::Completed),
+            Ok(c) => (c, End::Stopped),
+            Err((c, f)) => (
+                c,
+                End::Failed(StepFailure {
+                    time: t_start + f.time,
+                    ..f
+                }),
+            ),
+        },
     };
     let final_state = match (&end, stepped) {
         (End::Completed, _) | (_, false) => (last.as_ref().map_or(t_start, |r| r.t), sample_state),

@@ -235,3 +235,45 @@ fn lumped_mass_and_dumbbell_dynamics_carry_the_tether_mass_as_the_modal_analysis
         }
     }
 }
+
+/// A tension-only Kevlar cable pushed end-on by a fast-tumbling target (the Fig. 18 sweep's
+/// ω₀ = 0.36 rad/s, 20 elements) lets its last element shorten until the node's slope |r′|
+/// halves; from there the curvature term (∝ |r′|⁻³) drives the energy up whatever the step
+/// (measured: doubling at 9.5–9.65 s with RK4 at 1×, ½× and ¼× its step). The run must stop
+/// at |r′| = 0.5 and say so — at the same time to within a step's worth of motion for two
+/// steps (measured 8.530 s) — not blame the step.
+#[test]
+fn a_collapsing_ancf_element_stops_the_run_and_says_why_whatever_the_step() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let path = root.join("models/kevlar-tumbling-target.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let keys = [
+        ("target.angular_velocity", "[0.0, 0.0, 0.36]"),
+        ("solver.integrator", "\"rk4\""),
+        ("model.ancf_elements", "20"),
+    ]
+    .map(|(k, v)| (k.to_string(), v.to_string()));
+    let text = tether_dae::scenario::set_keys(&text, &path, &keys).unwrap();
+    let config = tether_dae::scenario::parse(&text, &path).unwrap();
+    let h = rk4::proposed_step(&TetherDae::new(System::new(&config).unwrap()));
+    let mut times = Vec::new();
+    for step in [h, h / 2.0] {
+        let mut options = SolveOptions::from_config(&config);
+        options.step = Some(step);
+        match solve_system(System::new(&config).unwrap(), &options) {
+            Err(SolveError::Integration { failure, .. }) => {
+                assert!(
+                    failure.reason.starts_with("ANCF node 20 of the main tether has |r'| = ")
+                        && failure.reason.contains("not physical, whatever the step"),
+                    "{}",
+                    failure.reason
+                );
+                times.push(failure.time);
+            }
+            other => panic!("expected the collapse, got {:?}", other.map(|_| ())),
+        }
+    }
+    println!("collapse at t = {times:?} s (steps h, h/2)");
+    assert!((8.0..9.0).contains(&times[0]), "{times:?}");
+    assert!((times[0] - times[1]).abs() < 0.01, "{times:?}");
+}

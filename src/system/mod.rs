@@ -130,7 +130,17 @@ pub struct SpringLink {
     pub b: Point,
 }
 
-/// A chain of ANCF cable elements of equal natural length; node k's six coordinates are at
+/// An ANCF node whose slope norm |r′| falls below this has let an element next to it shorten
+/// to less than half its natural length (axial strain below −50 %): a tension-only cable
+/// pushed end-on, which offers no axial resistance, while its bending stiffness (the curvature
+/// of Eq. 13 grows as |r′|⁻³) resists the buckled shape a real tether would take. The
+/// curvature term becomes singular as |r′| → 0 and the energy then grows whatever the step
+/// (the Kevlar sweep at ω₀ = 0.36 rad/s, 20, 40 and 80 elements, RK4 at 1×, ½× and ¼× its
+/// step: |r′| = 0.31 at 9.0 s, 0.11 at 9.4 s at the target's end node, then the energy
+/// doubles). A run is stopped there ([`crate::solve::solve_system_into`]) and says so.
+pub const ANCF_COLLAPSE_SLOPE: f64 = 0.5;
+
+/// A chain of ANCF cable elements of equal natural length/// A chain of ANCF cable elements of equal natural length; node k's six coordinates are at
 /// q[q + 6k ..], v[v + 6k ..].
 #[derive(Debug, Clone, Copy)]
 pub struct AncfTether {
@@ -922,6 +932,19 @@ impl System {
             .iter()
             .map(|b| b.half_extents.norm())
             .fold(0.0, f64::max)
+    }
+
+    /// The first ANCF node at q whose slope norm |r′| is below [`ANCF_COLLAPSE_SLOPE`], as
+    /// (tether, node, |r′|): tether 0 is the main tether, 1–4 the sub-tethers; nodes count
+    /// from the chaser's (main) or the junction's (sub-tethers) end.
+    pub fn collapsed_node(&self, q: &[f64]) -> Option<(usize, usize, f64)> {
+        self.ancf.iter().enumerate().find_map(|(i, t)| {
+            (0..=t.elements).find_map(|k| {
+                let o = t.q + 6 * k + 3;
+                let slope = (q[o] * q[o] + q[o + 1] * q[o + 1] + q[o + 2] * q[o + 2]).sqrt();
+                (slope < ANCF_COLLAPSE_SLOPE).then_some((i, k, slope))
+            })
+        })
     }
 
     /// Position-level joint residuals Φ and velocity-level Φ̇, as max-norms (m, m/s).
