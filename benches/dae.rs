@@ -40,10 +40,10 @@ fn kernels(c: &mut Criterion) {
         let mut out = vec![0.0; dae.n()];
         let mut values = vec![0.0; dae.pattern().nnz()];
         group.bench_with_input(BenchmarkId::new("residual", n), &n, |b, _| {
-            b.iter(|| dae.residual(black_box(&y), &mut out))
+            b.iter(|| dae.residual(0.0, black_box(&y), &mut out))
         });
         group.bench_with_input(BenchmarkId::new("jacobian", n), &n, |b, _| {
-            b.iter(|| dae.jacobian_values(black_box(&y), &mut values))
+            b.iter(|| dae.jacobian_values(0.0, black_box(&y), &mut values))
         });
     }
     group.finish();

@@ -29,6 +29,84 @@ pub struct Config {
     pub initial: InitialConfig,
     /// Output sampling.
     pub output: OutputConfig,
+    /// The circular reference orbit whose rotating Hill frame the system lives in (`[orbit]`);
+    /// `None` (the default): no orbit, an inertial frame and no field.
+    pub orbit: Option<OrbitConfig>,
+}
+
+/// Which differential gravity field an orbit applies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum GravityModel {
+    /// The exact point-mass gravity at R₀x̂ + r minus the frame origin's acceleration.
+    #[default]
+    Exact,
+    /// Its linearisation about the origin (Clohessy–Wiltshire).
+    Linear,
+}
+
+impl GravityModel {
+    /// All models.
+    pub const ALL: [GravityModel; 2] = [GravityModel::Exact, GravityModel::Linear];
+    /// The scenario name.
+    pub fn name(self) -> &'static str {
+        match self {
+            GravityModel::Exact => "exact",
+            GravityModel::Linear => "linear",
+        }
+    }
+}
+
+/// A circular reference orbit (`[orbit]`): the system's positions and velocities are relative to
+/// its rotating Hill frame (x radial outward, y along-track, z orbit normal); see
+/// [`crate::model::orbit`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct OrbitConfig {
+    /// Orbit radius R₀ from the central body's centre, m.
+    pub radius: f64,
+    /// Gravitational parameter μ, m³/s².
+    pub mu: f64,
+    /// Exact or linearised differential gravity.
+    pub gravity: GravityModel,
+}
+
+/// The frame a thrust's force and torque are given in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum LoadFrame {
+    /// The body's own frame (turns with the body).
+    Body,
+    /// The orbit's Hill frame; without an `[orbit]` table, the scenario's inertial frame.
+    Orbit,
+}
+
+impl LoadFrame {
+    /// All frames.
+    pub const ALL: [LoadFrame; 2] = [LoadFrame::Body, LoadFrame::Orbit];
+    /// The scenario name.
+    pub fn name(self) -> &'static str {
+        match self {
+            LoadFrame::Body => "body",
+            LoadFrame::Orbit => "orbit",
+        }
+    }
+}
+
+/// A thrust on a body (`[[chaser.thrust]]`): a force through its centre of mass and a torque,
+/// constant in their frame, switched on and off with smooth ramps
+/// ([`crate::system::load::Schedule`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ThrustConfig {
+    /// Force, N.
+    pub force: Vector3<f64>,
+    /// Torque, N·m.
+    pub torque: Vector3<f64>,
+    /// Frame of the force and the torque.
+    pub frame: LoadFrame,
+    /// Time the ramp up begins, s (≥ 0).
+    pub start: f64,
+    /// Time from the start of the ramp up to the end of the ramp down, s (∞: never ends).
+    pub duration: f64,
+    /// Length of each ramp, s (> 0, 2·ramp ≤ duration).
+    pub ramp: f64,
 }
 
 /// What is added to the initial state the bodies' entries describe.
@@ -62,6 +140,8 @@ pub struct BodyConfig {
     /// sub-tether configuration this is the centre of the face the sub-tethers run to, and is
     /// used only to place the junction.
     pub attachment: Vector3<f64>,
+    /// Thrusts on the body (`[[chaser.thrust]]`); default none.
+    pub thrust: Vec<ThrustConfig>,
 }
 
 /// Material of the tether (main tether and sub-tethers share it).

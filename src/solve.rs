@@ -146,7 +146,7 @@ pub(crate) fn probe_value(
     }
     dense.state_at(t, qv);
     let (q, v) = qv.split_at(system.nq);
-    system.tension(probe, q, v)
+    system.tension(probe, t, q, v)
 }
 
 /// The vertex (t, value) of the parabola through three samples, when it is an extremum of
@@ -172,7 +172,7 @@ fn parabola_vertex(a: (f64, f64), b: (f64, f64), c: (f64, f64), sign: f64) -> Op
 impl Extrema {
     /// A tracker of `probe` on `system`, started with its value at t = 0 in (q, v).
     pub fn new(system: &System, probe: TensionProbe, q: &[f64], v: &[f64]) -> Extrema {
-        let value = system.tension(&probe, q, v);
+        let value = system.tension(&probe, 0.0, q, v);
         Extrema::starting_at(system, probe, 0.0, value)
     }
 
@@ -408,7 +408,7 @@ pub fn record_with(
     let mut probes = vec![system.chaser_tension, system.chaser_axial_force];
     probes.extend_from_slice(&system.sub_tensions);
     let mut tensions = vec![0.0; probes.len()];
-    system.tensions(&probes, q, v, lambda, &mut tensions);
+    system.tensions(&probes, t, q, v, lambda, &mut tensions);
     Record {
         t,
         target_position: arr(target.r),

@@ -231,7 +231,7 @@ fn the_force_on_the_chaser_is_the_joint_force_and_follows_the_strain_law() {
         let mut work = system.workspace();
         let (mut acc, mut lambda) = (vec![0.0; system.nv], vec![0.0; system.nc()]);
         system
-            .accelerations(&q, &v, &mut work, &mut acc, &mut lambda)
+            .accelerations(0.0, &q, &v, &mut work, &mut acc, &mut lambda)
             .unwrap();
         let chaser = &system.bodies[0];
         let momentum_rate = chaser.mass

@@ -43,12 +43,12 @@ fn residual_and_jacobian_allocate_nothing() {
         let mut out = vec![0.0; dae.n()];
         let mut values = vec![0.0; dae.pattern().nnz()];
         // Warm up once (nothing lazily initialised should remain), then count.
-        dae.residual(&y, &mut out);
-        dae.jacobian_values(&y, &mut values);
+        dae.residual(0.0, &y, &mut out);
+        dae.jacobian_values(0.0, &y, &mut values);
         let before = allocations();
         for _ in 0..10 {
-            dae.residual(&y, &mut out);
-            dae.jacobian_values(&y, &mut values);
+            dae.residual(0.0, &y, &mut out);
+            dae.jacobian_values(0.0, &y, &mut values);
         }
         let after = allocations();
         assert_eq!(
@@ -74,13 +74,13 @@ fn rk4_stage_work_allocates_nothing() {
         let mut lambda = vec![0.0; system.nc()];
         let mut rates = vec![0.0; system.nq];
         system
-            .accelerations(&q, &v, &mut work, &mut acc, &mut lambda)
+            .accelerations(0.0, &q, &v, &mut work, &mut acc, &mut lambda)
             .unwrap();
         let before = allocations();
         let mut energy = 0.0;
         for _ in 0..10 {
             system
-                .accelerations(&q, &v, &mut work, &mut acc, &mut lambda)
+                .accelerations(0.0, &q, &v, &mut work, &mut acc, &mut lambda)
                 .unwrap();
             system.position_rates(&q, &v, &mut rates);
             let (ke, pe) = system.energy(&q, &v);

@@ -86,7 +86,7 @@ fn diffsol_sees_our_jacobian_and_mass_entry_for_entry() {
             // Ours, at the same state.
             let p = dae.pattern();
             let mut values = vec![0.0; p.nnz()];
-            dae.jacobian_values(&m.y, &mut values);
+            dae.jacobian_values(0.0, &m.y, &mut values);
             let ours: BTreeMap<(usize, usize), f64> = p.entries().zip(values).collect();
             let theirs: BTreeMap<(usize, usize), f64> =
                 m.jacobian.iter().map(|&(i, j, v)| ((i, j), v)).collect();

@@ -8,7 +8,39 @@ mod common;
 use common::{scenario, six_combinations, Lcg};
 use tether_dae::dae::TetherDae;
 use tether_dae::system::{System, TensionProbe};
+use tether_dae::config::{GravityModel, LoadFrame, OrbitConfig, ThrustConfig};
 use tether_dae::Config;
+
+/// The time the Jacobian is checked at: inside the ramp up of the orbit cases' thrusts (start
+/// 2 s, ramp 1 s: factor 0.5), where their state-dependent entries are not zero. The passive
+/// cases do not read it.
+const TIME: f64 = 2.5;
+
+/// The paper's single tether in the Hill frame of a tight orbit (R₀ = 1e4 m, μ = 1e12 m³/s²:
+/// n = 1 rad/s, so that the field's entries, m·n², are as large as the tether's), the chaser
+/// pushed by a body-frame force and torque, the target by an orbit-frame force and torque.
+fn orbit_case(model: &str, gravity: GravityModel) -> Config {
+    let mut config = scenario("paper-single-tether.toml", model, 4, 3);
+    config.orbit = Some(OrbitConfig {
+        radius: 1e4,
+        mu: 1e12,
+        gravity,
+    });
+    for (body, frame) in [
+        (&mut config.chaser, LoadFrame::Body),
+        (&mut config.target, LoadFrame::Orbit),
+    ] {
+        body.thrust.push(ThrustConfig {
+            force: nalgebra::Vector3::new(0.3, -0.2, 0.5),
+            torque: nalgebra::Vector3::new(-0.05, 0.02, 0.04),
+            frame,
+            start: 2.0,
+            duration: 10.0,
+            ramp: 1.0,
+        });
+    }
+    config
+}
 
 /// Relative part of the entry-wise bound: central differences at h = 1e-6 of the unknown's
 /// size, their truncation bounded separately (below), leave ~1e-9 of a well-scaled entry; 1e-6
@@ -37,7 +69,9 @@ fn unequal_inertia(config: &mut Config) {
 
 /// The configurations checked: the six paper combinations (4 lumped points, 3 ANCF elements)
 /// and the three models on both Kevlar files (Table 6, EA = 2.57e8 N, 4 points / 3 elements),
-/// every body with unequal principal moments.
+/// and the three models in orbit with thrusts ([`orbit_case`], exact field; the ANCF also in
+/// the linear field), every body with unequal principal moments (so the gravity-gradient
+/// torque is not zero).
 fn cases() -> Vec<(String, Config)> {
     let mut out = six_combinations(4, 3);
     for file in ["kevlar-tumbling-target.toml", "kevlar-taut-rotating.toml"] {
@@ -45,6 +79,16 @@ fn cases() -> Vec<(String, Config)> {
             out.push((format!("{file}/{model}"), scenario(file, model, 4, 3)));
         }
     }
+    for model in ["dumbbell", "lumped-mass", "ancf"] {
+        out.push((
+            format!("orbit-exact/{model}"),
+            orbit_case(model, GravityModel::Exact),
+        ));
+    }
+    out.push((
+        "orbit-linear/ancf".to_string(),
+        orbit_case("ancf", GravityModel::Linear),
+    ));
     for (_, config) in &mut out {
         unequal_inertia(config);
     }
@@ -77,7 +121,7 @@ fn dense_jacobian(dae: &TetherDae, y: &[f64]) -> Vec<Vec<f64>> {
     let n = dae.n();
     let p = dae.pattern();
     let mut values = vec![0.0; p.nnz()];
-    dae.jacobian_values(y, &mut values);
+    dae.jacobian_values(TIME, y, &mut values);
     let mut out = vec![vec![0.0; n]; n];
     for ((r, c), v) in p.entries().zip(&values) {
         out[r][c] = *v;
@@ -104,7 +148,7 @@ fn differences(dae: &TetherDae, y: &[f64]) -> Differences {
         for (k, step) in [hc, -hc, 2.0 * hc, -2.0 * hc].into_iter().enumerate() {
             let mut yk = y.to_vec();
             yk[c] += step;
-            dae.residual(&yk, &mut f[k]);
+            dae.residual(TIME, &yk, &mut f[k]);
             for (s, x) in size.iter_mut().zip(&f[k]) {
                 *s = s.max(x.abs());
             }
@@ -247,7 +291,7 @@ fn jacobian_writes_land_in_their_recorded_slots() {
         let mut states = vec![y0.clone()];
         states.extend((0..3).map(|_| perturbed(&dae, &y0, &mut rng)));
         for (k, y) in states.iter().enumerate() {
-            let check = dae.check_jacobian_writes(y);
+            let check = dae.check_jacobian_writes(TIME, y);
             assert_eq!(check.slots, dae.pattern().slots.len());
             assert!(
                 check.writes == check.slots && check.misplaced == 0,
@@ -264,7 +308,7 @@ fn random_states_cover_slack_and_taut_segments() {
     // spring states of its dumbbell and lumped-mass cases (the same states as the
     // finite-difference test: seed 12345, three trials).
     let mut counts: Vec<(String, usize, usize)> = Vec::new();
-    for (name, config) in cases() {
+    for (name, config) in cases().into_iter().filter(|(n, _)| !n.starts_with("orbit")) {
         let dae = TetherDae::new(System::new(&config).unwrap());
         let y0 = dae.initial_state().unwrap();
         let mut rng = Lcg(12345);
@@ -273,7 +317,7 @@ fn random_states_cover_slack_and_taut_segments() {
             let y = perturbed(&dae, &y0, &mut rng);
             let (q, v) = dae.positions_velocities(&y);
             for k in 0..dae.system.springs.len() {
-                if dae.system.tension(&TensionProbe::Spring(k), q, v) > 0.0 {
+                if dae.system.tension(&TensionProbe::Spring(k), 0.0, q, v) > 0.0 {
                     taut += 1
                 } else {
                     slack += 1

@@ -1185,7 +1185,7 @@ fn extremes_inside_the_bounds_give_finite_energies_and_accelerations_at_t0() {
             let mut acc = vec![0.0; system.nv];
             let mut lambda = vec![0.0; system.nc()];
             system
-                .accelerations(&q, &v, &mut work, &mut acc, &mut lambda)
+                .accelerations(0.0, &q, &v, &mut work, &mut acc, &mut lambda)
                 .unwrap_or_else(|e| panic!("{label}, {}: {e}", kind.name()));
             assert!(
                 acc.iter().chain(&lambda).all(|x| x.is_finite()),

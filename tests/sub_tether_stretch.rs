@@ -119,7 +119,7 @@ fn sub_tethers_start_at_the_stretched_length_with_tension_ea_times_the_stretch()
                                 element,
                                 xi,
                             };
-                            let n = system.tension(&probe, &q, &v);
+                            let n = system.tension(&probe, 0.0, &q, &v);
                             let rel = (n - ea * STRETCH).abs() / (ea * STRETCH);
                             assert!(
                                 rel <= 1e-9,

@@ -123,7 +123,7 @@ impl TetherDae {
             .initial_state()
             .unwrap_or_else(|_| vec![0.0; layout.n()]);
         let mut writes = Vec::new();
-        dae.assemble_jacobian(&y0, &mut Sink::Record(&mut writes));
+        dae.assemble_jacobian(0.0, &y0, &mut Sink::Record(&mut writes));
         dae.pattern = Pattern::build(layout.n(), layout.n(), &writes);
         dae
     }
@@ -165,7 +165,7 @@ impl TetherDae {
             let (head, tail) = y.split_at_mut(l.lambda());
             let acc = &mut head[l.a()..];
             self.system
-                .accelerations(q, v, &mut self.work.borrow_mut(), acc, tail)?;
+                .accelerations(0.0, q, v, &mut self.work.borrow_mut(), acc, tail)?;
         }
         Ok(y)
     }
@@ -176,14 +176,14 @@ impl TetherDae {
         (&y[..l.nq], &y[l.v()..l.v() + l.nv])
     }
 
-    /// F(y) into `out` (length n).
-    pub fn residual(&self, y: &[f64], out: &mut [f64]) {
+    /// F(t, y) into `out` (length n); t (s) matters only with loads.
+    pub fn residual(&self, t: f64, y: &[f64], out: &mut [f64]) {
         let l = self.layout;
         let (q, v) = self.positions_velocities(y);
         let (rq, rest) = out.split_at_mut(l.nq);
         self.system.position_rates(q, v, rq);
         if !l.constrained {
-            self.system.forces(q, v, rest, None);
+            self.system.forces(t, q, v, rest, None);
             return;
         }
         let a = &y[l.a()..l.a() + l.nv];
@@ -191,7 +191,7 @@ impl TetherDae {
         let (rv, rest) = rest.split_at_mut(l.nv);
         rv.copy_from_slice(a);
         let (ra, rl) = rest.split_at_mut(l.nv);
-        self.system.forces(q, v, ra, None);
+        self.system.forces(t, q, v, ra, None);
         for &(i, j, m) in &self.system.mass_entries {
             ra[i] -= m * a[j];
         }
@@ -199,10 +199,10 @@ impl TetherDae {
         self.system.constraints(q, v, a, rl, None);
     }
 
-    /// ∂F/∂y at y, values in the order of [`TetherDae::pattern`].
-    pub fn jacobian_values(&self, y: &[f64], values: &mut [f64]) {
+    /// ∂F/∂y at (t, y), values in the order of [`TetherDae::pattern`].
+    pub fn jacobian_values(&self, t: f64, y: &[f64], values: &mut [f64]) {
         let mut sink = Sink::fill(values, &self.pattern);
-        self.assemble_jacobian(y, &mut sink);
+        self.assemble_jacobian(t, y, &mut sink);
         debug_assert_eq!(sink.writes(), self.pattern.slots.len());
     }
 
@@ -210,14 +210,14 @@ impl TetherDae {
     /// must land in the slot recorded for it when the pattern was built, which holds only if the
     /// assembly makes the same writes in the same order at every state. Costs one assembly; the
     /// tests call it, [`TetherDae::jacobian_values`] does not.
-    pub fn check_jacobian_writes(&self, y: &[f64]) -> WriteCheck {
+    pub fn check_jacobian_writes(&self, t: f64, y: &[f64]) -> WriteCheck {
         let mut sink = Sink::Check {
             pattern: &self.pattern,
             k: 0,
             misplaced: 0,
             first: None,
         };
-        self.assemble_jacobian(y, &mut sink);
+        self.assemble_jacobian(t, y, &mut sink);
         match sink {
             Sink::Check {
                 k,
@@ -234,7 +234,7 @@ impl TetherDae {
         }
     }
 
-    fn assemble_jacobian(&self, y: &[f64], sink: &mut Sink) {
+    fn assemble_jacobian(&self, t: f64, y: &[f64], sink: &mut Sink) {
         let l = self.layout;
         let (q, v) = self.positions_velocities(y);
         self.system
@@ -247,7 +247,7 @@ impl TetherDae {
                 v: l.v(),
             };
             self.system
-                .forces(q, v, scratch.force_buffer(), Some((sink, cols)));
+                .forces(t, q, v, scratch.force_buffer(), Some((sink, cols)));
             return;
         }
         for i in 0..l.nv {
@@ -261,7 +261,7 @@ impl TetherDae {
             q: 0,
             v: l.v(),
         };
-        self.system.forces(q, v, f, Some((sink, cols)));
+        self.system.forces(t, q, v, f, Some((sink, cols)));
         for &(i, j, m) in &self.system.mass_entries {
             sink.add(l.a() + i, l.a() + j, -m);
         }

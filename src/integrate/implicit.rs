@@ -526,8 +526,9 @@ fn consistent_state<'d, S: OdeSolverState<Vec64>>(
         {
             let s = state.as_mut();
             let y = slice(s.y).to_vec();
+            let t0 = *s.t;
             let dy = slice_mut(s.dy);
-            dae.residual(&y, dy);
+            dae.residual(t0, &y, dy);
             dae.system.mass_solve(&mut dy[l.v()..l.v() + l.nv]);
         }
         state.set_step_size(problem.h0, &problem.atol, problem.rtol, &problem.eqn, 1);
@@ -888,19 +889,19 @@ square_op!(Mass);
 square_op!(Init);
 
 impl NonLinearOp for Rhs<'_, '_> {
-    fn call_inplace(&self, x: &Vec64, _t: f64, y: &mut Vec64) {
+    fn call_inplace(&self, x: &Vec64, t: f64, y: &mut Vec64) {
         self.eq.residuals.set(self.eq.residuals.get() + 1);
-        self.eq.dae.residual(slice(x), slice_mut(y));
+        self.eq.dae.residual(t, slice(x), slice_mut(y));
     }
 }
 
 impl NonLinearOpJacobian for Rhs<'_, '_> {
     #[allow(clippy::needless_range_loop)] // CSC walk
-    fn jac_mul_inplace(&self, x: &Vec64, _t: f64, v: &Vec64, y: &mut Vec64) {
+    fn jac_mul_inplace(&self, x: &Vec64, t: f64, v: &Vec64, y: &mut Vec64) {
         self.eq.jac_muls.set(self.eq.jac_muls.get() + 1);
         let p = self.eq.dae.pattern();
         let mut values = self.eq.scratch.borrow_mut();
-        self.eq.dae.jacobian_values(slice(x), &mut values);
+        self.eq.dae.jacobian_values(t, slice(x), &mut values);
         let (v, y) = (slice(v), slice_mut(y));
         y.iter_mut().for_each(|yi| *yi = 0.0);
         for c in 0..p.ncols {
@@ -910,17 +911,17 @@ impl NonLinearOpJacobian for Rhs<'_, '_> {
         }
     }
 
-    fn jacobian_inplace(&self, x: &Vec64, _t: f64, y: &mut Mat) {
+    fn jacobian_inplace(&self, x: &Vec64, t: f64, y: &mut Mat) {
         self.eq.jacobians.set(self.eq.jacobians.get() + 1);
         let p = self.eq.dae.pattern();
         let x = slice(x);
         for m in y.inner_mut().iter_mut() {
             if same_pattern(m, p) {
                 // diffsol built this matrix from our sparsity: assemble straight into it.
-                self.eq.dae.jacobian_values(x, m.val_mut());
+                self.eq.dae.jacobian_values(t, x, m.val_mut());
             } else {
                 let mut values = self.eq.scratch.borrow_mut();
-                self.eq.dae.jacobian_values(x, &mut values);
+                self.eq.dae.jacobian_values(t, x, &mut values);
                 if !scatter(p, &values, m) {
                     self.eq.pattern_mismatch.set(true);
                 }
@@ -1115,7 +1116,7 @@ mod tests {
         let options = SolveOptions::from_config(&config);
         let m = diffsol_matrices(dae, &options, 0).unwrap();
         let mut f = vec![0.0; dae.n()];
-        dae.residual(&m.y, &mut f);
+        dae.residual(0.0, &m.y, &mut f);
         let mut mdy = vec![0.0; dae.n()];
         for &(i, j, v) in dae.mass() {
             mdy[i] += v * m.dy[j];

@@ -26,10 +26,39 @@ pub fn proposed_step(dae: &TetherDae) -> f64 {
 
 /// Growth of the total energy beyond which the run is declared unstable: the models are
 /// passive (undamped or damped, no external forces), so energy can only grow by integration
-/// error; doubling it is far beyond any accurate step. (It was 10×: a tension-only Kevlar
+/// error; doubling it is far beyond any accurate step. In orbit the energy is the Jacobi
+/// integral and the test is on its change against a scale; with loads there is no energy test
+/// (see `EnergyCheck`). (It was 10×: a tension-only Kevlar
 /// cable at ω₀ = 0.36 rad/s went unstable late in a 10 s run and finished "completed" with
 /// |E − E₀| = 4.3 E₀ and a 2e5 N peak.)
 pub const ENERGY_GROWTH_LIMIT: f64 = 2.0;
+
+/// How the energy-growth stop reads the energy.
+#[derive(Debug, Clone, Copy)]
+enum EnergyCheck {
+    /// The passive system: |E| beyond [`ENERGY_GROWTH_LIMIT`]·|E₀|.
+    Passive,
+    /// In orbit, E is the Jacobi integral, which may be negative or near zero: |E − E₀| beyond
+    /// (limit − 1) times the scale, |kinetic₀| + |potential₀| + m_total (n L₀)² (the energy of the
+    /// whole mass moving at the orbital rate over the tether's length).
+    Orbit(f64),
+    /// With loads (thrust does work on the system), no energy stop: the non-finite state and
+    /// joint-drift stops remain.
+    Off,
+}
+
+fn energy_check(dae: &TetherDae, x: &[f64]) -> EnergyCheck {
+    let sys = &dae.system;
+    if !sys.loads.is_empty() {
+        return EnergyCheck::Off;
+    }
+    let Some(field) = &sys.orbit else {
+        return EnergyCheck::Passive;
+    };
+    let (ke, pe) = sys.energy(&x[..sys.nq], &x[sys.nq..]);
+    let motion = sys.total_mass() * (field.n * sys.main_tether_length).powi(2);
+    EnergyCheck::Orbit(ke.abs() + pe.abs() + motion)
+}
 
 /// Cubic Hermite interpolant of one step: x(t) from (x₀, ẋ₀) at t₀ and (x₁, ẋ₁) at t₁, with
 /// the joint forces λ₀, λ₁ of the two ends (and the means to solve for them inside).
@@ -42,8 +71,8 @@ struct Hermite<'a, 'b> {
     f1: &'a [f64],
     lambda0: &'a [f64],
     lambda1: &'a [f64],
-    /// Solves for λ at an interpolated state x (into the last argument).
-    solve: &'a mut (dyn FnMut(&[f64], &mut [f64]) + 'b),
+    /// Solves for λ at time t and an interpolated state x (into the last argument).
+    solve: &'a mut (dyn FnMut(f64, &[f64], &mut [f64]) + 'b),
     sample: &'a mut [f64],
 }
 
@@ -64,7 +93,7 @@ impl DenseOutput for Hermite<'_, '_> {
         } else {
             let x = std::mem::take(&mut self.sample);
             self.state_at(t, x);
-            (self.solve)(x, lambda);
+            (self.solve)(t, x, lambda);
             self.sample = x;
         }
     }
@@ -124,9 +153,9 @@ pub fn integrate<'t>(
     let mut lambda0 = lambda.clone();
     let mut dense_work = sys.workspace();
     let mut dense_sample = vec![0.0; n];
-    let mut solve_inside = |x: &[f64], lambda: &mut [f64]| {
+    let mut solve_inside = |t: f64, x: &[f64], lambda: &mut [f64]| {
         let (q, v) = x.split_at(nq);
-        if sys.joint_forces(q, v, &mut dense_work, lambda).is_err() {
+        if sys.joint_forces(t, q, v, &mut dense_work, lambda).is_err() {
             lambda.iter_mut().for_each(|l| *l = f64::NAN);
         }
     };
@@ -146,9 +175,11 @@ pub fn integrate<'t>(
         ke + pe
     };
     let e0 = energy(&x);
+    let energy_check = energy_check(dae, &x);
 
-    // Derivative of (q, v): (N(q) v, a(q, v)); also fills `acc` and `lambda`.
-    let mut derivative = |x: &[f64],
+    // Derivative of (q, v) at time t: (N(q) v, a(t, q, v)); also fills `acc` and `lambda`.
+    let mut derivative = |t: f64,
+                          x: &[f64],
                           out: &mut [f64],
                           acc: &mut [f64],
                           lambda: &mut [f64],
@@ -156,7 +187,7 @@ pub fn integrate<'t>(
      -> Result<(), String> {
         let (q, v) = x.split_at(nq);
         sys.position_rates(q, v, &mut out[..nq]);
-        sys.accelerations(q, v, &mut work, acc, lambda)
+        sys.accelerations(t, q, v, &mut work, acc, lambda)
             .map_err(|e| format!("{e}: {unstable}"))?;
         out[nq..].copy_from_slice(acc);
         counters.residual_evaluations += 1;
@@ -173,7 +204,7 @@ pub fn integrate<'t>(
     let t_end = output_times.last().unwrap_or(0.0);
     let mut t = 0.0;
     let mut next_out = 0;
-    derivative(&x, &mut k[0], &mut acc, &mut lambda, &mut counters)
+    derivative(t, &x, &mut k[0], &mut acc, &mut lambda, &mut counters)
         .map_err(|e| (counters, fail(t, e)))?;
     while next_out < output_times.len() && output_times.at(next_out) <= 0.0 {
         write_sample(&x, &acc, &lambda, &mut y);
@@ -202,7 +233,7 @@ pub fn integrate<'t>(
             for i in 0..n {
                 stage[i] = x[i] + c * h * done[s - 1][i];
             }
-            derivative(&stage, &mut rest[0], &mut acc, &mut lambda, &mut counters)
+            derivative(t + c * h, &stage, &mut rest[0], &mut acc, &mut lambda, &mut counters)
                 .map_err(|e| (counters, fail(t, e)))?;
         }
         for i in 0..n {
@@ -216,7 +247,7 @@ pub fn integrate<'t>(
             ));
         }
         let (done, rest) = k.split_at_mut(4);
-        derivative(&x_new, &mut rest[0], &mut acc, &mut lambda, &mut counters)
+        derivative(t_new, &x_new, &mut rest[0], &mut acc, &mut lambda, &mut counters)
             .map_err(|e| (counters, fail(t_new, e)))?;
         let f0 = &done[0];
         let f1 = &rest[0];
@@ -242,6 +273,7 @@ pub fn integrate<'t>(
                 // `lambda` hold those of x_{n+1}).
                 dense.state_at(target, &mut sample);
                 derivative(
+                    target,
                     &sample,
                     &mut stage,
                     &mut acc_s,
@@ -271,7 +303,14 @@ pub fn integrate<'t>(
         // Cheap instability checks every 64 steps: energy growth and joint drift.
         if counters.steps % 64 == 0 {
             let e = energy(&x);
-            if e.abs() > ENERGY_GROWTH_LIMIT * e0.abs().max(1e-12) && e.abs() > 1e-9 {
+            let grew = match energy_check {
+                EnergyCheck::Passive => {
+                    e.abs() > ENERGY_GROWTH_LIMIT * e0.abs().max(1e-12) && e.abs() > 1e-9
+                }
+                EnergyCheck::Orbit(scale) => (e - e0).abs() > (ENERGY_GROWTH_LIMIT - 1.0) * scale,
+                EnergyCheck::Off => false,
+            };
+            if grew {
                 return Err((
                     counters,
                     fail(

@@ -6,12 +6,15 @@
 //!   reproduces Tables 4–5).
 //! - [`ancf`]: the ANCF cable element (Eqs. 6–14): consistent mass, internal force, tangent
 //!   stiffness and damping.
+//! - [`orbit`]: the field of a circular reference orbit in its rotating Hill frame (exact
+//!   differential gravity or Clohessy–Wiltshire, centrifugal, Coriolis, gravity-gradient torque).
 //!
 //! All kernels take and return fixed-size nalgebra types and never allocate; they know nothing
 //! of the system assembly or the integrators.
 
 pub mod ancf;
 pub mod lumping;
+pub mod orbit;
 pub mod spring;
 
 pub use ancf::{AncfCable, AncfEval, ElementMatrix, ElementVector};

@@ -102,3 +102,21 @@ impl FromStr for StrainMeasure {
         )
     }
 }
+
+impl FromStr for crate::config::GravityModel {
+    type Err = UnknownName;
+    /// `"exact"` or `"linear"` (exact, case-sensitive).
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        use crate::config::GravityModel;
+        by_name("gravity model", &GravityModel::ALL, GravityModel::name, s)
+    }
+}
+
+impl FromStr for crate::config::LoadFrame {
+    type Err = UnknownName;
+    /// `"body"` or `"orbit"` (exact, case-sensitive).
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        use crate::config::LoadFrame;
+        by_name("load frame", &LoadFrame::ALL, LoadFrame::name, s)
+    }
+}

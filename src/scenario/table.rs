@@ -40,6 +40,62 @@ pub struct Scenario {
     /// `[output]`: output sampling (optional).
     #[serde(default)]
     pub output: OutputTable,
+    /// `[orbit]`: circular reference orbit (optional; default none: an inertial frame).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub orbit: Option<OrbitTable>,
+}
+
+/// `[orbit]`: a circular reference orbit whose Hill frame the system lives in.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OrbitTable {
+    /// Altitude above `earth_radius`, m (exactly one of `altitude` and `radius`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub altitude: Option<f64>,
+    /// Orbit radius from the central body's centre, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radius: Option<f64>,
+    /// Radius the altitude is measured from, m; default 6378137.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub earth_radius: Option<f64>,
+    /// Gravitational parameter μ, m³/s²; default 3.986004418e14.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mu: Option<f64>,
+    /// `"exact"` or `"linear"`; default `"exact"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gravity: Option<String>,
+}
+
+/// `[[chaser.thrust]]` / `[[target.thrust]]`: a scheduled force and torque on the body.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ThrustTable {
+    /// Force, N; default 0.
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "exact_option"
+    )]
+    pub force: Option<[f64; 3]>,
+    /// Torque, N·m; default 0.
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "exact_option"
+    )]
+    pub torque: Option<[f64; 3]>,
+    /// `"body"` or `"orbit"`; default `"body"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frame: Option<String>,
+    /// Start of the ramp up, s; default 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start: Option<f64>,
+    /// From the start of the ramp up to the end of the ramp down, s; default: never ends.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub duration: Option<f64>,
+    /// Length of each ramp, s; default 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ramp: Option<f64>,
 }
 
 /// `[initial]`: additions to the bodies' initial state.
@@ -106,6 +162,9 @@ pub struct BodyTable {
     /// Main tether attachment point, body frame, m (required).
     #[serde(deserialize_with = "exact")]
     pub attachment: [f64; 3],
+    /// `[[chaser.thrust]]`: scheduled thrusts on the body; default none.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub thrust: Vec<ThrustTable>,
 }
 
 /// `[tether]`: the main tether (its material is shared by the sub-tethers).

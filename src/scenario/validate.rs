@@ -6,14 +6,14 @@ use nalgebra::{Matrix3, Quaternion, SymmetricEigen, UnitQuaternion, Vector3};
 
 use super::names::{allowed_sentence, UnknownName};
 use super::table::{
-    BodyTable, ConfigurationTable, InitialTable, ModelTable, OutputTable, Scenario, SolverTable,
-    TetherTable,
+    BodyTable, ConfigurationTable, InitialTable, ModelTable, OrbitTable, OutputTable, Scenario,
+    SolverTable, TetherTable, ThrustTable,
 };
 use super::{Overrides, ScenarioError};
 use crate::config::{
-    BodyConfig, Config, Configuration, ErrorNorm, InitialConfig, IntegratorKind, Lumping,
-    ModelConfig, ModelKind, OutputConfig, SolverConfig, StrainMeasure, SubTetherGeometry,
-    TetherConfig, TetherMaterial,
+    BodyConfig, Config, Configuration, ErrorNorm, GravityModel, InitialConfig, IntegratorKind,
+    LoadFrame, Lumping, ModelConfig, ModelKind, OrbitConfig, OutputConfig, SolverConfig,
+    StrainMeasure, SubTetherGeometry, TetherConfig, TetherMaterial, ThrustConfig,
 };
 
 /// Largest accepted count of lumped points or ANCF elements (per tether). Far beyond what can
@@ -122,6 +122,28 @@ const GEOMETRY_TOL: f64 = 1e-9;
 /// Allowed deviation of |q| from 1 for the orientation quaternions.
 const QUATERNION_TOL: f64 = 1e-6;
 
+/// Default radius the orbit's `altitude` is measured from (WGS-84 equatorial radius), m.
+pub const DEFAULT_EARTH_RADIUS: f64 = 6_378_137.0;
+/// Default gravitational parameter (Earth, EGM96/WGS-84), m³/s².
+pub const DEFAULT_MU: f64 = 3.986004418e14;
+/// Orbit radius, m: from a kilometre (a small asteroid's vicinity) to 1e12 m (beyond Jupiter).
+pub const ORBIT_RADIUS: Bounds = Bounds::new(1e3, 1e12, "m", "a kilometre to beyond Jupiter's orbit");
+/// Gravitational parameter μ, m³/s².
+pub const MU: Bounds = Bounds::new(
+    1.0,
+    1e21,
+    "m³/s²",
+    "a 15 kt asteroid to 750 times the Sun's 1.3e20",
+);
+/// Thrust force components, N.
+pub const THRUST_FORCE: Bounds = Bounds::new(0.0, 1e9, "N", "up to a Saturn V's first stage (3.5e7 N) times 30");
+/// Thrust torque components, N·m.
+pub const THRUST_TORQUE: Bounds = Bounds::new(0.0, 1e9, "N·m", "up to 1e9 N·m");
+/// Schedule times (start, duration, ramp), s.
+pub const SCHEDULE_TIME: Bounds = Bounds::new(0.0, 1e10, "s", "up to 300 years");
+/// Default ramp of a thrust schedule, s.
+pub const DEFAULT_RAMP: f64 = 1.0;
+
 /// Default end time, s.
 pub const DEFAULT_T_END: f64 = 5.0;
 /// Default interior lumped points of the main tether.
@@ -207,6 +229,10 @@ pub(crate) fn validate(
     let name = check.name(scenario.name.as_deref())?;
     let chaser = check.body("chaser", &scenario.chaser)?;
     let target = check.body("target", &scenario.target)?;
+    let orbit = match &scenario.orbit {
+        None => None,
+        Some(table) => Some(check.orbit(table)?),
+    };
     let tether = check.tether(&scenario.tether)?;
     let configuration = check.configuration(&scenario.configuration, &target)?;
     let sub_length = match &configuration {
@@ -227,6 +253,7 @@ pub(crate) fn validate(
         solver,
         initial,
         output,
+        orbit,
     })
 }
 
@@ -612,6 +639,12 @@ impl Checker<'_> {
             )?,
         };
         let attachment = self.point(&f("attachment"), table.attachment)?;
+        let thrust = table
+            .thrust
+            .iter()
+            .enumerate()
+            .map(|(i, t)| self.thrust(&format!("{body}.thrust[{i}]"), t))
+            .collect::<Result<Vec<_>, _>>()?;
         Ok(BodyConfig {
             mass,
             inertia,
@@ -621,6 +654,153 @@ impl Checker<'_> {
             velocity,
             angular_velocity,
             attachment,
+            thrust,
+        })
+    }
+
+    /// A vector whose every component's magnitude lies within `bounds`.
+    fn bounded_vector(
+        &self,
+        field: &str,
+        v: [f64; 3],
+        bounds: Bounds,
+    ) -> Result<Vector3<f64>, ScenarioError> {
+        let x = self.vector(field, v, bounds.unit)?;
+        if x.amax() <= bounds.max {
+            Ok(x)
+        } else {
+            Err(self.invalid(
+                field,
+                list(&v),
+                format!(
+                    "every component must be within ±{} {} ({})",
+                    short(bounds.max),
+                    bounds.unit,
+                    bounds.why
+                ),
+            ))
+        }
+    }
+
+    /// One `[[<body>.thrust]]` table, `prefix` its dotted path (`chaser.thrust[0]`).
+    fn thrust(&self, prefix: &str, table: &ThrustTable) -> Result<ThrustConfig, ScenarioError> {
+        let f = |key: &str| format!("{prefix}.{key}");
+        let force = match table.force {
+            None => Vector3::zeros(),
+            Some(v) => self.bounded_vector(&f("force"), v, THRUST_FORCE)?,
+        };
+        let torque = match table.torque {
+            None => Vector3::zeros(),
+            Some(v) => self.bounded_vector(&f("torque"), v, THRUST_TORQUE)?,
+        };
+        let frame = match table.frame.as_deref() {
+            None => LoadFrame::Body,
+            Some(name) => name.parse().map_err(|e: UnknownName| {
+                self.invalid(&f("frame"), format!("{name:?}"), allowed_sentence(&e.allowed))
+            })?,
+        };
+        let start = match table.start {
+            None => 0.0,
+            Some(x) => self.bounded(&f("start"), x, SCHEDULE_TIME)?,
+        };
+        let ramp = match table.ramp {
+            None => DEFAULT_RAMP,
+            Some(x) if x.is_finite() && x > 0.0 => self.bounded(&f("ramp"), x, SCHEDULE_TIME)?,
+            Some(x) => {
+                return Err(self.invalid(
+                    &f("ramp"),
+                    x,
+                    requirement(
+                        x,
+                        "> 0 (the thrust is switched by a smooth ramp of this length; a jump would be stepped across blindly)",
+                        "s",
+                    ),
+                ))
+            }
+        };
+        let duration = match table.duration {
+            None => f64::INFINITY,
+            Some(x) => {
+                let d = self.bounded(&f("duration"), x, SCHEDULE_TIME)?;
+                if d < 2.0 * ramp {
+                    return Err(self.invalid(
+                        &f("duration"),
+                        x,
+                        format!(
+                            "must be >= 2·ramp = {} s (a ramp up and a ramp down of {} s each)",
+                            short(2.0 * ramp),
+                            short(ramp)
+                        ),
+                    ));
+                }
+                d
+            }
+        };
+        Ok(ThrustConfig {
+            force,
+            torque,
+            frame,
+            start,
+            duration,
+            ramp,
+        })
+    }
+
+    /// `[orbit]`.
+    fn orbit(&self, table: &OrbitTable) -> Result<OrbitConfig, ScenarioError> {
+        let earth_radius = match table.earth_radius {
+            None => DEFAULT_EARTH_RADIUS,
+            Some(x) => self.bounded("orbit.earth_radius", x, ORBIT_RADIUS)?,
+        };
+        let radius = match (table.altitude, table.radius) {
+            (Some(h), None) => {
+                if !h.is_finite() || h < 0.0 {
+                    return Err(self.invalid("orbit.altitude", h, requirement(h, ">= 0", "m")));
+                }
+                let r = earth_radius + h;
+                if r > ORBIT_RADIUS.max {
+                    return Err(self.invalid(
+                        "orbit.altitude",
+                        h,
+                        format!(
+                            "earth_radius + altitude must be at most {} m ({})",
+                            short(ORBIT_RADIUS.max),
+                            ORBIT_RADIUS.why
+                        ),
+                    ));
+                }
+                r
+            }
+            (None, Some(r)) => self.bounded("orbit.radius", r, ORBIT_RADIUS)?,
+            (Some(h), Some(_)) => {
+                return Err(self.invalid(
+                    "orbit.altitude",
+                    h,
+                    "give exactly one of `orbit.altitude` and `orbit.radius`, not both",
+                ))
+            }
+            (None, None) => {
+                return Err(self.invalid(
+                    "orbit.altitude",
+                    "(missing)",
+                    "required: give `orbit.altitude` (m above orbit.earth_radius) or `orbit.radius` (m)",
+                ))
+            }
+        };
+        let mu = match table.mu {
+            None => DEFAULT_MU,
+            Some(x) => self.bounded("orbit.mu", x, MU)?,
+        };
+        let gravity = match table.gravity.as_deref() {
+            None => GravityModel::default(),
+            Some(name) => name.parse().map_err(|e: UnknownName| {
+                self.invalid("orbit.gravity", format!("{name:?}"), allowed_sentence(&e.allowed))
+            })?,
+        };
+        Ok(OrbitConfig {
+            radius,
+            mu,
+            gravity,
         })
     }
 

@@ -42,16 +42,23 @@
 //! a pin, not the six-coordinate tie Eq. 21 reads as, see FACTS.md). They are enforced at
 //! acceleration level with Baumgarte stabilisation, Φ̈ + 2ω_b Φ̇ + ω_b² Φ = 0 (Eq. 20).
 
+pub mod load;
 pub mod point;
 pub mod sparse;
+
+use std::sync::Arc;
 
 use nalgebra::{DMatrix, Matrix3, Vector3, Vector4};
 
 use crate::config::{Config, Configuration, ModelKind};
 use crate::math::rotation::skew;
 use crate::model::ancf::{AncfCable, AncfEval, ElementVector};
+use crate::math::gauss::{gauss_legendre, GaussRule};
+use crate::math::rotation::d_rotate_transpose;
 use crate::model::lumping::node_masses;
+use crate::model::orbit::OrbitField;
 use crate::model::spring::SpringDamper;
+use load::{Load, Thrust};
 use point::{BodyFrame, Point};
 use sparse::Sink;
 
@@ -245,6 +252,20 @@ pub struct System {
     initial_q: Vec<f64>,
     initial_v: Vec<f64>,
     joint_force_work: JointForceCache,
+    /// The reference orbit's field (`[orbit]`), `None` in an inertial frame without fields.
+    pub orbit: Option<OrbitField>,
+    /// External loads on the bodies (the scenario's thrusts, and any a library user adds with
+    /// [`System::add_load`] before building the DAE).
+    pub loads: Vec<Arc<dyn Load>>,
+}
+
+/// Gauss points per ANCF element for the orbit field: 4 integrate the mass matrix's degree-6
+/// integrand SᵀS exactly, so a field linear in r (Clohessy–Wiltshire, centrifugal, Coriolis)
+/// gives exactly (M ⊗ operator)·e, consistent with the element's mass.
+pub const ORBIT_QUADRATURE_POINTS: usize = 4;
+
+fn orbit_rule() -> GaussRule {
+    gauss_legendre(ORBIT_QUADRATURE_POINTS)
 }
 
 /// Buffers for reading the joint forces λ at a state (`System::joint_forces`), made on first
@@ -670,11 +691,29 @@ impl System {
             initial_q: q,
             initial_v: v,
             joint_force_work: JointForceCache::default(),
+            orbit: config.orbit.as_ref().map(OrbitField::new),
+            loads: Vec::new(),
         };
+        for (k, body) in [&config.chaser, &config.target].into_iter().enumerate() {
+            for thrust in &body.thrust {
+                system.loads.push(Arc::new(Thrust::new(k, thrust)));
+            }
+        }
         system.mass_entries = system.assemble_mass();
         system.translational = system.find_translational_blocks();
         system.mass_solver = MassSolver::new(&system).map_err(fail)?;
         Ok(system)
+    }
+
+    /// Total mass, kg: bodies (with what they carry), point masses and ANCF tethers.
+    pub fn total_mass(&self) -> f64 {
+        self.bodies.iter().map(|b| b.mass).sum::<f64>()
+            + self.point_masses.iter().map(|p| p.mass).sum::<f64>()
+            + self
+                .ancf
+                .iter()
+                .map(|t| t.element.mass_per_length * t.element.length * t.elements as f64)
+                .sum::<f64>()
     }
 
     /// Number of constraint equations (3 per joint).
@@ -770,10 +809,19 @@ impl System {
         self.mass_solver.solve(self, x);
     }
 
-    /// Generalised applied force f(q, v) (length nv): tether forces and gyroscopic torques.
-    /// With `jac`, also adds ∂f/∂q and ∂f/∂v at the given offsets.
+    /// Adds an external load (its Jacobian entries become part of the pattern of a DAE built
+    /// afterwards).
+    pub fn add_load(&mut self, load: Arc<dyn Load>) {
+        self.loads.push(load);
+    }
+
+    /// Generalised applied force f(t, q, v) (length nv): tether forces, gyroscopic torques, and
+    /// with an orbit its field on every mass point and the gravity-gradient torques, plus the
+    /// external loads at time t (s). With `jac`, also adds ∂f/∂q and ∂f/∂v at the given offsets.
+    /// Without orbit and loads the time is not read and nothing is added to the passive system.
     pub fn forces(
         &self,
+        t: f64,
         q: &[f64],
         v: &[f64],
         f: &mut [f64],
@@ -845,6 +893,155 @@ impl System {
                 }
             }
         }
+        if let Some(field) = &self.orbit {
+            self.add_orbit_forces(field, &frames, q, v, f, jac.as_mut().map(|(s, c)| (&mut **s, *c)));
+        }
+        for load in &self.loads {
+            let frame = &frames[load.body()];
+            let w = load.wrench(t, frame);
+            for i in 0..3 {
+                f[frame.voff + i] += w.force[i];
+                f[frame.voff + 3 + i] += w.torque[i];
+            }
+            if let Some((sink, c)) = jac.as_mut() {
+                load.add_jacobian(t, frame, sink, *c);
+            }
+        }
+    }
+
+    /// The orbit field's generalised forces ([`crate::model::orbit`]): m·field at every body
+    /// centre and point mass, ∫ρA Sᵀ field dx over every ANCF element by
+    /// [`ORBIT_QUADRATURE_POINTS`]-point Gauss quadrature, and on every body the gravity-gradient
+    /// torque and the terms of the frame's rotation. A body's ω is its angular velocity relative
+    /// to the Hill frame, so its inertial angular velocity is ω_I = ω + n b with b = Aᵀẑ, and
+    /// Euler's equation J ω̇_I + ω_I × Jω_I = T with ḃ = −ω × b gives
+    /// J ω̇ = T − ω_I × Jω_I + n J(ω × b); [`System::forces`] has already added −ω × Jω, the
+    /// rest is added here.
+    fn add_orbit_forces(
+        &self,
+        field: &OrbitField,
+        frames: &[BodyFrame; 2],
+        q: &[f64],
+        v: &[f64],
+        f: &mut [f64],
+        mut jac: Option<(&mut Sink, JacobianColumns)>,
+    ) {
+        let n = field.n;
+        let cor = field.coriolis_matrix();
+        let z = Vector3::z();
+        for (b, fr) in self.bodies.iter().zip(frames) {
+            let fv = field.at(&fr.r, &fr.vel);
+            let j = &b.inertia;
+            let bz = fr.rot.transpose() * z;
+            let w = fr.omega;
+            let d = field.gradient_direction(&fr.r);
+            let u = fr.rot.transpose() * d;
+            let (tgg, dtgg) = field.gradient_torque(j, &u);
+            let rotating = -(w.cross(&(j * bz)) + bz.cross(&(j * w))) * n
+                - bz.cross(&(j * bz)) * (n * n)
+                + j * w.cross(&bz) * n;
+            let torque = tgg + rotating;
+            for i in 0..3 {
+                f[b.voff + i] += b.mass * fv.acceleration[i];
+                f[b.voff + 3 + i] += torque[i];
+            }
+            if let Some((sink, c)) = jac.as_mut() {
+                sink.add3(c.row + b.voff, c.q + b.qoff, &(fv.d_position * b.mass));
+                sink.add3(c.row + b.voff, c.v + b.voff, &(cor * b.mass));
+                let d_omega = (skew(&(j * bz)) - skew(&bz) * j - j * skew(&bz)) * n;
+                let d_b = -(skew(&w) * j - skew(&(j * w))) * n
+                    - (skew(&bz) * j - skew(&(j * bz))) * (n * n)
+                    + j * skew(&w) * n;
+                let d_quat = d_b * d_rotate_transpose(&fr.quat, &z)
+                    + dtgg * d_rotate_transpose(&fr.quat, &d);
+                sink.add3xw(c.row + b.voff + 3, c.q + b.qoff + 3, &d_quat, 4);
+                // u depends on r only in the exact field (d = R₀x̂ + r); written in both.
+                let d_r = match field.gravity {
+                    crate::config::GravityModel::Exact => dtgg * fr.rot.transpose(),
+                    crate::config::GravityModel::Linear => Matrix3::zeros(),
+                };
+                sink.add3(c.row + b.voff + 3, c.q + b.qoff, &d_r);
+                sink.add3(c.row + b.voff + 3, c.v + b.voff + 3, &d_omega);
+            }
+        }
+        for p in &self.point_masses {
+            let x = Vector3::new(q[p.q], q[p.q + 1], q[p.q + 2]);
+            let xd = Vector3::new(v[p.v], v[p.v + 1], v[p.v + 2]);
+            let fv = field.at(&x, &xd);
+            for i in 0..3 {
+                f[p.v + i] += p.mass * fv.acceleration[i];
+            }
+            if let Some((sink, c)) = jac.as_mut() {
+                sink.add3(c.row + p.v, c.q + p.q, &(fv.d_position * p.mass));
+                sink.add3(c.row + p.v, c.v + p.v, &(cor * p.mass));
+            }
+        }
+        let rule = orbit_rule();
+        let vec3 = |x: &[f64], o: usize| Vector3::new(x[o], x[o + 1], x[o + 2]);
+        for t in &self.ancf {
+            let dm_total = t.element.mass_per_length * t.element.length;
+            for k in 0..t.elements {
+                let (oq, ov) = (t.q + 6 * k, t.v + 6 * k);
+                for (&xi, &wt) in rule.points.iter().zip(rule.weights) {
+                    let s = t.element.shape_functions(xi);
+                    let dm = dm_total * wt;
+                    let mut r = Vector3::zeros();
+                    let mut rd = Vector3::zeros();
+                    for (i, si) in s.iter().enumerate() {
+                        r += vec3(q, oq + 3 * i) * *si;
+                        rd += vec3(v, ov + 3 * i) * *si;
+                    }
+                    let fv = field.at(&r, &rd);
+                    for (i, si) in s.iter().enumerate() {
+                        for c in 0..3 {
+                            f[ov + 3 * i + c] += dm * si * fv.acceleration[c];
+                        }
+                    }
+                    if let Some((sink, c)) = jac.as_mut() {
+                        for (i, si) in s.iter().enumerate() {
+                            for (jj, sj) in s.iter().enumerate() {
+                                let w = dm * si * sj;
+                                sink.add3(c.row + ov + 3 * i, c.q + oq + 3 * jj, &(fv.d_position * w));
+                                sink.add3(c.row + ov + 3 * i, c.v + ov + 3 * jj, &(cor * w));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Potential energy of the orbit field (J): the field's potential Φ at every mass point
+    /// (the ANCF elements by the quadrature of [`System::forces`]), the gravity-gradient potential
+    /// of every body, and −½n² bᵀJb of its rotation with the frame (b = Aᵀẑ). Zero without an
+    /// orbit.
+    pub fn orbit_potential(&self, q: &[f64], v: &[f64]) -> f64 {
+        let Some(field) = &self.orbit else {
+            return 0.0;
+        };
+        let frames = self.frames(q, v);
+        let n = field.n;
+        let mut e = 0.0;
+        for (b, fr) in self.bodies.iter().zip(&frames) {
+            let bz = fr.rot.transpose() * Vector3::z();
+            let u = fr.rot.transpose() * field.gradient_direction(&fr.r);
+            e += b.mass * field.potential(&fr.r) + field.gradient_potential(&b.inertia, &u)
+                - 0.5 * n * n * bz.dot(&(b.inertia * bz));
+        }
+        for p in &self.point_masses {
+            e += p.mass * field.potential(&Vector3::new(q[p.q], q[p.q + 1], q[p.q + 2]));
+        }
+        let rule = orbit_rule();
+        for t in &self.ancf {
+            let dm_total = t.element.mass_per_length * t.element.length;
+            for k in 0..t.elements {
+                let el = ElementVector::from_column_slice(&q[t.q + 6 * k..t.q + 6 * k + 12]);
+                for (&xi, &wt) in rule.points.iter().zip(rule.weights) {
+                    e += dm_total * wt * field.potential(&t.element.position(&el, xi));
+                }
+            }
+        }
+        e
     }
 
     /// Adds −Gᵀλ to `f` (the joint forces: −λ_j at joint j's point a, +λ_j at its point b).
@@ -993,6 +1190,7 @@ impl System {
     /// of each column and n_c + 2 constraint evaluations — no per-column banded solves.
     pub fn accelerations(
         &self,
+        t: f64,
         q: &[f64],
         v: &[f64],
         work: &mut Workspace,
@@ -1000,7 +1198,7 @@ impl System {
         lambda: &mut [f64],
     ) -> Result<(), String> {
         let nc = self.nc();
-        self.forces(q, v, &mut work.f, None);
+        self.forces(t, q, v, &mut work.f, None);
         acc.copy_from_slice(&work.f);
         self.mass_solve(acc);
         if nc == 0 {
@@ -1080,8 +1278,11 @@ impl System {
         }
     }
 
-    /// Kinetic energy ½vᵀMv and elastic energy (springs ½k(l − l₀)² when taut, ANCF strain
-    /// energy), J.
+    /// Kinetic energy ½vᵀMv and potential energy, J: the elastic energy (springs ½k(l − l₀)²
+    /// when taut, ANCF strain energy) and, with an orbit, [`System::orbit_potential`]. In the
+    /// rotating Hill frame v is relative to the frame, and the sum is the Jacobi integral,
+    /// conserved by an undamped run without loads; it can be negative. Loads do work that is
+    /// not counted.
     pub fn energy(&self, q: &[f64], v: &[f64]) -> (f64, f64) {
         let kinetic = 0.5
             * self
@@ -1101,6 +1302,9 @@ impl System {
                 let e = ElementVector::from_column_slice(&q[t.q + 6 * k..t.q + 6 * k + 12]);
                 elastic += t.element.strain_energy(&e);
             }
+        }
+        if self.orbit.is_some() {
+            elastic += self.orbit_potential(q, v);
         }
         (kinetic, elastic)
     }
@@ -1144,11 +1348,12 @@ impl System {
     }
 
     /// Tension read by a probe, N (the axial force of an ANCF cable that carries compression
-    /// may be negative). A [`TensionProbe::Joint`] solves for the joint forces at (q, v)
-    /// ([`System::joint_forces`]); read several at one state with [`System::tensions`].
-    pub fn tension(&self, probe: &TensionProbe, q: &[f64], v: &[f64]) -> f64 {
+    /// may be negative). A [`TensionProbe::Joint`] solves for the joint forces at (t, q, v)
+    /// ([`System::joint_forces`]; t matters only with loads); read several at one state with
+    /// [`System::tensions`].
+    pub fn tension(&self, probe: &TensionProbe, t: f64, q: &[f64], v: &[f64]) -> f64 {
         let mut out = [0.0];
-        self.tensions(std::slice::from_ref(probe), q, v, None, &mut out);
+        self.tensions(std::slice::from_ref(probe), t, q, v, None, &mut out);
         out[0]
     }
 
@@ -1158,6 +1363,7 @@ impl System {
     pub fn tensions(
         &self,
         probes: &[TensionProbe],
+        t: f64,
         q: &[f64],
         v: &[f64],
         lambda: Option<&[f64]>,
@@ -1174,7 +1380,7 @@ impl System {
             None => {
                 let (work, solved) =
                     cache.get_or_insert_with(|| (self.workspace(), vec![0.0; self.nc()]));
-                if joints && self.joint_forces(q, v, work, solved).is_err() {
+                if joints && self.joint_forces(t, q, v, work, solved).is_err() {
                     solved.iter_mut().for_each(|l| *l = f64::NAN);
                 }
                 solved
@@ -1210,13 +1416,14 @@ impl System {
     /// its point b.
     pub fn joint_forces(
         &self,
+        t: f64,
         q: &[f64],
         v: &[f64],
         work: &mut Workspace,
         lambda: &mut [f64],
     ) -> Result<(), String> {
         let mut acc = std::mem::take(&mut work.acc);
-        let result = self.accelerations(q, v, work, &mut acc, lambda);
+        let result = self.accelerations(t, q, v, work, &mut acc, lambda);
         work.acc = acc;
         result
     }

@@ -1,0 +1,171 @@
+//! External loads on the rigid bodies (effectors): a force through the body's centre of mass
+//! and a torque, computed from (t, state), with their analytic Jacobian.
+//!
+//! A [`Load`] adds to the generalised force of its body: the force (system frame: the Hill frame
+//! with an `[orbit]`, else the inertial frame) to the body's linear block, the torque (body
+//! frame) to its rotational block. A load that depends on the state writes its derivatives into
+//! the Jacobian sink; like every assembly routine it must make the same writes at every (t,
+//! state) (zeros included: the pattern is recorded once, at t = 0 and the initial state).
+
+use std::fmt::Debug;
+
+use nalgebra::Vector3;
+
+use super::point::BodyFrame;
+use super::sparse::Sink;
+use super::JacobianColumns;
+use crate::config::{LoadFrame, ThrustConfig};
+use crate::math::rotation::{d_rotate, d_rotate_transpose};
+
+/// A force and a torque on one body.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Wrench {
+    /// Force through the centre of mass, system frame, N.
+    pub force: Vector3<f64>,
+    /// Torque, body frame, N·m.
+    pub torque: Vector3<f64>,
+}
+
+/// An external load on a rigid body (Basilisk's dynamic effector, Chrono's load).
+pub trait Load: Debug + Send + Sync {
+    /// The body it acts on (0 chaser, 1 target).
+    fn body(&self) -> usize;
+
+    /// The wrench at time `t` (s) with the body in state `frame`.
+    fn wrench(&self, t: f64, frame: &BodyFrame) -> Wrench;
+
+    /// Adds ∂(force, torque)/∂(q, v) of the body's generalised force at rows `cols.row +
+    /// frame.voff`, columns `cols.q + …` and `cols.v + …`. The default writes nothing: a load
+    /// independent of the state.
+    fn add_jacobian(&self, _t: f64, _frame: &BodyFrame, _sink: &mut Sink, _cols: JacobianColumns) {}
+}
+
+/// A smooth on–off switch: 0 before `start`, up to 1 over `ramp` s, 1 until
+/// `start + duration − ramp`, down to 0 over `ramp` s. Each ramp is the quintic smoothstep
+/// 10τ³ − 15τ⁴ + 6τ⁵, so the profile is C² (value, rate and its rate continuous): the implicit
+/// integrators' error control sees a smooth force and never steps across a jump.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Schedule {
+    /// Start of the ramp up, s.
+    pub start: f64,
+    /// From the start of the ramp up to the end of the ramp down, s (may be ∞).
+    pub duration: f64,
+    /// Length of each ramp, s (> 0, 2·ramp ≤ duration).
+    pub ramp: f64,
+}
+
+/// The quintic smoothstep on τ ∈ [0, 1], clamped outside.
+fn smoothstep(tau: f64) -> f64 {
+    let t = tau.clamp(0.0, 1.0);
+    t * t * t * (10.0 + t * (-15.0 + 6.0 * t))
+}
+
+impl Schedule {
+    /// The factor in [0, 1] at time t.
+    pub fn factor(&self, t: f64) -> f64 {
+        let up = smoothstep((t - self.start) / self.ramp);
+        if self.duration.is_finite() {
+            up * smoothstep((self.start + self.duration - t) / self.ramp)
+        } else {
+            up
+        }
+    }
+}
+
+/// A scheduled thrust: constant force and torque in the body frame or the orbit frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Thrust {
+    /// Body index.
+    pub body: usize,
+    /// Force, N, in `frame`.
+    pub force: Vector3<f64>,
+    /// Torque, N·m, in `frame`.
+    pub torque: Vector3<f64>,
+    /// Frame of force and torque.
+    pub frame: LoadFrame,
+    /// When it acts.
+    pub schedule: Schedule,
+}
+
+impl Thrust {
+    /// A thrust on `body` from its validated configuration.
+    pub fn new(body: usize, config: &ThrustConfig) -> Thrust {
+        Thrust {
+            body,
+            force: config.force,
+            torque: config.torque,
+            frame: config.frame,
+            schedule: Schedule {
+                start: config.start,
+                duration: config.duration,
+                ramp: config.ramp,
+            },
+        }
+    }
+}
+
+impl Load for Thrust {
+    fn body(&self) -> usize {
+        self.body
+    }
+
+    fn wrench(&self, t: f64, frame: &BodyFrame) -> Wrench {
+        let s = self.schedule.factor(t);
+        match self.frame {
+            LoadFrame::Body => Wrench {
+                force: frame.rot * self.force * s,
+                torque: self.torque * s,
+            },
+            LoadFrame::Orbit => Wrench {
+                force: self.force * s,
+                torque: frame.rot.transpose() * self.torque * s,
+            },
+        }
+    }
+
+    /// A body-frame force turns with the body (∂(A F)/∂quaternion), an orbit-frame torque is
+    /// seen from the turning body (∂(AᵀT)/∂quaternion); written whatever the schedule's factor.
+    fn add_jacobian(&self, t: f64, frame: &BodyFrame, sink: &mut Sink, cols: JacobianColumns) {
+        let s = self.schedule.factor(t);
+        match self.frame {
+            LoadFrame::Body => sink.add3xw(
+                cols.row + frame.voff,
+                cols.q + frame.qoff + 3,
+                &(d_rotate(&frame.quat, &self.force) * s),
+                4,
+            ),
+            LoadFrame::Orbit => sink.add3xw(
+                cols.row + frame.voff + 3,
+                cols.q + frame.qoff + 3,
+                &(d_rotate_transpose(&frame.quat, &self.torque) * s),
+                4,
+            ),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_schedule_is_smooth_and_reaches_one() {
+        let s = Schedule {
+            start: 2.0,
+            duration: 10.0,
+            ramp: 1.0,
+        };
+        assert_eq!(s.factor(1.9), 0.0);
+        assert_eq!(s.factor(2.0), 0.0);
+        assert_eq!(s.factor(3.0), 1.0);
+        assert_eq!(s.factor(7.0), 1.0);
+        assert_eq!(s.factor(12.0), 0.0);
+        assert!((s.factor(2.5) - 0.5).abs() < 1e-15);
+        // Rate continuous at the ramp's ends: one-sided differences vanish like h².
+        let h = 1e-4;
+        for t in [2.0, 3.0, 11.0, 12.0] {
+            assert!((s.factor(t + h) - s.factor(t)).abs() < 1e-10, "{t}");
+            assert!((s.factor(t) - s.factor(t - h)).abs() < 1e-10, "{t}");
+        }
+    }
+}
