@@ -562,9 +562,11 @@ impl SampleStatistics {
 /// and asking it after every step whether to go on. Nothing of the samples is kept here but
 /// the running statistics and the first and last record.
 pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn Sink) -> Outcome {
-    let dae = TetherDae::new(system);
-    // The DAE is autonomous: the integrator runs on τ = t − t_start from τ = 0.
+    let mut dae = TetherDae::new(system);
+    // The integrator runs on τ = t − t_start from τ = 0; the DAE evaluates its loads at
+    // t_start + τ.
     let t_start = options.t_start;
+    dae.time_origin = t_start;
     let local = SolveOptions {
         t_start: 0.0,
         t_end: options.t_end - t_start,

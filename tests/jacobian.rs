@@ -6,9 +6,9 @@
 mod common;
 
 use common::{scenario, six_combinations, Lcg};
+use tether_dae::config::{GravityModel, LoadFrame, OrbitConfig, ThrustConfig};
 use tether_dae::dae::TetherDae;
 use tether_dae::system::{System, TensionProbe};
-use tether_dae::config::{GravityModel, LoadFrame, OrbitConfig, ThrustConfig};
 use tether_dae::Config;
 
 /// The time the Jacobian is checked at: inside the ramp up of the orbit cases' thrusts (start

@@ -84,6 +84,10 @@ pub struct TetherDae {
     pub system: System,
     /// Layout of y.
     pub layout: Layout,
+    /// Time (s) at the integrator's τ = 0: the residual and the Jacobian at τ evaluate the
+    /// loads at `time_origin + τ` (a restart from a saved state at t₀ runs on τ = t − t₀).
+    /// Default 0.
+    pub time_origin: f64,
     pattern: Pattern,
     mass: Vec<(usize, usize, f64)>,
     work: RefCell<Workspace>,
@@ -115,6 +119,7 @@ impl TetherDae {
         let mut dae = TetherDae {
             system,
             layout,
+            time_origin: 0.0,
             pattern: Pattern::build(0, 0, &[]),
             mass,
             work,
@@ -148,8 +153,9 @@ impl TetherDae {
         self.layout.constrained && i >= self.layout.n_differential()
     }
 
-    /// y at t = 0: the system's initial state, with consistent accelerations and joint forces
-    /// from the acceleration-level system when there are joints.
+    /// y at τ = 0: the system's initial state, with consistent accelerations and joint forces
+    /// from the acceleration-level system (loads at [`TetherDae::time_origin`]) when there are
+    /// joints.
     pub fn initial_state(&self) -> Result<Vec<f64>, String> {
         let (q, v) = self.system.initial_state();
         self.state_from(&q, &v)
@@ -164,8 +170,14 @@ impl TetherDae {
         if l.constrained {
             let (head, tail) = y.split_at_mut(l.lambda());
             let acc = &mut head[l.a()..];
-            self.system
-                .accelerations(0.0, q, v, &mut self.work.borrow_mut(), acc, tail)?;
+            self.system.accelerations(
+                self.time_origin,
+                q,
+                v,
+                &mut self.work.borrow_mut(),
+                acc,
+                tail,
+            )?;
         }
         Ok(y)
     }
@@ -176,8 +188,10 @@ impl TetherDae {
         (&y[..l.nq], &y[l.v()..l.v() + l.nv])
     }
 
-    /// F(t, y) into `out` (length n); t (s) matters only with loads.
-    pub fn residual(&self, t: f64, y: &[f64], out: &mut [f64]) {
+    /// F(τ, y) into `out` (length n), τ the integrator's time (s, the loads are evaluated at
+    /// [`TetherDae::time_origin`] + τ); it matters only with loads.
+    pub fn residual(&self, tau: f64, y: &[f64], out: &mut [f64]) {
+        let t = self.time_origin + tau;
         let l = self.layout;
         let (q, v) = self.positions_velocities(y);
         let (rq, rest) = out.split_at_mut(l.nq);
@@ -199,10 +213,11 @@ impl TetherDae {
         self.system.constraints(q, v, a, rl, None);
     }
 
-    /// ∂F/∂y at (t, y), values in the order of [`TetherDae::pattern`].
-    pub fn jacobian_values(&self, t: f64, y: &[f64], values: &mut [f64]) {
+    /// ∂F/∂y at (τ, y), values in the order of [`TetherDae::pattern`] (τ as in
+    /// [`TetherDae::residual`]).
+    pub fn jacobian_values(&self, tau: f64, y: &[f64], values: &mut [f64]) {
         let mut sink = Sink::fill(values, &self.pattern);
-        self.assemble_jacobian(t, y, &mut sink);
+        self.assemble_jacobian(self.time_origin + tau, y, &mut sink);
         debug_assert_eq!(sink.writes(), self.pattern.slots.len());
     }
 
@@ -217,7 +232,7 @@ impl TetherDae {
             misplaced: 0,
             first: None,
         };
-        self.assemble_jacobian(t, y, &mut sink);
+        self.assemble_jacobian(self.time_origin + t, y, &mut sink);
         match sink {
             Sink::Check {
                 k,

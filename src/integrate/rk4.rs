@@ -60,6 +60,9 @@ fn energy_check(dae: &TetherDae, x: &[f64]) -> EnergyCheck {
     EnergyCheck::Orbit(ke.abs() + pe.abs() + motion)
 }
 
+/// Solves for λ at time t and an interpolated state x (into the last argument).
+type SolveInside<'b> = dyn FnMut(f64, &[f64], &mut [f64]) + 'b;
+
 /// Cubic Hermite interpolant of one step: x(t) from (x₀, ẋ₀) at t₀ and (x₁, ẋ₁) at t₁, with
 /// the joint forces λ₀, λ₁ of the two ends (and the means to solve for them inside).
 struct Hermite<'a, 'b> {
@@ -72,7 +75,7 @@ struct Hermite<'a, 'b> {
     lambda0: &'a [f64],
     lambda1: &'a [f64],
     /// Solves for λ at time t and an interpolated state x (into the last argument).
-    solve: &'a mut (dyn FnMut(f64, &[f64], &mut [f64]) + 'b),
+    solve: &'a mut SolveInside<'b>,
     sample: &'a mut [f64],
 }
 
@@ -155,7 +158,10 @@ pub fn integrate<'t>(
     let mut dense_sample = vec![0.0; n];
     let mut solve_inside = |t: f64, x: &[f64], lambda: &mut [f64]| {
         let (q, v) = x.split_at(nq);
-        if sys.joint_forces(t, q, v, &mut dense_work, lambda).is_err() {
+        if sys
+            .joint_forces(dae.time_origin + t, q, v, &mut dense_work, lambda)
+            .is_err()
+        {
             lambda.iter_mut().for_each(|l| *l = f64::NAN);
         }
     };
@@ -187,7 +193,7 @@ pub fn integrate<'t>(
      -> Result<(), String> {
         let (q, v) = x.split_at(nq);
         sys.position_rates(q, v, &mut out[..nq]);
-        sys.accelerations(t, q, v, &mut work, acc, lambda)
+        sys.accelerations(dae.time_origin + t, q, v, &mut work, acc, lambda)
             .map_err(|e| format!("{e}: {unstable}"))?;
         out[nq..].copy_from_slice(acc);
         counters.residual_evaluations += 1;
@@ -233,8 +239,15 @@ pub fn integrate<'t>(
             for i in 0..n {
                 stage[i] = x[i] + c * h * done[s - 1][i];
             }
-            derivative(t + c * h, &stage, &mut rest[0], &mut acc, &mut lambda, &mut counters)
-                .map_err(|e| (counters, fail(t, e)))?;
+            derivative(
+                t + c * h,
+                &stage,
+                &mut rest[0],
+                &mut acc,
+                &mut lambda,
+                &mut counters,
+            )
+            .map_err(|e| (counters, fail(t, e)))?;
         }
         for i in 0..n {
             x_new[i] = x[i] + h / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);
@@ -247,8 +260,15 @@ pub fn integrate<'t>(
             ));
         }
         let (done, rest) = k.split_at_mut(4);
-        derivative(t_new, &x_new, &mut rest[0], &mut acc, &mut lambda, &mut counters)
-            .map_err(|e| (counters, fail(t_new, e)))?;
+        derivative(
+            t_new,
+            &x_new,
+            &mut rest[0],
+            &mut acc,
+            &mut lambda,
+            &mut counters,
+        )
+        .map_err(|e| (counters, fail(t_new, e)))?;
         let f0 = &done[0];
         let f1 = &rest[0];
         let mut dense = Hermite {

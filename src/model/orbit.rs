@@ -151,7 +151,11 @@ impl OrbitField {
 
     /// Gravity-gradient torque (body frame, N·m) on inertia `j` for u = Aᵀ·[`gradient_direction`]
     /// (body frame), and ∂T/∂u.
-    pub fn gradient_torque(&self, j: &Matrix3<f64>, u: &Vector3<f64>) -> (Vector3<f64>, Matrix3<f64>) {
+    pub fn gradient_torque(
+        &self,
+        j: &Matrix3<f64>,
+        u: &Vector3<f64>,
+    ) -> (Vector3<f64>, Matrix3<f64>) {
         let ju = j * u;
         let cross = u.cross(&ju);
         let dcross = skew(u) * j - skew(&ju);
@@ -163,7 +167,10 @@ impl OrbitField {
             GravityModel::Exact => {
                 let u2 = u.norm_squared();
                 let k = 3.0 * self.mu / (u2 * u2 * u2.sqrt());
-                (cross * k, dcross * k - cross * u.transpose() * (5.0 * k / u2))
+                (
+                    cross * k,
+                    dcross * k - cross * u.transpose() * (5.0 * k / u2),
+                )
             }
         }
     }
@@ -211,7 +218,10 @@ mod tests {
             let a = f.at(&r, &Vector3::zeros()).acceleration;
             let grad = fd_gradient(|x| f.potential(x), &r, 1.0);
             // Central differences of a quadratic-scale potential: error ~ h²·|∇³Φ| ≪ 1e-9 |a|.
-            assert!((a + grad).norm() < 1e-8 * a.norm(), "{gravity:?}: {a} vs {grad}");
+            assert!(
+                (a + grad).norm() < 1e-8 * a.norm(),
+                "{gravity:?}: {a} vs {grad}"
+            );
         }
     }
 
@@ -228,7 +238,10 @@ mod tests {
                 let col = (f.at(&a, &Vector3::zeros()).acceleration
                     - f.at(&b, &Vector3::zeros()).acceleration)
                     / 2.0;
-                assert!((col - d.column(i)).norm() < 1e-9 * d.norm(), "{gravity:?} {i}");
+                assert!(
+                    (col - d.column(i)).norm() < 1e-9 * d.norm(),
+                    "{gravity:?} {i}"
+                );
             }
         }
     }
@@ -242,7 +255,11 @@ mod tests {
             let (gl, _) = l.gravity(&r);
             // Difference is second order: |ge − gl| ~ n²|r|²/R₀ (within a factor 5).
             let bound = 5.0 * e.n * e.n * r.norm_squared() / e.radius;
-            assert!((ge - gl).norm() <= bound.max(1e-22), "{x}: {}", (ge - gl).norm());
+            assert!(
+                (ge - gl).norm() <= bound.max(1e-22),
+                "{x}: {}",
+                (ge - gl).norm()
+            );
             let (ue, ul) = (e.gravity_potential(&r), l.gravity_potential(&r));
             assert!((ue - ul).abs() <= bound * r.norm(), "{x}: {ue} {ul}");
         }
@@ -264,13 +281,19 @@ mod tests {
                 a[i] += h;
                 b[i] -= h;
                 let col = (f.gradient_torque(&j, &a).0 - f.gradient_torque(&j, &b).0) / (2.0 * h);
-                assert!((col - d.column(i)).norm() < 1e-6 * d.norm(), "{gravity:?} {i}");
+                assert!(
+                    (col - d.column(i)).norm() < 1e-6 * d.norm(),
+                    "{gravity:?} {i}"
+                );
             }
             // Torque = u × ∂V/∂u (a rotation δθ of the body turns u by −δθ × u, so
             // δV = −δθ·(u × ∇V) and T = −∂V/∂θ).
             let grad = fd_gradient(|x| f.gradient_potential(&j, x), &u, h);
             let expected = u.cross(&grad);
-            assert!((t - expected).norm() < 1e-6 * t.norm(), "{gravity:?}: {t} vs {expected}");
+            assert!(
+                (t - expected).norm() < 1e-6 * t.norm(),
+                "{gravity:?}: {t} vs {expected}"
+            );
         }
     }
 }

@@ -127,7 +127,8 @@ pub const DEFAULT_EARTH_RADIUS: f64 = 6_378_137.0;
 /// Default gravitational parameter (Earth, EGM96/WGS-84), m³/s².
 pub const DEFAULT_MU: f64 = 3.986004418e14;
 /// Orbit radius, m: from a kilometre (a small asteroid's vicinity) to 1e12 m (beyond Jupiter).
-pub const ORBIT_RADIUS: Bounds = Bounds::new(1e3, 1e12, "m", "a kilometre to beyond Jupiter's orbit");
+pub const ORBIT_RADIUS: Bounds =
+    Bounds::new(1e3, 1e12, "m", "a kilometre to beyond Jupiter's orbit");
 /// Gravitational parameter μ, m³/s².
 pub const MU: Bounds = Bounds::new(
     1.0,
@@ -136,7 +137,12 @@ pub const MU: Bounds = Bounds::new(
     "a 15 kt asteroid to 750 times the Sun's 1.3e20",
 );
 /// Thrust force components, N.
-pub const THRUST_FORCE: Bounds = Bounds::new(0.0, 1e9, "N", "up to a Saturn V's first stage (3.5e7 N) times 30");
+pub const THRUST_FORCE: Bounds = Bounds::new(
+    0.0,
+    1e9,
+    "N",
+    "up to a Saturn V's first stage (3.5e7 N) times 30",
+);
 /// Thrust torque components, N·m.
 pub const THRUST_TORQUE: Bounds = Bounds::new(0.0, 1e9, "N·m", "up to 1e9 N·m");
 /// Schedule times (start, duration, ramp), s.
@@ -696,7 +702,11 @@ impl Checker<'_> {
         let frame = match table.frame.as_deref() {
             None => LoadFrame::Body,
             Some(name) => name.parse().map_err(|e: UnknownName| {
-                self.invalid(&f("frame"), format!("{name:?}"), allowed_sentence(&e.allowed))
+                self.invalid(
+                    &f("frame"),
+                    format!("{name:?}"),
+                    allowed_sentence(&e.allowed),
+                )
             })?,
         };
         let start = match table.start {
@@ -794,7 +804,11 @@ impl Checker<'_> {
         let gravity = match table.gravity.as_deref() {
             None => GravityModel::default(),
             Some(name) => name.parse().map_err(|e: UnknownName| {
-                self.invalid("orbit.gravity", format!("{name:?}"), allowed_sentence(&e.allowed))
+                self.invalid(
+                    "orbit.gravity",
+                    format!("{name:?}"),
+                    allowed_sentence(&e.allowed),
+                )
             })?,
         };
         Ok(OrbitConfig {

@@ -51,10 +51,10 @@ use std::sync::Arc;
 use nalgebra::{DMatrix, Matrix3, Vector3, Vector4};
 
 use crate::config::{Config, Configuration, ModelKind};
-use crate::math::rotation::skew;
-use crate::model::ancf::{AncfCable, AncfEval, ElementVector};
 use crate::math::gauss::{gauss_legendre, GaussRule};
 use crate::math::rotation::d_rotate_transpose;
+use crate::math::rotation::skew;
+use crate::model::ancf::{AncfCable, AncfEval, ElementVector};
 use crate::model::lumping::node_masses;
 use crate::model::orbit::OrbitField;
 use crate::model::spring::SpringDamper;
@@ -894,7 +894,14 @@ impl System {
             }
         }
         if let Some(field) = &self.orbit {
-            self.add_orbit_forces(field, &frames, q, v, f, jac.as_mut().map(|(s, c)| (&mut **s, *c)));
+            self.add_orbit_forces(
+                field,
+                &frames,
+                q,
+                v,
+                f,
+                jac.as_mut().map(|(s, c)| (&mut **s, *c)),
+            );
         }
         for load in &self.loads {
             let frame = &frames[load.body()];
@@ -1001,7 +1008,11 @@ impl System {
                         for (i, si) in s.iter().enumerate() {
                             for (jj, sj) in s.iter().enumerate() {
                                 let w = dm * si * sj;
-                                sink.add3(c.row + ov + 3 * i, c.q + oq + 3 * jj, &(fv.d_position * w));
+                                sink.add3(
+                                    c.row + ov + 3 * i,
+                                    c.q + oq + 3 * jj,
+                                    &(fv.d_position * w),
+                                );
                                 sink.add3(c.row + ov + 3 * i, c.v + ov + 3 * jj, &(cor * w));
                             }
                         }
