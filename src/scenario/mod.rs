@@ -130,7 +130,43 @@
 //! [output]
 //! interval = 0.01                    # s, 0 < interval <= t_end; default min(0.01, t_end);
 //!                                    #   at most 1e7 samples (t_end / interval)
+//!
+//! [[chaser.thrust]]                  # optional, any number (also [[target.thrust]]): a force
+//!                                    #   through the body's centre of mass and a torque
+//! force = [-10.0, 0.0, 0.0]          # N, each component within ±1e9; default 0
+//! torque = [0.0, 0.0, 0.0]           # N·m, each component within ±1e9; default 0
+//! frame = "orbit"                    # "body" | "orbit"; default "body": the frame of force and
+//!                                    #   torque. "orbit" is the Hill frame of [orbit]; without
+//!                                    #   an [orbit] table it is the scenario's inertial frame
+//! start = 0.0                        # s, in [0, 1e10]; default 0: the ramp up begins
+//! duration = 100.0                   # s, in [2·ramp, 1e10]; default: never ends. From the start
+//!                                    #   of the ramp up to the end of the ramp down
+//! ramp = 1.0                         # s, in (0, 1e10]; default 1 (0 is not allowed): each ramp
+//!                                    #   is the quintic smoothstep 10τ³ − 15τ⁴ + 6τ⁵, so the
+//!                                    #   thrust is C² in time and no integrator steps across a jump
+//!
+//! [orbit]                            # optional; default none (an inertial frame, no field)
+//! altitude = 500e3                   # m, >= 0, above earth_radius; exactly one of altitude and
+//! # radius = 6878137.0               #   radius (m from the centre, in [1e3, 1e12])
+//! earth_radius = 6378137.0           # m, in [1e3, 1e12]; default 6378137 (WGS-84 equatorial)
+//! mu = 3.986004418e14                # m³/s², in [1, 1e21]; default 3.986004418e14 (Earth)
+//! gravity = "exact"                  # "exact" | "linear"; default "exact": the exact
+//!                                    #   differential gravity, or the Clohessy–Wiltshire field
 //! ```
+//!
+//! ## In orbit
+//!
+//! With an `[orbit]` table the whole system lives in the rotating Hill frame of a circular
+//! reference orbit of radius R₀ and mean motion n = √(μ/R₀³): x radial outward, y along-track,
+//! z along the orbit normal, the origin on the reference orbit. Every position (`position`,
+//! the tether's points) is relative, in metres from the origin; every `velocity` and
+//! `angular_velocity` (and `initial.assembly_angular_velocity`) is relative to the rotating
+//! frame. Every mass point (body centres, lumped points, the ANCF cable through Gauss
+//! quadrature) feels the differential gravity, the centrifugal and the Coriolis acceleration,
+//! and every body the gravity-gradient torque and the terms of the frame's rotation
+//! ([`crate::model::orbit`], [`crate::system::System::forces`]). The energy written out is then
+//! the Jacobi integral (relative kinetic energy + elastic energy + the field's potentials),
+//! conserved by an undamped run without thrust.
 //!
 //! ## Sub-tether geometry
 //!
