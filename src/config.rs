@@ -67,6 +67,34 @@ pub struct OrbitConfig {
     pub mu: f64,
     /// Exact or linearised differential gravity.
     pub gravity: GravityModel,
+    /// The exponential atmosphere the bodies with a [`DragConfig`] fly through.
+    pub atmosphere: AtmosphereConfig,
+}
+
+/// An exponential atmosphere ρ(h) = ρ₀ exp(−(h − h₀)/H), h = |R₀x̂ + r| − R_E, at rest in the
+/// inertial frame (its rotation with the Earth is neglected). Defaults: R_E = 6378137 m,
+/// ρ₀ = 6.967e-13 kg/m³ at h₀ = 500 km, H = 63822 m (Vallado's exponential model, 500–600 km
+/// band).
+#[derive(Debug, Clone, PartialEq)]
+pub struct AtmosphereConfig {
+    /// Radius the altitude is measured from, m.
+    pub earth_radius: f64,
+    /// Density ρ₀ at `density_altitude`, kg/m³.
+    pub density: f64,
+    /// Reference altitude h₀, m.
+    pub density_altitude: f64,
+    /// Scale height H, m.
+    pub scale_height: f64,
+}
+
+/// Aerodynamic drag on a body (`drag_area`, `drag_coefficient`): F = −½ρ C_D A |w| w, with w
+/// the velocity relative to the atmosphere.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DragConfig {
+    /// Reference area A, m².
+    pub area: f64,
+    /// Drag coefficient C_D.
+    pub coefficient: f64,
 }
 
 /// The frame a thrust's force and torque are given in.
@@ -142,6 +170,8 @@ pub struct BodyConfig {
     pub attachment: Vector3<f64>,
     /// Thrusts on the body (`[[chaser.thrust]]`); default none.
     pub thrust: Vec<ThrustConfig>,
+    /// Aerodynamic drag (requires an `[orbit]`); default none.
+    pub drag: Option<DragConfig>,
 }
 
 /// Material of the tether (main tether and sub-tethers share it).

@@ -6,7 +6,9 @@
 mod common;
 
 use common::{scenario, six_combinations, Lcg};
-use tether_dae::config::{GravityModel, LoadFrame, OrbitConfig, ThrustConfig};
+use tether_dae::config::{
+    AtmosphereConfig, DragConfig, GravityModel, LoadFrame, OrbitConfig, ThrustConfig,
+};
 use tether_dae::dae::TetherDae;
 use tether_dae::system::{System, TensionProbe};
 use tether_dae::Config;
@@ -18,14 +20,28 @@ const TIME: f64 = 2.5;
 
 /// The paper's single tether in the Hill frame of a tight orbit (R₀ = 1e4 m, μ = 1e12 m³/s²:
 /// n = 1 rad/s, so that the field's entries, m·n², are as large as the tether's), the chaser
-/// pushed by a body-frame force and torque, the target by an orbit-frame force and torque.
+/// pushed by a body-frame force and torque, the target by an orbit-frame force and torque, both
+/// with drag in an atmosphere of scale height 100 m (so that ∂ρ/∂r matters) and a density
+/// giving a drag of the tether's order at 1e4 m/s.
 fn orbit_case(model: &str, gravity: GravityModel) -> Config {
     let mut config = scenario("paper-single-tether.toml", model, 4, 3);
     config.orbit = Some(OrbitConfig {
         radius: 1e4,
         mu: 1e12,
         gravity,
+        atmosphere: AtmosphereConfig {
+            earth_radius: 9e3,
+            density: 1e-8,
+            density_altitude: 1e3,
+            scale_height: 100.0,
+        },
     });
+    for body in [&mut config.chaser, &mut config.target] {
+        body.drag = Some(DragConfig {
+            area: 0.36,
+            coefficient: 2.2,
+        });
+    }
     for (body, frame) in [
         (&mut config.chaser, LoadFrame::Body),
         (&mut config.target, LoadFrame::Orbit),

@@ -420,6 +420,14 @@ fn bad_orbit_and_thrust_values_give_one_line_errors() {
             "[[chaser.thrust]]\nforce = [nan, 0.0, 0.0]",
             "models/x.toml: field `chaser.thrust[0].force`",
         ),
+        (
+            "drag_area = 1.0",
+            "models/x.toml: field `chaser.drag_area` = 1: drag needs an [orbit] table",
+        ),
+        (
+            "drag_coefficient = 2.0",
+            "models/x.toml: field `chaser.drag_coefficient` = 2: needs `chaser.drag_area`",
+        ),
     ];
     for (extra, expected) in cases {
         let e = error_of(extra);
@@ -446,6 +454,10 @@ fn bad_orbit_and_thrust_values_give_one_line_errors() {
             "field `orbit.gravity` = \"j2\"",
         ),
         ("radius = 10.0", "field `orbit.radius` = 10: must be in"),
+        (
+            "radius = 7e6\nscale_height = 0.0",
+            "field `orbit.scale_height` = 0: must be > 0",
+        ),
     ];
     for (body, expected) in orbit_cases {
         let e = error_of(&format!("[orbit]\n{body}"));

@@ -194,11 +194,13 @@ mod tests {
     use super::*;
 
     fn field(gravity: GravityModel) -> OrbitField {
-        OrbitField::new(&OrbitConfig {
-            radius: 6378137.0 + 500e3,
-            mu: 3.986004418e14,
+        let (mu, radius) = (3.986004418e14, 6378137.0 + 500e3);
+        OrbitField {
+            mu,
+            radius,
+            n: (mu / f64::powi(radius, 3)).sqrt(),
             gravity,
-        })
+        }
     }
 
     fn fd_gradient(f: impl Fn(&Vector3<f64>) -> f64, r: &Vector3<f64>, h: f64) -> Vector3<f64> {

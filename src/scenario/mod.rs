@@ -152,6 +152,16 @@
 //! mu = 3.986004418e14                # m³/s², in [1, 1e21]; default 3.986004418e14 (Earth)
 //! gravity = "exact"                  # "exact" | "linear"; default "exact": the exact
 //!                                    #   differential gravity, or the Clohessy–Wiltshire field
+//! density = 6.967e-13                # kg/m³, in [0, 1e3]; default 6.967e-13: the exponential
+//! density_altitude = 500e3           #   atmosphere ρ = density·exp(−(h − density_altitude)/
+//! scale_height = 63822.0             #   scale_height) (m, defaults 500 km and 63822 m,
+//!                                    #   Vallado), h = |R₀x̂ + r| − earth_radius, at rest in the
+//!                                    #   inertial frame; used by bodies with a drag_area
+//!
+//! # in [chaser] / [target], with [orbit] only:
+//! # drag_area = 1.0                  # m², in [0, 1e12]; default: no drag. F = −½ρ C_D A |w| w,
+//! # drag_coefficient = 2.2           #   w the velocity relative to the air; C_D in [0, 100],
+//!                                    #   default 2.2
 //! ```
 //!
 //! ## In orbit

@@ -64,6 +64,15 @@ pub struct OrbitTable {
     /// `"exact"` or `"linear"`; default `"exact"`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gravity: Option<String>,
+    /// Atmosphere density ρ₀ at `density_altitude`, kg/m³; default 6.967e-13.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub density: Option<f64>,
+    /// Reference altitude h₀ of `density`, m; default 500e3.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub density_altitude: Option<f64>,
+    /// Scale height H, m; default 63822.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale_height: Option<f64>,
 }
 
 /// `[[chaser.thrust]]` / `[[target.thrust]]`: a scheduled force and torque on the body.
@@ -165,6 +174,12 @@ pub struct BodyTable {
     /// `[[chaser.thrust]]`: scheduled thrusts on the body; default none.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub thrust: Vec<ThrustTable>,
+    /// Drag reference area, m² (requires `[orbit]`); default: no drag.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drag_area: Option<f64>,
+    /// Drag coefficient C_D; default 2.2 (with `drag_area` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drag_coefficient: Option<f64>,
 }
 
 /// `[tether]`: the main tether (its material is shared by the sub-tethers).

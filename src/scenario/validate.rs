@@ -11,9 +11,10 @@ use super::table::{
 };
 use super::{Overrides, ScenarioError};
 use crate::config::{
-    BodyConfig, Config, Configuration, ErrorNorm, GravityModel, InitialConfig, IntegratorKind,
-    LoadFrame, Lumping, ModelConfig, ModelKind, OrbitConfig, OutputConfig, SolverConfig,
-    StrainMeasure, SubTetherGeometry, TetherConfig, TetherMaterial, ThrustConfig,
+    AtmosphereConfig, BodyConfig, Config, Configuration, DragConfig, ErrorNorm, GravityModel,
+    InitialConfig, IntegratorKind, LoadFrame, Lumping, ModelConfig, ModelKind, OrbitConfig,
+    OutputConfig, SolverConfig, StrainMeasure, SubTetherGeometry, TetherConfig, TetherMaterial,
+    ThrustConfig,
 };
 
 /// Largest accepted count of lumped points or ANCF elements (per tether). Far beyond what can
@@ -147,6 +148,27 @@ pub const THRUST_FORCE: Bounds = Bounds::new(
 pub const THRUST_TORQUE: Bounds = Bounds::new(0.0, 1e9, "N·m", "up to 1e9 N·m");
 /// Schedule times (start, duration, ramp), s.
 pub const SCHEDULE_TIME: Bounds = Bounds::new(0.0, 1e10, "s", "up to 300 years");
+/// Default atmosphere density at [`DEFAULT_DENSITY_ALTITUDE`], kg/m³ (Vallado's exponential
+/// model, 500 km).
+pub const DEFAULT_DENSITY: f64 = 6.967e-13;
+/// Default reference altitude of the atmosphere density, m.
+pub const DEFAULT_DENSITY_ALTITUDE: f64 = 500e3;
+/// Default scale height, m (Vallado, 500–600 km).
+pub const DEFAULT_SCALE_HEIGHT: f64 = 63_822.0;
+/// Default drag coefficient.
+pub const DEFAULT_DRAG_COEFFICIENT: f64 = 2.2;
+/// Atmosphere density, kg/m³.
+pub const AIR_DENSITY: Bounds = Bounds::new(0.0, 1e3, "kg/m³", "vacuum to 800 times sea level");
+/// Scale height, m.
+pub const SCALE_HEIGHT: Bounds = Bounds::new(1.0, 1e9, "m", "a metre to 1e9 m");
+/// Drag area, m².
+pub const DRAG_AREA: Bounds = Bounds::new(0.0, 1e12, "m²", "up to a 1000 km square sail");
+/// Drag coefficient.
+pub const DRAG_COEFFICIENT: Bounds = Bounds::new(0.0, 100.0, "", "a flat plate's is about 2.2");
+
+/// Reference altitude of the atmosphere density, m.
+pub const SCHEDULE_ALTITUDE: Bounds = Bounds::new(0.0, 1e12, "m", "up to the largest orbit radius");
+
 /// Default ramp of a thrust schedule, s.
 pub const DEFAULT_RAMP: f64 = 1.0;
 
@@ -239,6 +261,17 @@ pub(crate) fn validate(
         None => None,
         Some(table) => Some(check.orbit(table)?),
     };
+    if orbit.is_none() {
+        for (name, body) in [("chaser", &chaser), ("target", &target)] {
+            if let Some(drag) = &body.drag {
+                return Err(check.invalid(
+                    &format!("{name}.drag_area"),
+                    drag.area,
+                    "drag needs an [orbit] table (the atmosphere and the orbital velocity)",
+                ));
+            }
+        }
+    }
     let tether = check.tether(&scenario.tether)?;
     let configuration = check.configuration(&scenario.configuration, &target)?;
     let sub_length = match &configuration {
@@ -651,6 +684,23 @@ impl Checker<'_> {
             .enumerate()
             .map(|(i, t)| self.thrust(&format!("{body}.thrust[{i}]"), t))
             .collect::<Result<Vec<_>, _>>()?;
+        let drag = match (table.drag_area, table.drag_coefficient) {
+            (None, None) => None,
+            (None, Some(c)) => {
+                return Err(self.invalid(
+                    &f("drag_coefficient"),
+                    c,
+                    format!("needs `{}` (m²)", f("drag_area")),
+                ))
+            }
+            (Some(a), c) => Some(DragConfig {
+                area: self.bounded(&f("drag_area"), a, DRAG_AREA)?,
+                coefficient: match c {
+                    None => DEFAULT_DRAG_COEFFICIENT,
+                    Some(c) => self.bounded(&f("drag_coefficient"), c, DRAG_COEFFICIENT)?,
+                },
+            }),
+        };
         Ok(BodyConfig {
             mass,
             inertia,
@@ -661,6 +711,7 @@ impl Checker<'_> {
             angular_velocity,
             attachment,
             thrust,
+            drag,
         })
     }
 
@@ -811,10 +862,26 @@ impl Checker<'_> {
                 )
             })?,
         };
+        let atmosphere = AtmosphereConfig {
+            earth_radius,
+            density: match table.density {
+                None => DEFAULT_DENSITY,
+                Some(x) => self.bounded("orbit.density", x, AIR_DENSITY)?,
+            },
+            density_altitude: match table.density_altitude {
+                None => DEFAULT_DENSITY_ALTITUDE,
+                Some(x) => self.bounded("orbit.density_altitude", x, SCHEDULE_ALTITUDE)?,
+            },
+            scale_height: match table.scale_height {
+                None => DEFAULT_SCALE_HEIGHT,
+                Some(x) => self.bounded("orbit.scale_height", x, SCALE_HEIGHT)?,
+            },
+        };
         Ok(OrbitConfig {
             radius,
             mu,
             gravity,
+            atmosphere,
         })
     }
 

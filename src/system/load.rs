@@ -9,13 +9,14 @@
 
 use std::fmt::Debug;
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 
 use super::point::BodyFrame;
 use super::sparse::Sink;
 use super::JacobianColumns;
-use crate::config::{LoadFrame, ThrustConfig};
+use crate::config::{AtmosphereConfig, DragConfig, LoadFrame, ThrustConfig};
 use crate::math::rotation::{d_rotate, d_rotate_transpose};
+use crate::model::orbit::OrbitField;
 
 /// A force and a torque on one body.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -141,6 +142,83 @@ impl Load for Thrust {
                 4,
             ),
         }
+    }
+}
+
+/// Aerodynamic drag on a body in orbit through an exponential atmosphere at rest in the
+/// inertial frame ([`AtmosphereConfig`]): with R = R₀x̂ + r the body's position from the
+/// Earth's centre and w = v + n ẑ × R its velocity relative to the air,
+/// F = −½ ρ(|R| − R_E) C_D A |w| w. State-dependent: ∂F/∂v = −½ρC_DA(|w|I + wwᵀ/|w|),
+/// ∂F/∂r = ∂F/∂v · n[ẑ]× − F R̂ᵀ/H.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AtmosphericDrag {
+    /// Body index.
+    pub body: usize,
+    /// ½ C_D A, m².
+    pub half_cda: f64,
+    /// The orbit (radius and mean motion).
+    pub field: OrbitField,
+    /// R_E, m.
+    pub earth_radius: f64,
+    /// ρ₀, kg/m³.
+    pub density: f64,
+    /// h₀, m.
+    pub density_altitude: f64,
+    /// H, m.
+    pub scale_height: f64,
+}
+
+impl AtmosphericDrag {
+    /// Drag on `body` from its configuration and the orbit's.
+    pub fn new(body: usize, drag: &DragConfig, field: OrbitField, air: &AtmosphereConfig) -> Self {
+        AtmosphericDrag {
+            body,
+            half_cda: 0.5 * drag.coefficient * drag.area,
+            field,
+            earth_radius: air.earth_radius,
+            density: air.density,
+            density_altitude: air.density_altitude,
+            scale_height: air.scale_height,
+        }
+    }
+
+    /// (R, w, ρ) at the body's state.
+    fn air(&self, frame: &BodyFrame) -> (Vector3<f64>, Vector3<f64>, f64) {
+        let big_r = Vector3::new(self.field.radius + frame.r.x, frame.r.y, frame.r.z);
+        let w = frame.vel + Vector3::z().cross(&big_r) * self.field.n;
+        let h = big_r.norm() - self.earth_radius;
+        let rho = self.density * (-(h - self.density_altitude) / self.scale_height).exp();
+        (big_r, w, rho)
+    }
+}
+
+impl Load for AtmosphericDrag {
+    fn body(&self) -> usize {
+        self.body
+    }
+
+    fn wrench(&self, _t: f64, frame: &BodyFrame) -> Wrench {
+        let (_, w, rho) = self.air(frame);
+        Wrench {
+            force: -w * (rho * self.half_cda * w.norm()),
+            torque: Vector3::zeros(),
+        }
+    }
+
+    fn add_jacobian(&self, _t: f64, frame: &BodyFrame, sink: &mut Sink, cols: JacobianColumns) {
+        let (big_r, w, rho) = self.air(frame);
+        let wn = w.norm();
+        let k = rho * self.half_cda;
+        let force = -w * (k * wn);
+        let dv = if wn > 0.0 {
+            -(Matrix3::identity() * wn + w * w.transpose() / wn) * k
+        } else {
+            Matrix3::zeros()
+        };
+        let dr = dv * crate::math::rotation::skew(&Vector3::z()) * self.field.n
+            - force * big_r.transpose() / (big_r.norm() * self.scale_height);
+        sink.add3(cols.row + frame.voff, cols.q + frame.qoff, &dr);
+        sink.add3(cols.row + frame.voff, cols.v + frame.voff, &dv);
     }
 }
 

@@ -58,7 +58,7 @@ use crate::model::ancf::{AncfCable, AncfEval, ElementVector};
 use crate::model::lumping::node_masses;
 use crate::model::orbit::OrbitField;
 use crate::model::spring::SpringDamper;
-use load::{Load, Thrust};
+use load::{AtmosphericDrag, Load, Thrust};
 use point::{BodyFrame, Point};
 use sparse::Sink;
 
@@ -697,6 +697,16 @@ impl System {
         for (k, body) in [&config.chaser, &config.target].into_iter().enumerate() {
             for thrust in &body.thrust {
                 system.loads.push(Arc::new(Thrust::new(k, thrust)));
+            }
+            if let (Some(drag), Some(orbit), Some(field)) =
+                (&body.drag, &config.orbit, system.orbit)
+            {
+                system.loads.push(Arc::new(AtmosphericDrag::new(
+                    k,
+                    drag,
+                    field,
+                    &orbit.atmosphere,
+                )));
             }
         }
         system.mass_entries = system.assemble_mass();
