@@ -465,3 +465,38 @@ fn bad_orbit_and_thrust_values_give_one_line_errors() {
         assert_eq!(e.lines().count(), 1, "{e}");
     }
 }
+
+#[test]
+fn drag_on_a_body_at_the_orbit_point_opposes_the_orbital_velocity() {
+    // Reference: at r = 0, v = 0 the air (at rest in the inertial frame) streams past at
+    // w = n ẑ × R₀x̂ = nR₀ ŷ, the altitude is the density's reference altitude, so
+    // F = −½ ρ₀ C_D A (nR₀)² ŷ exactly; gravity, centrifugal and Coriolis vanish there and
+    // the tether is slack. Tolerance 1e-12 relative (round-off).
+    let config = dumbbell(
+        (
+            "mass = 100.0\ncube_edge = 1.0\ndrag_area = 2.0\ndrag_coefficient = 2.5",
+            [0.0; 3],
+            [0.0; 3],
+        ),
+        ("mass = 50.0\ncube_edge = 1.0", [0.0, 50.0, 0.0], [0.0; 3]),
+        "length = 100.0\nyoungs_modulus = 1e9\ndiameter = 0.001\ndensity = 1.0\ndamping = 0.0",
+        "rk4",
+        1.0,
+        10.0,
+        1.0,
+        "[orbit]\naltitude = 500e3\ndensity = 7e-13\ndensity_altitude = 500e3",
+    );
+    let system = System::new(&config).unwrap();
+    let (q, v) = system.initial_state();
+    let mut f = vec![0.0; system.nv];
+    system.forces(0.0, &q, &v, &mut f, None);
+    let o = system.bodies[0].voff;
+    let n = mean_motion();
+    let expected = -0.5 * 7e-13 * 2.5 * 2.0 * (n * R0).powi(2);
+    eprintln!(
+        "drag {:?} N, expected [0, {expected:.6e}, 0] N",
+        &f[o..o + 3]
+    );
+    assert!((f[o + 1] / expected - 1.0).abs() < 1e-12);
+    assert!(f[o].abs() < 1e-12 * expected.abs() && f[o + 2].abs() < 1e-12 * expected.abs());
+}
