@@ -146,7 +146,7 @@ pub(crate) fn probe_value(
     }
     dense.state_at(t, qv);
     let (q, v) = qv.split_at(system.nq);
-    system.tension(probe, q, v)
+    system.tension(probe, t, q, v)
 }
 
 /// The vertex (t, value) of the parabola through three samples, when it is an extremum of
@@ -172,7 +172,7 @@ fn parabola_vertex(a: (f64, f64), b: (f64, f64), c: (f64, f64), sign: f64) -> Op
 impl Extrema {
     /// A tracker of `probe` on `system`, started with its value at t = 0 in (q, v).
     pub fn new(system: &System, probe: TensionProbe, q: &[f64], v: &[f64]) -> Extrema {
-        let value = system.tension(&probe, q, v);
+        let value = system.tension(&probe, 0.0, q, v);
         Extrema::starting_at(system, probe, 0.0, value)
     }
 
@@ -408,7 +408,7 @@ pub fn record_with(
     let mut probes = vec![system.chaser_tension, system.chaser_axial_force];
     probes.extend_from_slice(&system.sub_tensions);
     let mut tensions = vec![0.0; probes.len()];
-    system.tensions(&probes, q, v, lambda, &mut tensions);
+    system.tensions(&probes, t, q, v, lambda, &mut tensions);
     Record {
         t,
         target_position: arr(target.r),
@@ -573,9 +573,11 @@ fn collapse_reason(tether: usize, node: usize, slope: f64) -> String {
 /// and asking it after every step whether to go on. Nothing of the samples is kept here but
 /// the running statistics and the first and last record.
 pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn Sink) -> Outcome {
-    let dae = TetherDae::new(system);
-    // The DAE is autonomous: the integrator runs on τ = t − t_start from τ = 0.
+    let mut dae = TetherDae::new(system);
+    // The integrator runs on τ = t − t_start from τ = 0; the DAE evaluates its loads at
+    // t_start + τ.
     let t_start = options.t_start;
+    dae.time_origin = t_start;
     let local = SolveOptions {
         t_start: 0.0,
         t_end: options.t_end - t_start,

@@ -84,6 +84,10 @@ pub struct TetherDae {
     pub system: System,
     /// Layout of y.
     pub layout: Layout,
+    /// Time (s) at the integrator's τ = 0: the residual and the Jacobian at τ evaluate the
+    /// loads at `time_origin + τ` (a restart from a saved state at t₀ runs on τ = t − t₀).
+    /// Default 0.
+    pub time_origin: f64,
     pattern: Pattern,
     mass: Vec<(usize, usize, f64)>,
     work: RefCell<Workspace>,
@@ -115,6 +119,7 @@ impl TetherDae {
         let mut dae = TetherDae {
             system,
             layout,
+            time_origin: 0.0,
             pattern: Pattern::build(0, 0, &[]),
             mass,
             work,
@@ -123,7 +128,7 @@ impl TetherDae {
             .initial_state()
             .unwrap_or_else(|_| vec![0.0; layout.n()]);
         let mut writes = Vec::new();
-        dae.assemble_jacobian(&y0, &mut Sink::Record(&mut writes));
+        dae.assemble_jacobian(0.0, &y0, &mut Sink::Record(&mut writes));
         dae.pattern = Pattern::build(layout.n(), layout.n(), &writes);
         dae
     }
@@ -148,8 +153,9 @@ impl TetherDae {
         self.layout.constrained && i >= self.layout.n_differential()
     }
 
-    /// y at t = 0: the system's initial state, with consistent accelerations and joint forces
-    /// from the acceleration-level system when there are joints.
+    /// y at τ = 0: the system's initial state, with consistent accelerations and joint forces
+    /// from the acceleration-level system (loads at [`TetherDae::time_origin`]) when there are
+    /// joints.
     pub fn initial_state(&self) -> Result<Vec<f64>, String> {
         let (q, v) = self.system.initial_state();
         self.state_from(&q, &v)
@@ -164,8 +170,14 @@ impl TetherDae {
         if l.constrained {
             let (head, tail) = y.split_at_mut(l.lambda());
             let acc = &mut head[l.a()..];
-            self.system
-                .accelerations(q, v, &mut self.work.borrow_mut(), acc, tail)?;
+            self.system.accelerations(
+                self.time_origin,
+                q,
+                v,
+                &mut self.work.borrow_mut(),
+                acc,
+                tail,
+            )?;
         }
         Ok(y)
     }
@@ -176,14 +188,16 @@ impl TetherDae {
         (&y[..l.nq], &y[l.v()..l.v() + l.nv])
     }
 
-    /// F(y) into `out` (length n).
-    pub fn residual(&self, y: &[f64], out: &mut [f64]) {
+    /// F(τ, y) into `out` (length n), τ the integrator's time (s, the loads are evaluated at
+    /// [`TetherDae::time_origin`] + τ); it matters only with loads.
+    pub fn residual(&self, tau: f64, y: &[f64], out: &mut [f64]) {
+        let t = self.time_origin + tau;
         let l = self.layout;
         let (q, v) = self.positions_velocities(y);
         let (rq, rest) = out.split_at_mut(l.nq);
         self.system.position_rates(q, v, rq);
         if !l.constrained {
-            self.system.forces(q, v, rest, None);
+            self.system.forces(t, q, v, rest, None);
             return;
         }
         let a = &y[l.a()..l.a() + l.nv];
@@ -191,7 +205,7 @@ impl TetherDae {
         let (rv, rest) = rest.split_at_mut(l.nv);
         rv.copy_from_slice(a);
         let (ra, rl) = rest.split_at_mut(l.nv);
-        self.system.forces(q, v, ra, None);
+        self.system.forces(t, q, v, ra, None);
         for &(i, j, m) in &self.system.mass_entries {
             ra[i] -= m * a[j];
         }
@@ -199,10 +213,11 @@ impl TetherDae {
         self.system.constraints(q, v, a, rl, None);
     }
 
-    /// ∂F/∂y at y, values in the order of [`TetherDae::pattern`].
-    pub fn jacobian_values(&self, y: &[f64], values: &mut [f64]) {
+    /// ∂F/∂y at (τ, y), values in the order of [`TetherDae::pattern`] (τ as in
+    /// [`TetherDae::residual`]).
+    pub fn jacobian_values(&self, tau: f64, y: &[f64], values: &mut [f64]) {
         let mut sink = Sink::fill(values, &self.pattern);
-        self.assemble_jacobian(y, &mut sink);
+        self.assemble_jacobian(self.time_origin + tau, y, &mut sink);
         debug_assert_eq!(sink.writes(), self.pattern.slots.len());
     }
 
@@ -210,14 +225,14 @@ impl TetherDae {
     /// must land in the slot recorded for it when the pattern was built, which holds only if the
     /// assembly makes the same writes in the same order at every state. Costs one assembly; the
     /// tests call it, [`TetherDae::jacobian_values`] does not.
-    pub fn check_jacobian_writes(&self, y: &[f64]) -> WriteCheck {
+    pub fn check_jacobian_writes(&self, t: f64, y: &[f64]) -> WriteCheck {
         let mut sink = Sink::Check {
             pattern: &self.pattern,
             k: 0,
             misplaced: 0,
             first: None,
         };
-        self.assemble_jacobian(y, &mut sink);
+        self.assemble_jacobian(self.time_origin + t, y, &mut sink);
         match sink {
             Sink::Check {
                 k,
@@ -234,7 +249,7 @@ impl TetherDae {
         }
     }
 
-    fn assemble_jacobian(&self, y: &[f64], sink: &mut Sink) {
+    fn assemble_jacobian(&self, t: f64, y: &[f64], sink: &mut Sink) {
         let l = self.layout;
         let (q, v) = self.positions_velocities(y);
         self.system
@@ -247,7 +262,7 @@ impl TetherDae {
                 v: l.v(),
             };
             self.system
-                .forces(q, v, scratch.force_buffer(), Some((sink, cols)));
+                .forces(t, q, v, scratch.force_buffer(), Some((sink, cols)));
             return;
         }
         for i in 0..l.nv {
@@ -261,7 +276,7 @@ impl TetherDae {
             q: 0,
             v: l.v(),
         };
-        self.system.forces(q, v, f, Some((sink, cols)));
+        self.system.forces(t, q, v, f, Some((sink, cols)));
         for &(i, j, m) in &self.system.mass_entries {
             sink.add(l.a() + i, l.a() + j, -m);
         }
