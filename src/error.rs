@@ -52,6 +52,9 @@ pub enum Error {
         /// Why.
         reason: String,
     },
+    /// A sweep spec that cannot be read, parsed or expanded.
+    #[error(transparent)]
+    Sweep(#[from] crate::sweep::SweepError),
     /// A plot that cannot be drawn.
     #[error("cannot draw {path}: {reason}")]
     Plot {

@@ -32,6 +32,7 @@ pub mod output;
 pub mod reproduce;
 pub mod scenario;
 pub mod solve;
+pub mod sweep;
 pub mod system;
 
 pub use config::Config;

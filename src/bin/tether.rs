@@ -6,6 +6,7 @@
 //! tether simulate SCENARIO [--model M] [--integrator I] [--t-end S] [--step S] [--out DIR]
 //!                [--initial-state FILE]
 //! tether reproduce [--out DIR] [--quick]
+//! tether sweep SPEC [--out DIR] [--jobs N] [--keep-runs]
 //! ```
 //!
 //! Every failure prints one line `error: <message>` on stderr and exits with status 1; usage
@@ -59,6 +60,26 @@ enum Command {
     /// Reproduce the paper's Sections 4.1-4.4 from models/: the six simulations, snapshots,
     /// Tables 4-5, Figs. 10-19 and the Kevlar sweep, into DIR/REPORT.md and DIR/figures/.
     Reproduce(ReproduceArgs),
+    /// Run a parameter sweep (a spec file: base scenario, fixed overrides, parameters over
+    /// lists, ranges or seeded random draws) in parallel: DIR/sweep.csv (one row per case),
+    /// DIR/sweep.json (the expanded cases), DIR/timing.csv (wall time per case). Exit status
+    /// 1 when a case failed (the others are kept).
+    Sweep(SweepArgs),
+}
+
+#[derive(Debug, Args)]
+struct SweepArgs {
+    /// Sweep spec file (TOML), e.g. sweeps/fig18-19.toml.
+    spec: PathBuf,
+    /// Output directory (default: out/sweeps/<name>).
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Worker threads (default: all cores).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u16).range(1..))]
+    jobs: Option<u16>,
+    /// Also write each case's run folder (as `tether simulate` does) into DIR/runs/case_NNNNNN.
+    #[arg(long)]
+    keep_runs: bool,
 }
 
 #[derive(Debug, Args)]
@@ -204,6 +225,7 @@ fn run(command: Command) -> Result<(), Error> {
             }
         }
         Command::Simulate(args) => simulate(*args)?,
+        Command::Sweep(args) => sweep(args)?,
         Command::Reproduce(args) => {
             let integrator: tether_dae::config::IntegratorKind =
                 args.integrator.parse().map_err(|e| Error::Usage {
@@ -242,6 +264,67 @@ fn run(command: Command) -> Result<(), Error> {
                 emit(&format!("wrote {}\n", path.display()))?;
             }
         }
+    }
+    Ok(())
+}
+
+fn sweep(args: SweepArgs) -> Result<(), Error> {
+    use tether_dae::sweep;
+    let spec = sweep::SweepSpec::load(&args.spec)?;
+    let cases = spec.cases()?;
+    let dir = args
+        .out
+        .unwrap_or_else(|| PathBuf::from("out").join("sweeps").join(&spec.name));
+    let write = |name: &str, text: &str| -> Result<PathBuf, Error> {
+        let path = dir.join(name);
+        std::fs::write(&path, text).map_err(|source| Error::Output {
+            path: path.clone(),
+            source,
+        })?;
+        Ok(path)
+    };
+    std::fs::create_dir_all(&dir).map_err(|source| Error::Output {
+        path: dir.clone(),
+        source,
+    })?;
+    // The audit record first: an unwritable folder fails before any case runs.
+    let audit = write("sweep.json", &sweep::audit_json(&spec, &cases))?;
+    let runs = dir.join("runs");
+    let start = std::time::Instant::now();
+    let rows = sweep::run_cases(
+        &cases,
+        &spec.report_times,
+        args.jobs.map(usize::from),
+        true,
+        args.keep_runs.then_some(runs.as_path()),
+    )?;
+    let wall = start.elapsed().as_secs_f64();
+    let table = write("sweep.csv", &sweep::csv(&spec, &rows))?;
+    let timing: String = std::iter::once("case,wall_time_s\n".to_string())
+        .chain(rows.iter().map(|r| format!("{},{:.6}\n", r.index, r.wall_time)))
+        .collect();
+    let timing = write("timing.csv", &timing)?;
+    let failed = rows.iter().filter(|r| !r.completed()).count();
+    emit(&format!(
+        "{}: {} cases ({} completed, {failed} failed) in {wall:.2} s wall\n",
+        spec.name,
+        rows.len(),
+        rows.len() - failed
+    ))?;
+    for f in [&table, &audit, &timing] {
+        emit(&format!("wrote {}\n", f.display()))?;
+    }
+    if args.keep_runs {
+        emit(&format!("wrote {}/case_*\n", runs.display()))?;
+    }
+    if failed > 0 {
+        return Err(Error::Usage {
+            reason: format!(
+                "{failed} of {} cases failed (their status is in {})",
+                rows.len(),
+                table.display()
+            ),
+        });
     }
     Ok(())
 }
