@@ -34,6 +34,7 @@
 //! values = [0.0, 0.1, 0.2]     # a list of TOML values (any type: numbers, strings, arrays)
 //! # range = { start = 0.01, stop = 0.1, count = 5, log = false }
 //! #                            # count >= 2 reals from start to stop inclusive, equally spaced
+//! #                            #   ((start·(n−1−i) + stop·i)/(n−1), the ends exact)
 //! #                            #   (log = true: geometrically; start, stop > 0). Reals: use
 //! #                            #   `values` for integer keys
 //! # uniform = { low = 7000.0, high = 9000.0 }   # seeded draws in [low, high)
@@ -195,11 +196,12 @@ impl Values {
                         } else if i + 1 == count {
                             stop
                         } else {
-                            let s = i as f64 / (count - 1) as f64;
+                            let (n, i) = ((count - 1) as f64, i as f64);
                             if log {
+                                let s = i / n;
                                 start * draw::exp(s * (draw::ln(stop) - draw::ln(start)))
                             } else {
-                                start + (stop - start) * s
+                                (start * (n - i) + stop * i) / n
                             }
                         };
                         real_literal(x)
@@ -640,8 +642,9 @@ impl SweepSpec {
             .enumerate()
             .filter_map(|(i, p)| p.values.literals().map(|l| (i, l.len())))
             .collect();
+        let zipped_lists = self.combine == Combine::Zip && !lengths.is_empty();
         match (random, self.samples) {
-            (true, None) => {
+            (true, None) if !zipped_lists => {
                 return Err(self.invalid(
                     "samples",
                     "(missing)".into(),
