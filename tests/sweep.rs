@@ -152,10 +152,10 @@ fn grid_zip_draws_and_components_expand_as_documented() {
     let b = parse(&text).unwrap().cases().unwrap();
     assert_eq!(a, b);
     assert_eq!(a.len(), 3);
-    assert_eq!(
-        a.iter().map(|c| c.values[2].1.as_str()).collect::<Vec<_>>(),
-        ["0.01", "0.1", "1.0"]
-    );
+    // Geometric: the ends exact, the middle 0.1 to round-off (exp and ln are computed here).
+    let damping: Vec<f64> = a.iter().map(|c| c.values[2].1.parse().unwrap()).collect();
+    assert_eq!((damping[0], damping[2]), (0.01, 1.0));
+    assert!((damping[1] - 0.1).abs() <= 1e-15, "{}", damping[1]);
     for c in &a {
         let m: f64 = c.values[0].1.parse().unwrap();
         assert!((9.0..11.0).contains(&m), "{m}");
