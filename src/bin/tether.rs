@@ -4,7 +4,7 @@
 //! tether modes SCENARIO [--json] [--lumped-points N] [--ancf-elements N]
 //! tether convergence SCENARIO --out DIR
 //! tether simulate SCENARIO [--model M] [--integrator I] [--t-end S] [--step S] [--out DIR]
-//!                [--initial-state FILE]
+//!                [--initial-state FILE] [--vtk]
 //! tether reproduce [--out DIR] [--quick]
 //! tether sweep SPEC [--out DIR] [--jobs N] [--keep-runs]
 //! ```
@@ -27,6 +27,7 @@ use tether_dae::error::one_line;
 use tether_dae::integrate::SolveOptions;
 use tether_dae::output::run::{default_dir, RunStatus, RunWriter};
 use tether_dae::output::state::{FinalState, StateHeader};
+use tether_dae::output::vtk::VtkWriter;
 use tether_dae::scenario::{self, Overrides};
 use tether_dae::solve::{End, Record, Sink, Trajectory};
 use tether_dae::system::System;
@@ -123,6 +124,10 @@ struct SimulateArgs {
     initial_state: Option<PathBuf>,
     #[command(flatten)]
     discretisation: Discretisation,
+    /// Also write DIR/vtk/run.pvd and one VTK PolyData pair per output sample (tether
+    /// polylines with axial force and strain, body boxes) for ParaView, as the run goes.
+    #[arg(long)]
+    vtk: bool,
 }
 
 /// Tolerance overrides (implicit methods; --max-order: BDF).
@@ -358,6 +363,11 @@ fn simulate(args: SimulateArgs) -> Result<(), Error> {
         system.sub_tensions.len(),
         options.t_end,
     )?;
+    let vtk = if args.vtk {
+        Some(VtkWriter::create(&dir.join("vtk"), &system)?)
+    } else {
+        None
+    };
     let signal = watch_signals()?;
     let bar = ProgressBar::new(1000).with_style(
         ProgressStyle::with_template(
@@ -376,6 +386,8 @@ fn simulate(args: SimulateArgs) -> Result<(), Error> {
         bar: &bar,
         t_end: options.t_end,
         signal: &signal,
+        vtk,
+        vtk_error: None,
     };
     let outcome = solve_system_into(system, &options, &mut sink);
     bar.finish_and_clear();
@@ -385,7 +397,19 @@ fn simulate(args: SimulateArgs) -> Result<(), Error> {
     };
     let signal_name = signal.map(|n| signal_hook::low_level::signal_name(n).unwrap_or("a signal"));
     let status = RunStatus::of(&outcome.end, signal_name);
-    let files = sink.writer.finish(&outcome, &status)?;
+    let Watched {
+        writer,
+        vtk,
+        vtk_error,
+        ..
+    } = sink;
+    let mut files = writer.finish(&outcome, &status)?;
+    if let Some(e) = vtk_error {
+        return Err(e);
+    }
+    if let Some(vtk) = vtk {
+        files.push(vtk.finish()?);
+    }
     let st = &outcome.statistics;
     emit(&format!(
         "{} ({} model, {}): t = {:.4} s reached, {} steps, {} residual and {} Jacobian evaluations, {:.3} s wall; target |ω| {:.6} -> {:.6} rad/s; largest joint residual {:.2e} m\n",
@@ -434,12 +458,25 @@ struct Watched<'a> {
     bar: &'a ProgressBar,
     t_end: f64,
     signal: &'a AtomicUsize,
+    /// The ParaView files (`--vtk`) and their first write error, which stops the run.
+    vtk: Option<VtkWriter>,
+    vtk_error: Option<Error>,
 }
 
 impl Sink for Watched<'_> {
     fn sample(&mut self, record: &Record, q: &[f64], v: &[f64]) -> ControlFlow<()> {
         self.bar
             .set_position((1000.0 * record.t / self.t_end) as u64);
+        if let Some(vtk) = &mut self.vtk {
+            if self.vtk_error.is_none() {
+                if let Err(e) = vtk.sample(record, q, v) {
+                    self.vtk_error = Some(e);
+                }
+            }
+            if self.vtk_error.is_some() {
+                return ControlFlow::Break(());
+            }
+        }
         self.writer.sample(record, q, v)
     }
 

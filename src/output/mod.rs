@@ -4,3 +4,4 @@ pub mod plot;
 pub mod run;
 pub mod snapshot;
 pub mod state;
+pub mod vtk;
