@@ -509,7 +509,9 @@ impl SweepSpec {
         for (i, p) in file.parameter.into_iter().enumerate() {
             let field = |f: &str| format!("parameter[{i}].{f}");
             split_index(&p.key)
-                .filter(|(path, _)| !path.is_empty() && path.split('.').all(|s| !s.trim().is_empty()))
+                .filter(|(path, _)| {
+                    !path.is_empty() && path.split('.').all(|s| !s.trim().is_empty())
+                })
                 .ok_or_else(|| {
                     invalid(
                         &field("key"),
@@ -578,7 +580,7 @@ impl SweepSpec {
             } else if let Some(u) = p.uniform {
                 finite("uniform.low", u.low)?;
                 finite("uniform.high", u.high)?;
-                if !(u.high > u.low) {
+                if u.high <= u.low {
                     return Err(invalid(
                         &field("uniform.high"),
                         u.high.to_string(),
@@ -593,7 +595,11 @@ impl SweepSpec {
                 finite("normal.mean", n.mean)?;
                 finite("normal.std", n.std)?;
                 if n.std < 0.0 {
-                    return Err(invalid(&field("normal.std"), n.std.to_string(), "must be >= 0"));
+                    return Err(invalid(
+                        &field("normal.std"),
+                        n.std.to_string(),
+                        "must be >= 0",
+                    ));
                 }
                 Values::Normal {
                     mean: n.mean,
@@ -674,7 +680,9 @@ impl SweepSpec {
                         return Err(self.invalid(
                             &format!("parameter[{i}]"),
                             format!("{l} values"),
-                            format!("combine = \"zip\" needs the same count as parameter[{i0}] ({l0})"),
+                            format!(
+                                "combine = \"zip\" needs the same count as parameter[{i0}] ({l0})"
+                            ),
                         ));
                     }
                     if let Some(s) = self.samples.filter(|&s| s != l0) {
@@ -704,13 +712,20 @@ impl SweepSpec {
     /// scenario).
     pub fn case_values(&self) -> Result<Vec<Vec<(String, String)>>, SweepError> {
         let n = self.count()?;
-        let lists: Vec<Option<Vec<String>>> =
-            self.parameters.iter().map(|p| p.values.literals()).collect();
+        let lists: Vec<Option<Vec<String>>> = self
+            .parameters
+            .iter()
+            .map(|p| p.values.literals())
+            .collect();
         let mut streams: Vec<Option<draw::Xoshiro>> = self
             .parameters
             .iter()
             .enumerate()
-            .map(|(i, p)| p.values.is_random().then(|| draw::Xoshiro::new(self.seed, i as u64)))
+            .map(|(i, p)| {
+                p.values
+                    .is_random()
+                    .then(|| draw::Xoshiro::new(self.seed, i as u64))
+            })
             .collect();
         let draws = self.samples.unwrap_or(1);
         let mut cases = Vec::with_capacity(n);
@@ -752,7 +767,11 @@ impl SweepSpec {
     /// error, naming the case, its values and the key.
     pub fn cases(&self) -> Result<Vec<SweepCase>, SweepError> {
         let based = scenario::set_keys(&self.base_text, &self.base, &self.set).map_err(|e| {
-            self.invalid("set", format!("{} keys", self.set.len()), one_line(&e.to_string()))
+            self.invalid(
+                "set",
+                format!("{} keys", self.set.len()),
+                one_line(&e.to_string()),
+            )
         })?;
         let mut cases = Vec::new();
         for (index, values) in self.case_values()?.into_iter().enumerate() {
@@ -861,7 +880,9 @@ fn set_key(text: &str, origin: &Path, key: &str, literal: &str) -> Result<String
         match heads.get(i + 1).and_then(|s| s.parse::<usize>().ok()) {
             Some(at) => {
                 let entry = item.as_array_of_tables().and_then(|a| a.get(at));
-                table = entry.map(|t| t as &dyn toml_edit::TableLike).ok_or_else(missing)?;
+                table = entry
+                    .map(|t| t as &dyn toml_edit::TableLike)
+                    .ok_or_else(missing)?;
                 i += 2;
             }
             None => {
@@ -948,7 +969,11 @@ pub fn run_case(case: &SweepCase, report_times: &[f64]) -> SweepRow {
 
 /// [`run_case`], also writing the case's run folder into `run_dir` as `tether simulate` does
 /// (`trajectory.csv`, `summary.json`, `final_state.json`, plots) when given.
-pub fn run_case_keeping(case: &SweepCase, report_times: &[f64], run_dir: Option<&Path>) -> SweepRow {
+pub fn run_case_keeping(
+    case: &SweepCase,
+    report_times: &[f64],
+    run_dir: Option<&Path>,
+) -> SweepRow {
     let start = Instant::now();
     let mut row = SweepRow {
         index: case.index,
@@ -966,7 +991,9 @@ pub fn run_case_keeping(case: &SweepCase, report_times: &[f64], run_dir: Option<
         status: String::new(),
         wall_time: 0.0,
     };
-    let outcome = catch_unwind(AssertUnwindSafe(|| fill_row(case, report_times, run_dir, &mut row)));
+    let outcome = catch_unwind(AssertUnwindSafe(|| {
+        fill_row(case, report_times, run_dir, &mut row)
+    }));
     row.status = match outcome {
         Ok(Ok(())) => "completed".into(),
         Ok(Err(reason)) => format!("failed: {}", one_line(&reason)),
@@ -1113,8 +1140,10 @@ pub fn run_cases(
         },
     )
     .with_style(
-        ProgressStyle::with_template("sweep [{bar:40}] {pos}/{len} cases {elapsed_precise} (eta {eta})")
-            .expect("static template"),
+        ProgressStyle::with_template(
+            "sweep [{bar:40}] {pos}/{len} cases {elapsed_precise} (eta {eta})",
+        )
+        .expect("static template"),
     );
     let rows = pool.install(|| {
         cases
@@ -1283,7 +1312,10 @@ mod draw {
         fn ln_and_exp_match_the_platform_to_round_off() {
             for &x in &[1e-300, 1e-7, 0.3, 1.0, 1.5, 2.0, 7000.0, 1e300] {
                 let (a, b) = (super::ln(x), x.ln());
-                assert!((a - b).abs() <= 4e-16 * b.abs().max(1.0), "ln {x}: {a} vs {b}");
+                assert!(
+                    (a - b).abs() <= 4e-16 * b.abs().max(1.0),
+                    "ln {x}: {a} vs {b}"
+                );
             }
             for &x in &[-600.0, -1.0, -1e-9, 0.0, 0.5, 3.0, 600.0] {
                 let (a, b) = (super::exp(x), x.exp());

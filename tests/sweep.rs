@@ -7,7 +7,9 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use tether_dae::config::{IntegratorKind, ModelKind};
-use tether_dae::reproduce::simulations::{self, simulate_config, Layout, Run, RunSettings, Variation};
+use tether_dae::reproduce::simulations::{
+    self, simulate_config, Layout, Run, RunSettings, Variation,
+};
 use tether_dae::reproduce::sweep::{sweep_case, SweepSettings};
 use tether_dae::sweep::{self, SweepError, SweepSpec};
 
@@ -30,7 +32,10 @@ fn error(text: &str) -> String {
         .expect_err("an invalid spec");
     let message = e.to_string();
     assert!(!message.contains('\n'), "not one line: {message}");
-    assert!(message.contains("test.toml"), "names no spec file: {message}");
+    assert!(
+        message.contains("test.toml"),
+        "names no spec file: {message}"
+    );
     message
 }
 
@@ -109,10 +114,18 @@ fn spec_errors_are_one_line_naming_the_file_and_the_field() {
     for (body, expected) in cases {
         let text = format!("{PAPER}{body}");
         let message = error(&text);
-        assert!(message.contains(expected), "{body:?}:\n  got {message}\n  want {expected}");
+        assert!(
+            message.contains(expected),
+            "{body:?}:\n  got {message}\n  want {expected}"
+        );
     }
-    let missing = error("base = \"../models/none.toml\"\n[[parameter]]\nkey = \"target.mass\"\nvalues = [1.0]\n");
-    assert!(missing.contains("field `base` = \"../models/none.toml\": cannot read"), "{missing}");
+    let missing = error(
+        "base = \"../models/none.toml\"\n[[parameter]]\nkey = \"target.mass\"\nvalues = [1.0]\n",
+    );
+    assert!(
+        missing.contains("field `base` = \"../models/none.toml\": cannot read"),
+        "{missing}"
+    );
 }
 
 #[test]
@@ -129,7 +142,9 @@ fn grid_zip_draws_and_components_expand_as_documented() {
         .map(|c| (c.values[0].1.as_str(), c.values[1].1.as_str()))
         .collect();
     // The documented linspace (start·(n−1−i) + stop·i)/(n−1): 0.3/3 is 0.09999999999999999.
-    let range: Vec<String> = (0..4).map(|i| sweep::real_literal(0.3 * i as f64 / 3.0)).collect();
+    let range: Vec<String> = (0..4)
+        .map(|i| sweep::real_literal(0.3 * i as f64 / 3.0))
+        .collect();
     let expected: Vec<(&str, &str)> = range
         .iter()
         .flat_map(|r| [(r.as_str(), "0.1"), (r.as_str(), "0.2")])
@@ -140,7 +155,13 @@ fn grid_zip_draws_and_components_expand_as_documented() {
     assert_eq!(config.target.angular_velocity.z, 0.6 / 3.0);
     assert_eq!(config.model.kind, ModelKind::Dumbbell);
     // The base's other components are kept (the paper file spins the target about z only).
-    assert_eq!((config.target.angular_velocity.x, config.target.angular_velocity.y), (0.0, 0.0));
+    assert_eq!(
+        (
+            config.target.angular_velocity.x,
+            config.target.angular_velocity.y
+        ),
+        (0.0, 0.0)
+    );
     assert!(sweep::csv(&spec, &[]).starts_with("case,target.angular_velocity[2],c,peak_tension,"));
 
     // Zip with random draws: reproducible, within their bounds, and a case is self-contained
@@ -162,7 +183,10 @@ fn grid_zip_draws_and_components_expand_as_documented() {
         let json = serde_json::to_string(c).unwrap();
         assert_eq!(&serde_json::from_str::<sweep::SweepCase>(&json).unwrap(), c);
     }
-    let other_seed = parse(&text.replace("seed = 7", "seed = 8")).unwrap().cases().unwrap();
+    let other_seed = parse(&text.replace("seed = 7", "seed = 8"))
+        .unwrap()
+        .cases()
+        .unwrap();
     assert_ne!(a[0].values[0], other_seed[0].values[0]);
     // 20000 normal draws: mean and standard deviation within 4 standard errors.
     let many = parse(&format!(
@@ -176,14 +200,27 @@ fn grid_zip_draws_and_components_expand_as_documented() {
     let mean = x.iter().sum::<f64>() / n;
     let std = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
     assert!((mean - 1.0).abs() < 4.0 * 0.1 / n.sqrt(), "mean {mean}");
-    assert!((std - 0.1).abs() < 4.0 * 0.1 / (2.0 * n).sqrt(), "std {std}");
+    assert!(
+        (std - 0.1).abs() < 4.0 * 0.1 / (2.0 * n).sqrt(),
+        "std {std}"
+    );
 }
 
 /// 300 cases of the paper's dumbbell over 0.05 s, zipped, one with max_steps = 3.
 fn short_sweep() -> String {
     let n = 300;
-    let rates: Vec<String> = (0..n).map(|i| sweep::real_literal(0.3 * i as f64 / n as f64)).collect();
-    let steps: Vec<String> = (0..n).map(|i| if i == 123 { "3".into() } else { "100000".to_string() }).collect();
+    let rates: Vec<String> = (0..n)
+        .map(|i| sweep::real_literal(0.3 * i as f64 / n as f64))
+        .collect();
+    let steps: Vec<String> = (0..n)
+        .map(|i| {
+            if i == 123 {
+                "3".into()
+            } else {
+                "100000".to_string()
+            }
+        })
+        .collect();
     format!(
         "{PAPER}combine = \"zip\"\nreport_times = [0.0, 0.05]\n[set]\n\"model.kind\" = \"dumbbell\"\n\"solver.t_end\" = 0.05\n[[parameter]]\nkey = \"target.angular_velocity[2]\"\nvalues = [{}]\n[[parameter]]\nkey = \"solver.max_steps\"\nvalues = [{}]\n",
         rates.join(", "),
@@ -207,7 +244,11 @@ fn a_few_hundred_short_cases_are_deterministic_and_keep_a_failing_case() {
     let failed: Vec<_> = rows.iter().filter(|r| !r.completed()).collect();
     assert_eq!(failed.len(), 1, "{:?}", failed);
     assert_eq!(failed[0].index, 123);
-    assert!(failed[0].status.starts_with("failed: ") && failed[0].status.contains("max_steps"), "{}", failed[0].status);
+    assert!(
+        failed[0].status.starts_with("failed: ") && failed[0].status.contains("max_steps"),
+        "{}",
+        failed[0].status
+    );
     assert!(!failed[0].status.contains('\n'));
     for r in rows.iter().filter(|r| r.completed()) {
         let w0: f64 = r.values[0].1.parse().unwrap();
@@ -233,12 +274,24 @@ fn the_fig18_19_spec_expands_to_the_reproductions_cases() {
     assert_eq!(spec.report_times, [full.early_horizon, full.t_end]);
     for (c, case) in cases.iter().enumerate() {
         let config = tether_dae::scenario::parse(&case.scenario_text, &case.origin).unwrap();
-        let (model, rate) = (ModelKind::ALL[c / full.rates.len()], full.rates[c % full.rates.len()]);
+        let (model, rate) = (
+            ModelKind::ALL[c / full.rates.len()],
+            full.rates[c % full.rates.len()],
+        );
         assert_eq!(config.model.kind, model);
-        assert!((config.target.angular_velocity.z - rate).abs() <= 1e-17, "{c}");
+        assert!(
+            (config.target.angular_velocity.z - rate).abs() <= 1e-17,
+            "{c}"
+        );
         assert_eq!(config.solver.integrator, IntegratorKind::Rk4);
-        assert_eq!((config.solver.t_end, config.output.interval), (full.t_end, full.output_interval));
-        assert_eq!((config.model.lumped_points, config.model.ancf_elements), (full.lumped_points, full.ancf_elements));
+        assert_eq!(
+            (config.solver.t_end, config.output.interval),
+            (full.t_end, full.output_interval)
+        );
+        assert_eq!(
+            (config.model.lumped_points, config.model.ancf_elements),
+            (full.lumped_points, full.ancf_elements)
+        );
     }
 }
 
@@ -258,7 +311,11 @@ fn a_reduced_fig18_19_sweep_gives_the_reproductions_numbers() {
         integrator: IntegratorKind::Rk4,
         models: ModelKind::ALL.to_vec(),
     };
-    let rates: Vec<String> = settings.rates.iter().map(|r| sweep::real_literal(*r)).collect();
+    let rates: Vec<String> = settings
+        .rates
+        .iter()
+        .map(|r| sweep::real_literal(*r))
+        .collect();
     let text = format!(
         "base = \"../models/kevlar-tumbling-target.toml\"\nreport_times = [{}, {}]\n[set]\n\"solver.integrator\" = \"rk4\"\n\"solver.t_end\" = {}\n\"output.interval\" = {}\n\"model.lumped_points\" = {}\n\"model.ancf_elements\" = {}\n[[parameter]]\nkey = \"model.kind\"\nvalues = [\"dumbbell\", \"lumped-mass\", \"ancf\"]\n[[parameter]]\nkey = \"target.angular_velocity[2]\"\nvalues = [{}]\n",
         sweep::real_literal(settings.early_horizon),
@@ -282,12 +339,23 @@ fn a_reduced_fig18_19_sweep_gives_the_reproductions_numbers() {
         assert!(row.completed(), "{row:?}");
         let reference = sweep_case(root(), &settings, model, rate);
         assert!(reference.failure.is_none());
-        let (early, end) = (row.target_omega_at[0].unwrap(), row.target_omega_at[1].unwrap());
-        assert!(close(end, reference.omega_end), "{model:?} {rate}: {end} vs {}", reference.omega_end);
-        assert!(close(rate - early, reference.reduction_early), "{model:?} {rate}");
+        let (early, end) = (
+            row.target_omega_at[0].unwrap(),
+            row.target_omega_at[1].unwrap(),
+        );
+        assert!(
+            close(end, reference.omega_end),
+            "{model:?} {rate}: {end} vs {}",
+            reference.omega_end
+        );
+        assert!(
+            close(rate - early, reference.reduction_early),
+            "{model:?} {rate}"
+        );
         assert_eq!(row.steps, reference.steps);
         // The located peak of the same run, as the reproduction's simulation computes it.
-        let mut config = simulations::load(root(), simulations::KEVLAR, model, Some(4), Some(4)).unwrap();
+        let mut config =
+            simulations::load(root(), simulations::KEVLAR, model, Some(4), Some(4)).unwrap();
         config.target.angular_velocity.z = rate;
         let mut run = Run::empty(Layout::Single, model, Variation::Scenario);
         simulate_config(
@@ -303,13 +371,20 @@ fn a_reduced_fig18_19_sweep_gives_the_reproductions_numbers() {
         );
         let located = run.statistics.as_ref().unwrap().peak_tension;
         let peak = row.peak_tension.unwrap();
-        assert!(close(peak, located.value), "{model:?} {rate}: {peak} vs {}", located.value);
+        assert!(
+            close(peak, located.value),
+            "{model:?} {rate}: {peak} vs {}",
+            located.value
+        );
         assert!(close(row.peak_tension_time.unwrap(), located.time));
         // (For the ANCF cable the sampled joint force can exceed the located one by 2e-4
         // relative: the samples read λ at interpolated states, the located peak RK4's step-end
         // λ refined by a parabola.)
-        assert!((reference.peak_force - peak).abs() <= 0.01 * peak,
-            "{model:?} {rate}: sampled {} located {peak}", reference.peak_force);
+        assert!(
+            (reference.peak_force - peak).abs() <= 0.01 * peak,
+            "{model:?} {rate}: sampled {} located {peak}",
+            reference.peak_force
+        );
         eprintln!(
             "{model:?} {rate}: |w|(t_end) {end:.9} peak located {peak:.6} N sampled {:.6} N",
             reference.peak_force

@@ -30,7 +30,9 @@ fn temp_dir(name: &str) -> PathBuf {
 fn spec(dir: &Path, max_steps: &[usize]) -> PathBuf {
     let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/paper-single-tether.toml");
     let steps: Vec<String> = max_steps.iter().map(|s| s.to_string()).collect();
-    let rates: Vec<String> = (0..max_steps.len()).map(|i| format!("{:?}", 0.1 + 0.01 * i as f64)).collect();
+    let rates: Vec<String> = (0..max_steps.len())
+        .map(|i| format!("{:?}", 0.1 + 0.01 * i as f64))
+        .collect();
     let text = format!(
         "base = {:?}\nname = \"cli\"\ncombine = \"zip\"\nreport_times = [0.02]\n[set]\nmodel.kind = \"dumbbell\"\nsolver.t_end = 0.02\n[[parameter]]\nkey = \"target.angular_velocity[2]\"\nname = \"omega0\"\nvalues = [{}]\n[[parameter]]\nkey = \"solver.max_steps\"\nvalues = [{}]\n",
         base.to_str().unwrap(),
@@ -47,9 +49,17 @@ fn sweep_writes_its_table_audit_and_timing_deterministically() {
     let dir = temp_dir("ok");
     let spec = spec(&dir, &[100_000; 6]);
     let (out1, out2) = (dir.join("a"), dir.join("b"));
-    let (code, stdout, stderr) = tether(&["sweep", spec.to_str().unwrap(), "--out", out1.to_str().unwrap()]);
+    let (code, stdout, stderr) = tether(&[
+        "sweep",
+        spec.to_str().unwrap(),
+        "--out",
+        out1.to_str().unwrap(),
+    ]);
     assert_eq!(code, 0, "{stderr}");
-    assert!(stdout.contains("cli: 6 cases (6 completed, 0 failed)"), "{stdout}");
+    assert!(
+        stdout.contains("cli: 6 cases (6 completed, 0 failed)"),
+        "{stdout}"
+    );
     let (code, _, stderr) = tether(&[
         "sweep",
         spec.to_str().unwrap(),
@@ -61,17 +71,38 @@ fn sweep_writes_its_table_audit_and_timing_deterministically() {
     ]);
     assert_eq!(code, 0, "{stderr}");
     let a = std::fs::read(out1.join("sweep.csv")).unwrap();
-    assert_eq!(a, std::fs::read(out2.join("sweep.csv")).unwrap(), "two runs differ");
+    assert_eq!(
+        a,
+        std::fs::read(out2.join("sweep.csv")).unwrap(),
+        "two runs differ"
+    );
     let text = String::from_utf8(a).unwrap();
     let lines: Vec<&str> = text.lines().collect();
     assert_eq!(lines.len(), 7);
-    assert!(lines[0].starts_with("case,omega0,solver.max_steps,target_w_at_0.02,peak_tension,"), "{}", lines[0]);
-    assert!(lines[1].starts_with("0,0.1,100000,") && lines[1].ends_with(",completed"), "{}", lines[1]);
+    assert!(
+        lines[0].starts_with("case,omega0,solver.max_steps,target_w_at_0.02,peak_tension,"),
+        "{}",
+        lines[0]
+    );
+    assert!(
+        lines[1].starts_with("0,0.1,100000,") && lines[1].ends_with(",completed"),
+        "{}",
+        lines[1]
+    );
     let audit: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out1.join("sweep.json")).unwrap()).unwrap();
     assert_eq!(audit["cases"].as_array().unwrap().len(), 6);
-    assert_eq!(audit["cases"][2]["values"][0][1], format!("{:?}", 0.1 + 0.01 * 2.0));
-    assert_eq!(std::fs::read_to_string(out1.join("timing.csv")).unwrap().lines().count(), 7);
+    assert_eq!(
+        audit["cases"][2]["values"][0][1],
+        format!("{:?}", 0.1 + 0.01 * 2.0)
+    );
+    assert_eq!(
+        std::fs::read_to_string(out1.join("timing.csv"))
+            .unwrap()
+            .lines()
+            .count(),
+        7
+    );
     // --keep-runs: each case's run folder, as `tether simulate` writes it.
     let kept = std::fs::read_to_string(out2.join("runs/case_000003/trajectory.csv")).unwrap();
     assert_eq!(kept.lines().count(), 1 + 3, "samples at 0, 0.01, 0.02 s");
@@ -83,12 +114,21 @@ fn a_failing_case_is_kept_and_reported_in_one_line_with_status_1() {
     let dir = temp_dir("fail");
     let spec = spec(&dir, &[100_000, 3, 100_000]);
     let out = dir.join("out");
-    let (code, _, stderr) = tether(&["sweep", spec.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let (code, _, stderr) = tether(&[
+        "sweep",
+        spec.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert_eq!(code, 1);
     assert_eq!(stderr.lines().count(), 1, "{stderr}");
     assert!(stderr.starts_with("error: 1 of 3 cases failed"), "{stderr}");
     let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
-    let status: Vec<&str> = csv.lines().skip(1).map(|l| l.rsplit(',').next().unwrap()).collect();
+    let status: Vec<&str> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.rsplit(',').next().unwrap())
+        .collect();
     assert_eq!(status[0], "completed");
     assert_eq!(status[2], "completed");
     assert!(csv.lines().nth(2).unwrap().contains("failed: "), "{csv}");
@@ -106,23 +146,43 @@ fn spec_errors_are_one_line_with_status_1() {
     let (code, _, stderr) = tether(&["sweep", bad.to_str().unwrap()]);
     assert_eq!(code, 1);
     assert_eq!(stderr.lines().count(), 1, "{stderr}");
-    assert!(stderr.contains("bad.toml: field `base` = \"../nowhere.toml\": cannot read"), "{stderr}");
+    assert!(
+        stderr.contains("bad.toml: field `base` = \"../nowhere.toml\": cannot read"),
+        "{stderr}"
+    );
     let spec = spec(&dir, &[100_000]);
-    let text = std::fs::read_to_string(&spec).unwrap().replace("values = [0.1]", "values = [\"fast\"]");
+    let text = std::fs::read_to_string(&spec)
+        .unwrap()
+        .replace("values = [0.1]", "values = [\"fast\"]");
     std::fs::write(&spec, text).unwrap();
-    let (code, _, stderr) = tether(&["sweep", spec.to_str().unwrap(), "--out", dir.join("o").to_str().unwrap()]);
+    let (code, _, stderr) = tether(&[
+        "sweep",
+        spec.to_str().unwrap(),
+        "--out",
+        dir.join("o").to_str().unwrap(),
+    ]);
     assert_eq!(code, 1);
     assert_eq!(stderr.lines().count(), 1, "{stderr}");
-    assert!(stderr.contains("case 0 (target.angular_velocity[2] = \"fast\""), "{stderr}");
-    assert!(!dir.join("o").exists(), "nothing is written before every case is valid");
+    assert!(
+        stderr.contains("case 0 (target.angular_velocity[2] = \"fast\""),
+        "{stderr}"
+    );
+    assert!(
+        !dir.join("o").exists(),
+        "nothing is written before every case is valid"
+    );
 }
 
 /// The numbers of DataArray `name` in a VTK XML file.
 fn data_array(text: &str, name: &str) -> Vec<f64> {
-    let at = text.find(&format!("Name=\"{name}\"")).unwrap_or_else(|| panic!("no {name}"));
+    let at = text
+        .find(&format!("Name=\"{name}\""))
+        .unwrap_or_else(|| panic!("no {name}"));
     let body = &text[at..];
     let body = &body[body.find('>').unwrap() + 1..body.find("</DataArray>").unwrap()];
-    body.split_whitespace().map(|x| x.parse().unwrap()).collect()
+    body.split_whitespace()
+        .map(|x| x.parse().unwrap())
+        .collect()
 }
 
 fn attribute(tag: &str, name: &str) -> String {
@@ -164,17 +224,27 @@ fn simulate_vtk_files_parse_back_to_the_trajectory() {
             // The collection's times are the samples' times, to the printed digits.
             let t: f64 = attribute(tether_set, "timestep").parse().unwrap();
             assert_eq!(t, row[0], "{model} sample {k}");
-            assert_eq!(attribute(bodies_set, "timestep"), attribute(tether_set, "timestep"));
-            let read = |set: &str| std::fs::read_to_string(dir.join("vtk").join(attribute(set, "file"))).unwrap();
+            assert_eq!(
+                attribute(bodies_set, "timestep"),
+                attribute(tether_set, "timestep")
+            );
+            let read = |set: &str| {
+                std::fs::read_to_string(dir.join("vtk").join(attribute(set, "file"))).unwrap()
+            };
             let bodies = data_array(&read(bodies_set), "Points");
-            let corners: Vec<Vector3<f64>> = bodies.chunks(3).map(Vector3::from_column_slice).collect();
+            let corners: Vec<Vector3<f64>> =
+                bodies.chunks(3).map(Vector3::from_column_slice).collect();
             assert_eq!(corners.len(), 16);
             let centre = |b: usize| corners[8 * b..8 * b + 8].iter().sum::<Vector3<f64>>() / 8.0;
             // Box centres: trajectory.csv's positions (columns 1-3 target, 8-10 chaser).
             for (b, col) in [(1, 1), (0, 8)] {
                 let c = centre(b);
                 for i in 0..3 {
-                    assert!((c[i] - row[col + i]).abs() <= 1e-11 * row[col + i].abs().max(1.0), "{model} {k}: {c} vs {:?}", &row[col..col + 3]);
+                    assert!(
+                        (c[i] - row[col + i]).abs() <= 1e-11 * row[col + i].abs().max(1.0),
+                        "{model} {k}: {c} vs {:?}",
+                        &row[col..col + 3]
+                    );
                 }
             }
             // The tether runs from the chaser's attachment (0.3, 0, 0) to the target's
@@ -186,12 +256,20 @@ fn simulate_vtk_files_parse_back_to_the_trajectory() {
             assert_eq!(data_array(&tether, "strain").len(), points);
             let attachment = |b: usize, local: [f64; 3], half: f64| {
                 let c0 = corners[8 * b];
-                (0..3).fold(centre(b), |acc, axis| acc + (corners[8 * b + (1 << axis)] - c0) * (local[axis] / (2.0 * half)))
+                (0..3).fold(centre(b), |acc, axis| {
+                    acc + (corners[8 * b + (1 << axis)] - c0) * (local[axis] / (2.0 * half))
+                })
             };
             let first = Vector3::new(p[0], p[1], p[2]);
             let last = Vector3::new(p[p.len() - 3], p[p.len() - 2], p[p.len() - 1]);
-            assert!((first - attachment(0, [0.3, 0.0, 0.0], 0.3)).norm() < 1e-9, "{model} {k}: {first}");
-            assert!((last - attachment(1, [-0.2, 0.0, 0.0], 0.2)).norm() < 1e-9, "{model} {k}: {last}");
+            assert!(
+                (first - attachment(0, [0.3, 0.0, 0.0], 0.3)).norm() < 1e-9,
+                "{model} {k}: {first}"
+            );
+            assert!(
+                (last - attachment(1, [-0.2, 0.0, 0.0], 0.2)).norm() < 1e-9,
+                "{model} {k}: {last}"
+            );
         }
     }
 }

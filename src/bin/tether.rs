@@ -306,7 +306,10 @@ fn sweep(args: SweepArgs) -> Result<(), Error> {
     let wall = start.elapsed().as_secs_f64();
     let table = write("sweep.csv", &sweep::csv(&spec, &rows))?;
     let timing: String = std::iter::once("case,wall_time_s\n".to_string())
-        .chain(rows.iter().map(|r| format!("{},{:.6}\n", r.index, r.wall_time)))
+        .chain(
+            rows.iter()
+                .map(|r| format!("{},{:.6}\n", r.index, r.wall_time)),
+        )
         .collect();
     let timing = write("timing.csv", &timing)?;
     let failed = rows.iter().filter(|r| !r.completed()).count();

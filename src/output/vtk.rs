@@ -133,14 +133,23 @@ pub const BOX_FACES: [[usize; 4]; 6] = [
 const HEADER: &str = "<?xml version=\"1.0\"?>\n<VTKFile type=\"PolyData\" version=\"0.1\" byte_order=\"LittleEndian\">\n  <PolyData>\n";
 const FOOTER: &str = "  </PolyData>\n</VTKFile>\n";
 
-fn data_array(out: &mut String, kind: &str, name: Option<&str>, components: usize, values: impl Iterator<Item = String>) {
+fn data_array(
+    out: &mut String,
+    kind: &str,
+    name: Option<&str>,
+    components: usize,
+    values: impl Iterator<Item = String>,
+) {
     let name = name.map_or_else(String::new, |n| format!(" Name=\"{n}\""));
     let components = if components > 1 {
         format!(" NumberOfComponents=\"{components}\"")
     } else {
         String::new()
     };
-    let _ = write!(out, "        <DataArray type=\"{kind}\"{name}{components} format=\"ascii\">");
+    let _ = write!(
+        out,
+        "        <DataArray type=\"{kind}\"{name}{components} format=\"ascii\">"
+    );
     for (i, v) in values.enumerate() {
         out.push_str(if i % 6 == 0 { "\n          " } else { " " });
         out.push_str(&v);
@@ -155,14 +164,23 @@ fn points_block(out: &mut String, points: &[Vector3<f64>]) {
         "Float64",
         Some("Points"),
         3,
-        points.iter().flat_map(|p| [p.x, p.y, p.z]).map(|x| format!("{x:.12e}")),
+        points
+            .iter()
+            .flat_map(|p| [p.x, p.y, p.z])
+            .map(|x| format!("{x:.12e}")),
     );
     out.push_str("      </Points>\n");
 }
 
 fn cells_block(out: &mut String, tag: &str, cells: &[Vec<usize>]) {
     let _ = writeln!(out, "      <{tag}>");
-    data_array(out, "Int64", Some("connectivity"), 1, cells.iter().flatten().map(|i| i.to_string()));
+    data_array(
+        out,
+        "Int64",
+        Some("connectivity"),
+        1,
+        cells.iter().flatten().map(|i| i.to_string()),
+    );
     let mut end = 0;
     data_array(
         out,
@@ -179,7 +197,10 @@ fn cells_block(out: &mut String, tag: &str, cells: &[Vec<usize>]) {
 
 /// The tether file's text.
 pub fn tether_polydata(lines: &[TetherLine]) -> String {
-    let points: Vec<Vector3<f64>> = lines.iter().flat_map(|l| l.points.iter().copied()).collect();
+    let points: Vec<Vector3<f64>> = lines
+        .iter()
+        .flat_map(|l| l.points.iter().copied())
+        .collect();
     let mut cells = Vec::new();
     let mut start = 0;
     for l in lines {
@@ -195,8 +216,20 @@ pub fn tether_polydata(lines: &[TetherLine]) -> String {
     );
     out.push_str("      <PointData Scalars=\"axial_force\">\n");
     let number = |x: &f64| format!("{x:.12e}");
-    data_array(&mut out, "Float64", Some("axial_force"), 1, lines.iter().flat_map(|l| l.axial_force.iter()).map(number));
-    data_array(&mut out, "Float64", Some("strain"), 1, lines.iter().flat_map(|l| l.strain.iter()).map(number));
+    data_array(
+        &mut out,
+        "Float64",
+        Some("axial_force"),
+        1,
+        lines.iter().flat_map(|l| l.axial_force.iter()).map(number),
+    );
+    data_array(
+        &mut out,
+        "Float64",
+        Some("strain"),
+        1,
+        lines.iter().flat_map(|l| l.strain.iter()).map(number),
+    );
     out.push_str("      </PointData>\n");
     points_block(&mut out, &points);
     cells_block(&mut out, "Lines", &cells);
@@ -208,7 +241,11 @@ pub fn tether_polydata(lines: &[TetherLine]) -> String {
 pub fn bodies_polydata(boxes: &[[Vector3<f64>; 8]]) -> String {
     let points: Vec<Vector3<f64>> = boxes.iter().flatten().copied().collect();
     let cells: Vec<Vec<usize>> = (0..boxes.len())
-        .flat_map(|b| BOX_FACES.iter().map(move |f| f.iter().map(|i| 8 * b + i).collect()))
+        .flat_map(|b| {
+            BOX_FACES
+                .iter()
+                .map(move |f| f.iter().map(|i| 8 * b + i).collect())
+        })
         .collect();
     let mut out = String::from(HEADER);
     let _ = writeln!(
@@ -218,7 +255,13 @@ pub fn bodies_polydata(boxes: &[[Vector3<f64>; 8]]) -> String {
         cells.len()
     );
     out.push_str("      <CellData Scalars=\"body\">\n");
-    data_array(&mut out, "Int32", Some("body"), 1, (0..cells.len()).map(|c| (c / 6).to_string()));
+    data_array(
+        &mut out,
+        "Int32",
+        Some("body"),
+        1,
+        (0..cells.len()).map(|c| (c / 6).to_string()),
+    );
     out.push_str("      </CellData>\n");
     points_block(&mut out, &points);
     cells_block(&mut out, "Polys", &cells);
@@ -267,8 +310,14 @@ impl VtkWriter {
     pub fn sample(&mut self, record: &Record, q: &[f64], v: &[f64]) -> Result<(), Error> {
         let stem = format!("sample_{:06}", self.samples);
         let files = [
-            (format!("{stem}_tether.vtp"), tether_polydata(&tether_lines(&self.system, q, v))),
-            (format!("{stem}_bodies.vtp"), bodies_polydata(&body_corners(&self.system, q, v))),
+            (
+                format!("{stem}_tether.vtp"),
+                tether_polydata(&tether_lines(&self.system, q, v)),
+            ),
+            (
+                format!("{stem}_bodies.vtp"),
+                bodies_polydata(&body_corners(&self.system, q, v)),
+            ),
         ];
         let mut entries = String::new();
         for (part, (name, text)) in files.iter().enumerate() {
