@@ -273,3 +273,31 @@ fn simulate_vtk_files_parse_back_to_the_trajectory() {
         }
     }
 }
+
+#[test]
+fn simulate_vtk_draws_each_sub_tether_as_its_own_polyline() {
+    for model in ["dumbbell", "lumped-mass", "ancf"] {
+        let dir = temp_dir(&format!("vtk-sub-{model}"));
+        let (code, _, stderr) = tether(&[
+            "simulate",
+            "models/paper-sub-tether.toml",
+            "--model",
+            model,
+            "--integrator",
+            "rk4",
+            "--t-end",
+            "0.01",
+            "--out",
+            dir.to_str().unwrap(),
+            "--vtk",
+        ]);
+        assert_eq!(code, 0, "{stderr}");
+        let text = std::fs::read_to_string(dir.join("vtk/sample_000001_tether.vtp")).unwrap();
+        assert!(
+            text.contains("NumberOfLines=\"5\""),
+            "{model}: main tether + 4 sub-tethers"
+        );
+        let forces = data_array(&text, "axial_force");
+        assert!(forces.iter().all(|f| f.is_finite()), "{model}");
+    }
+}
