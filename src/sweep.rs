@@ -1263,7 +1263,9 @@ mod draw {
         }
     }
 
-    const LN2: f64 = std::f64::consts::LN_2;
+    /// ln 2 split (fdlibm): `LN2_HI` has its low 32 bits zero, so k·LN2_HI is exact.
+    const LN2_HI: f64 = 6.931_471_803_691_238_2e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
 
     /// ln x for finite x > 0 from IEEE operations only (sqrt is correctly rounded): x = m·2ᵉ
     /// with m in [√½, √2), ln m = 2 atanh s, s = (m − 1)/(m + 1), |s| < 0.172, by its series
@@ -1289,14 +1291,15 @@ mod draw {
             sum += term / (2 * k + 1) as f64;
             term *= s2;
         }
-        e as f64 * LN2 + 2.0 * sum
+        let e = e as f64;
+        e * LN2_HI + (e * LN2_LO + 2.0 * sum)
     }
 
     /// eˣ for |x| < 700 from IEEE operations only: x = k ln 2 + r, |r| <= ln2/2, Taylor series
-    /// of eʳ to r²⁰, times 2ᵏ built from its bits.
+    /// of eʳ to r²⁰, times 2ᵏ built from its bits (Cody–Waite: ln 2 in two parts).
     pub fn exp(x: f64) -> f64 {
-        let k = (x / LN2).round();
-        let r = x - k * LN2;
+        let k = (x / (LN2_HI + LN2_LO)).round();
+        let r = (x - k * LN2_HI) - k * LN2_LO;
         let mut term = 1.0;
         let mut sum = 1.0;
         for n in 1..=20 {
@@ -1329,8 +1332,10 @@ mod draw {
             let mut s = super::Xoshiro::new(1, 0);
             let u = s.uniform();
             let n = s.normal();
-            assert!((0.0..1.0).contains(&u));
-            assert!(n.is_finite());
+            // Bits measured on x86_64 Linux; IEEE arithmetic alone makes them the same
+            // everywhere.
+            assert_eq!(u.to_bits(), 0x3fe6_7e55_eda1_f8e2, "{u}");
+            assert_eq!(n.to_bits(), 0x3fe7_484a_e0a4_5002, "{n}");
             let mut t = super::Xoshiro::new(1, 0);
             assert_eq!(t.uniform().to_bits(), u.to_bits());
             assert_eq!(t.normal().to_bits(), n.to_bits());
