@@ -1077,12 +1077,22 @@ fn csv_field(s: &str) -> String {
     }
 }
 
+/// A value literal as a CSV cell: a TOML string as its content (`"ancf"` → `ancf`), anything
+/// else as written.
+fn csv_value(literal: &str) -> String {
+    match literal.trim().parse::<toml_edit::Value>() {
+        Ok(toml_edit::Value::String(s)) => s.value().clone(),
+        _ => literal.to_string(),
+    }
+}
+
 fn number(x: Option<f64>) -> String {
     x.map_or_else(String::new, |x| format!("{x:e}"))
 }
 
 /// The summary table: header, then one row per case in the order of `rows` (give them in
-/// case order): `case`, every parameter's literal (column = the parameter's name), |ω| at the
+/// case order): `case`, every parameter's literal (a string's content; column = the
+/// parameter's name), |ω| at the
 /// report times, peak and minimum tension with their times, minimum centre distance, energy
 /// change and drift, steps, time reached, status. Numbers as `{:e}` (shortest round-trip), an
 /// absent value as an empty field; wall times are not in it, so that two runs of a sweep give
@@ -1094,7 +1104,7 @@ pub fn csv(spec: &SweepSpec, rows: &[SweepRow]) -> String {
     let mut out = header.join(",") + "\n";
     for r in rows {
         let mut fields = vec![r.index.to_string()];
-        fields.extend(r.values.iter().map(|(_, v)| csv_field(v)));
+        fields.extend(r.values.iter().map(|(_, v)| csv_field(&csv_value(v))));
         fields.extend(r.target_omega_at.iter().map(|w| number(*w)));
         fields.extend([
             number(r.peak_tension),
