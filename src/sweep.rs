@@ -1274,8 +1274,8 @@ mod draw {
     }
 
     /// ln 2 split (fdlibm): `LN2_HI` has its low 32 bits zero, so k·LN2_HI is exact.
-    const LN2_HI: f64 = 6.931_471_803_691_238_2e-1;
-    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
 
     /// ln x for finite x > 0 from IEEE operations only (sqrt is correctly rounded): x = m·2ᵉ
     /// with m in [√½, √2), ln m = 2 atanh s, s = (m − 1)/(m + 1), |s| < 0.172, by its series
