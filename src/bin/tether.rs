@@ -4,8 +4,9 @@
 //! tether modes SCENARIO [--json] [--lumped-points N] [--ancf-elements N]
 //! tether convergence SCENARIO --out DIR
 //! tether simulate SCENARIO [--model M] [--integrator I] [--t-end S] [--step S] [--out DIR]
-//!                [--initial-state FILE]
+//!                [--initial-state FILE] [--vtk]
 //! tether reproduce [--out DIR] [--quick]
+//! tether sweep SPEC [--out DIR] [--jobs N] [--keep-runs]
 //! ```
 //!
 //! Every failure prints one line `error: <message>` on stderr and exits with status 1; usage
@@ -26,6 +27,7 @@ use tether_dae::error::one_line;
 use tether_dae::integrate::SolveOptions;
 use tether_dae::output::run::{default_dir, RunStatus, RunWriter};
 use tether_dae::output::state::{FinalState, StateHeader};
+use tether_dae::output::vtk::VtkWriter;
 use tether_dae::scenario::{self, Overrides};
 use tether_dae::solve::{End, Record, Sink, Trajectory};
 use tether_dae::system::System;
@@ -59,6 +61,26 @@ enum Command {
     /// Reproduce the paper's Sections 4.1-4.4 from models/: the six simulations, snapshots,
     /// Tables 4-5, Figs. 10-19 and the Kevlar sweep, into DIR/REPORT.md and DIR/figures/.
     Reproduce(ReproduceArgs),
+    /// Run a parameter sweep (a spec file: base scenario, fixed overrides, parameters over
+    /// lists, ranges or seeded random draws) in parallel: DIR/sweep.csv (one row per case),
+    /// DIR/sweep.json (the expanded cases), DIR/timing.csv (wall time per case). Exit status
+    /// 1 when a case failed (the others are kept).
+    Sweep(SweepArgs),
+}
+
+#[derive(Debug, Args)]
+struct SweepArgs {
+    /// Sweep spec file (TOML), e.g. sweeps/fig18-19.toml.
+    spec: PathBuf,
+    /// Output directory (default: out/sweeps/<name>).
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Worker threads (default: all cores).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u16).range(1..))]
+    jobs: Option<u16>,
+    /// Also write each case's run folder (as `tether simulate` does) into DIR/runs/case_NNNNNN.
+    #[arg(long)]
+    keep_runs: bool,
 }
 
 #[derive(Debug, Args)]
@@ -102,6 +124,10 @@ struct SimulateArgs {
     initial_state: Option<PathBuf>,
     #[command(flatten)]
     discretisation: Discretisation,
+    /// Also write DIR/vtk/run.pvd and one VTK PolyData pair per output sample (tether
+    /// polylines with axial force and strain, body boxes) for ParaView, as the run goes.
+    #[arg(long)]
+    vtk: bool,
 }
 
 /// Tolerance overrides (implicit methods; --max-order: BDF).
@@ -204,6 +230,7 @@ fn run(command: Command) -> Result<(), Error> {
             }
         }
         Command::Simulate(args) => simulate(*args)?,
+        Command::Sweep(args) => sweep(args)?,
         Command::Reproduce(args) => {
             let integrator: tether_dae::config::IntegratorKind =
                 args.integrator.parse().map_err(|e| Error::Usage {
@@ -246,6 +273,70 @@ fn run(command: Command) -> Result<(), Error> {
     Ok(())
 }
 
+fn sweep(args: SweepArgs) -> Result<(), Error> {
+    use tether_dae::sweep;
+    let spec = sweep::SweepSpec::load(&args.spec)?;
+    let cases = spec.cases()?;
+    let dir = args
+        .out
+        .unwrap_or_else(|| PathBuf::from("out").join("sweeps").join(&spec.name));
+    let write = |name: &str, text: &str| -> Result<PathBuf, Error> {
+        let path = dir.join(name);
+        std::fs::write(&path, text).map_err(|source| Error::Output {
+            path: path.clone(),
+            source,
+        })?;
+        Ok(path)
+    };
+    std::fs::create_dir_all(&dir).map_err(|source| Error::Output {
+        path: dir.clone(),
+        source,
+    })?;
+    // The audit record first: an unwritable folder fails before any case runs.
+    let audit = write("sweep.json", &sweep::audit_json(&spec, &cases))?;
+    let runs = dir.join("runs");
+    let start = std::time::Instant::now();
+    let rows = sweep::run_cases(
+        &cases,
+        &spec.report_times,
+        args.jobs.map(usize::from),
+        true,
+        args.keep_runs.then_some(runs.as_path()),
+    )?;
+    let wall = start.elapsed().as_secs_f64();
+    let table = write("sweep.csv", &sweep::csv(&spec, &rows))?;
+    let timing: String = std::iter::once("case,wall_time_s\n".to_string())
+        .chain(
+            rows.iter()
+                .map(|r| format!("{},{:.6}\n", r.index, r.wall_time)),
+        )
+        .collect();
+    let timing = write("timing.csv", &timing)?;
+    let failed = rows.iter().filter(|r| !r.completed()).count();
+    emit(&format!(
+        "{}: {} cases ({} completed, {failed} failed) in {wall:.2} s wall\n",
+        spec.name,
+        rows.len(),
+        rows.len() - failed
+    ))?;
+    for f in [&table, &audit, &timing] {
+        emit(&format!("wrote {}\n", f.display()))?;
+    }
+    if args.keep_runs {
+        emit(&format!("wrote {}/case_*\n", runs.display()))?;
+    }
+    if failed > 0 {
+        return Err(Error::Usage {
+            reason: format!(
+                "{failed} of {} cases failed (their status is in {})",
+                rows.len(),
+                table.display()
+            ),
+        });
+    }
+    Ok(())
+}
+
 fn simulate(args: SimulateArgs) -> Result<(), Error> {
     let overrides = Overrides {
         model: args.model,
@@ -275,6 +366,11 @@ fn simulate(args: SimulateArgs) -> Result<(), Error> {
         system.sub_tensions.len(),
         options.t_end,
     )?;
+    let vtk = if args.vtk {
+        Some(VtkWriter::create(&dir.join("vtk"), &system)?)
+    } else {
+        None
+    };
     let signal = watch_signals()?;
     let bar = ProgressBar::new(1000).with_style(
         ProgressStyle::with_template(
@@ -293,6 +389,8 @@ fn simulate(args: SimulateArgs) -> Result<(), Error> {
         bar: &bar,
         t_end: options.t_end,
         signal: &signal,
+        vtk,
+        vtk_error: None,
     };
     let outcome = solve_system_into(system, &options, &mut sink);
     bar.finish_and_clear();
@@ -302,7 +400,19 @@ fn simulate(args: SimulateArgs) -> Result<(), Error> {
     };
     let signal_name = signal.map(|n| signal_hook::low_level::signal_name(n).unwrap_or("a signal"));
     let status = RunStatus::of(&outcome.end, signal_name);
-    let files = sink.writer.finish(&outcome, &status)?;
+    let Watched {
+        writer,
+        vtk,
+        vtk_error,
+        ..
+    } = sink;
+    let mut files = writer.finish(&outcome, &status)?;
+    if let Some(e) = vtk_error {
+        return Err(e);
+    }
+    if let Some(vtk) = vtk {
+        files.push(vtk.finish()?);
+    }
     let st = &outcome.statistics;
     emit(&format!(
         "{} ({} model, {}): t = {:.4} s reached, {} steps, {} residual and {} Jacobian evaluations, {:.3} s wall; target |ω| {:.6} -> {:.6} rad/s; largest joint residual {:.2e} m\n",
@@ -351,12 +461,25 @@ struct Watched<'a> {
     bar: &'a ProgressBar,
     t_end: f64,
     signal: &'a AtomicUsize,
+    /// The ParaView files (`--vtk`) and their first write error, which stops the run.
+    vtk: Option<VtkWriter>,
+    vtk_error: Option<Error>,
 }
 
 impl Sink for Watched<'_> {
     fn sample(&mut self, record: &Record, q: &[f64], v: &[f64]) -> ControlFlow<()> {
         self.bar
             .set_position((1000.0 * record.t / self.t_end) as u64);
+        if let Some(vtk) = &mut self.vtk {
+            if self.vtk_error.is_none() {
+                if let Err(e) = vtk.sample(record, q, v) {
+                    self.vtk_error = Some(e);
+                }
+            }
+            if self.vtk_error.is_some() {
+                return ControlFlow::Break(());
+            }
+        }
         self.writer.sample(record, q, v)
     }
 
