@@ -20,6 +20,7 @@ use tether_dae::error::one_line;
 use tether_dae::integrate::SolveOptions;
 use tether_dae::output::run::{columns, row_values, summary_json, RunStatus};
 use tether_dae::solve::{End, Record, Sink};
+use tether_dae::sweep::{self, SweepCase, SweepRow, SweepSpec};
 use tether_dae::system::System;
 use tether_dae::{modal, scenario, solve_system_into, Config, Error, SolveError as RunError};
 
@@ -43,7 +44,7 @@ const SIGNAL_CHECK_STEPS: usize = 64;
 fn raise(e: Error) -> PyErr {
     let message = one_line(&e.to_string());
     match e {
-        Error::Scenario(_) | Error::Usage { .. } | Error::InitialState { .. } => {
+        Error::Scenario(_) | Error::Sweep(_) | Error::Usage { .. } | Error::InitialState { .. } => {
             ScenarioError::new_err(message)
         }
         _ => SolveError::new_err(message),
@@ -162,6 +163,68 @@ fn modes(py: Python<'_>, text: &str, origin: &str, count: usize) -> PyResult<Str
     serde_json::to_string(&report).map_err(|e| SolveError::new_err(e.to_string()))
 }
 
+/// A sweep spec file, parsed and checked (`tether_dae::sweep::SweepSpec`), as JSON: it holds
+/// the base scenario's text, so it travels to workers without the files.
+#[pyfunction]
+fn sweep_spec(path: &str) -> PyResult<String> {
+    let spec = SweepSpec::load(Path::new(path)).map_err(|e| raise(e.into()))?;
+    Ok(serde_json::to_string(&spec).expect("a spec serialises"))
+}
+
+fn spec_of(spec_json: &str) -> PyResult<SweepSpec> {
+    serde_json::from_str(spec_json)
+        .map_err(|e| ScenarioError::new_err(format!("not a sweep spec: {e}")))
+}
+
+/// The spec's cases, each as the JSON of a self-contained `SweepCase`; every case's scenario
+/// is validated first (an invalid one raises `ScenarioError` naming the case and key).
+#[pyfunction]
+fn sweep_cases(spec_json: &str) -> PyResult<Vec<String>> {
+    let cases = spec_of(spec_json)?.cases().map_err(|e| raise(e.into()))?;
+    Ok(cases
+        .iter()
+        .map(|c| serde_json::to_string(c).expect("a case serialises"))
+        .collect())
+}
+
+/// Runs one case (JSON of a `SweepCase`) and returns its row as JSON; never raises for a
+/// failed run (the row's status says why). Releases the GIL.
+#[pyfunction]
+fn sweep_run_case(py: Python<'_>, case_json: &str, report_times: Vec<f64>) -> PyResult<String> {
+    let case: SweepCase = serde_json::from_str(case_json)
+        .map_err(|e| ScenarioError::new_err(format!("not a sweep case: {e}")))?;
+    let row = py.detach(|| sweep::run_case(&case, &report_times));
+    Ok(serde_json::to_string(&row).expect("a row serialises"))
+}
+
+/// Runs every case of the spec on `jobs` threads here (None: all cores); the rows as JSON, in
+/// case order. Releases the GIL.
+#[pyfunction]
+#[pyo3(signature = (spec_json, jobs=None))]
+fn sweep_run_local(py: Python<'_>, spec_json: &str, jobs: Option<usize>) -> PyResult<Vec<String>> {
+    let spec = spec_of(spec_json)?;
+    let rows = py
+        .detach(|| sweep::run_local(&spec, jobs, false))
+        .map_err(|e| raise(e.into()))?;
+    Ok(rows
+        .iter()
+        .map(|r| serde_json::to_string(r).expect("a row serialises"))
+        .collect())
+}
+
+/// The sweep's `sweep.csv` text from its rows (JSON, any order: they are sorted by case).
+#[pyfunction]
+fn sweep_csv(spec_json: &str, rows_json: Vec<String>) -> PyResult<String> {
+    let spec = spec_of(spec_json)?;
+    let mut rows = rows_json
+        .iter()
+        .map(|r| serde_json::from_str::<SweepRow>(r))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| ScenarioError::new_err(format!("not a sweep row: {e}")))?;
+    rows.sort_by_key(|r| r.index);
+    Ok(sweep::csv(&spec, &rows))
+}
+
 /// The native module.
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -172,5 +235,10 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(validate, m)?)?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(modes, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep_spec, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep_cases, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep_run_case, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep_run_local, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep_csv, m)?)?;
     Ok(())
 }
