@@ -565,7 +565,8 @@ fn collapse_reason(tether: usize, node: usize, slope: f64) -> String {
         k => format!("sub-tether {k}"),
     };
     format!(
-        "ANCF node {node} of {which} has |r'| = {slope:.4} < {ANCF_COLLAPSE_SLOPE}: an element there has shortened to less than half its length (a tension-only cable pushed end-on, whose buckled shape its elements and bending stiffness cannot follow); the motion from here is not physical, whatever the step or tolerance"
+        "ANCF node {node} of {which} has |r'| = {slope:.4} < {ANCF_COLLAPSE_SLOPE}: the cable there is squeezed to less than {:.0} % of its natural length (a tension-only cable pushed end-on, whose buckled shape its elements and bending stiffness cannot follow); its curvature term (∝ |r'|⁻³) is near-singular and the motion from here is not physical, whatever the step or tolerance",
+        100.0 * ANCF_COLLAPSE_SLOPE
     )
 }
 

@@ -238,10 +238,10 @@ fn lumped_mass_and_dumbbell_dynamics_carry_the_tether_mass_as_the_modal_analysis
 
 /// A tension-only Kevlar cable pushed end-on by a fast-tumbling target (the Fig. 18 sweep's
 /// ω₀ = 0.36 rad/s, 20 elements) lets its last element shorten until the node's slope |r′|
-/// halves; from there the curvature term (∝ |r′|⁻³) drives the energy up whatever the step
-/// (measured: doubling at 9.5–9.65 s with RK4 at 1×, ½× and ¼× its step). The run must stop
-/// at |r′| = 0.5 and say so — at the same time to within a step's worth of motion for two
-/// steps (measured 8.530 s) — not blame the step.
+/// falls to a tenth; around there the curvature term (∝ |r′|⁻³) drives the energy up whatever
+/// the step (measured: doubling at 9.5–9.65 s with RK4 at 1×, ½× and ¼× its step). The run
+/// must stop at |r′| = 0.1 and say so — at the same time to within a step's worth of motion
+/// for two steps (measured 9.420 s) — not blame the step.
 #[test]
 fn a_collapsing_ancf_element_stops_the_run_and_says_why_whatever_the_step() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -276,6 +276,6 @@ fn a_collapsing_ancf_element_stops_the_run_and_says_why_whatever_the_step() {
         }
     }
     println!("collapse at t = {times:?} s (steps h, h/2)");
-    assert!((8.0..9.0).contains(&times[0]), "{times:?}");
+    assert!((9.3..9.5).contains(&times[0]), "{times:?}");
     assert!((times[0] - times[1]).abs() < 0.01, "{times:?}");
 }

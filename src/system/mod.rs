@@ -137,15 +137,18 @@ pub struct SpringLink {
     pub b: Point,
 }
 
-/// An ANCF node whose slope norm |r′| falls below this has let an element next to it shorten
-/// to less than half its natural length (axial strain below −50 %): a tension-only cable
-/// pushed end-on, which offers no axial resistance, while its bending stiffness (the curvature
-/// of Eq. 13 grows as |r′|⁻³) resists the buckled shape a real tether would take. The
-/// curvature term becomes singular as |r′| → 0 and the energy then grows whatever the step
-/// (the Kevlar sweep at ω₀ = 0.36 rad/s, 20, 40 and 80 elements, RK4 at 1×, ½× and ¼× its
-/// step: |r′| = 0.31 at 9.0 s, 0.11 at 9.4 s at the target's end node, then the energy
-/// doubles). A run is stopped there ([`crate::solve::solve_system_into`]) and says so.
-pub const ANCF_COLLAPSE_SLOPE: f64 = 0.5;
+/// An ANCF node whose slope norm |r′| falls below this has let the cable next to it shorten
+/// to a tenth of its natural length: a tension-only cable pushed end-on, which offers no axial
+/// resistance, while its bending stiffness (the curvature of Eq. 13 grows as |r′|⁻³) resists
+/// the buckled shape a real tether would take. The curvature term becomes singular as
+/// |r′| → 0 and the energy then grows whatever the step (the Kevlar sweep at ω₀ = 0.36 rad/s,
+/// 20, 40 and 80 elements, RK4 at 1×, ½× and ¼× its step: |r′| = 0.31 at 9.0 s, 0.11 at 9.4 s
+/// at the target's end node, then the energy doubles by 9.5–9.65 s). A run is stopped there
+/// ([`crate::solve::solve_system_into`]) and says so. Not higher: runs whose slope passes 0.5
+/// and recovers are converged in the step (the paper's separating start with the ANCF cable,
+/// |ω| at 5 s moved 7.7e-7 rad/s by halving the RK4 step; a threshold of 0.5 stopped it at
+/// 3.69 s).
+pub const ANCF_COLLAPSE_SLOPE: f64 = 0.1;
 
 /// A chain of ANCF cable elements of equal natural length/// A chain of ANCF cable elements of equal natural length; node k's six coordinates are at
 /// q[q + 6k ..], v[v + 6k ..].
