@@ -161,6 +161,9 @@ pub struct Results {
     pub paper_runs: Vec<Run>,
     /// The six runs from the separating start found by the investigation (empty if none).
     pub matching_runs: Vec<Run>,
+    /// The ANCF runs from the files' start with the paper's cable
+    /// ([`Variation::PaperCable`]), single tether then sub-tether.
+    pub paper_cable_runs: Vec<Run>,
     /// The investigation of the start.
     pub investigation: Investigation,
     /// The ANCF single-tether runs repeated with half the step.
@@ -306,6 +309,10 @@ pub fn run_with(options: &Options) -> Result<ReportSummary, Error> {
             }
         }
     }
+    // The paper's compression-carrying ANCF cable (Eq. 12) from the files' start.
+    for layout in Layout::ALL {
+        jobs.push((layout, ModelKind::Ancf, Variation::PaperCable));
+    }
     let b = bar(
         &multi,
         options.progress,
@@ -321,9 +328,12 @@ pub fn run_with(options: &Options) -> Result<ReportSummary, Error> {
         })
         .collect();
     b.finish();
-    let (paper_runs, matching_runs): (Vec<Run>, Vec<Run>) = runs
+    let (paper_runs, others): (Vec<Run>, Vec<Run>) = runs
         .into_iter()
         .partition(|r| r.variation == Variation::Scenario);
+    let (paper_cable_runs, matching_runs): (Vec<Run>, Vec<Run>) = others
+        .into_iter()
+        .partition(|r| r.variation == Variation::PaperCable);
     stage_times.push((
         "paper simulations (Sections 4.1-4.2)",
         t0.elapsed().as_secs_f64(),
@@ -390,6 +400,7 @@ pub fn run_with(options: &Options) -> Result<ReportSummary, Error> {
         settings: settings.clone(),
         paper_runs,
         matching_runs,
+        paper_cable_runs,
         investigation,
         step_checks,
         tables,

@@ -69,7 +69,12 @@ fn fig(text: &mut String, file: &str, alt: &str) {
 /// One line per run or sweep case that stopped early.
 pub fn failures(r: &Results) -> Vec<String> {
     let mut out = Vec::new();
-    for run in r.paper_runs.iter().chain(&r.matching_runs) {
+    for run in r
+        .paper_runs
+        .iter()
+        .chain(&r.matching_runs)
+        .chain(&r.paper_cable_runs)
+    {
         if let Some(why) = &run.failure {
             out.push(format!(
                 "{} / {} / {}: {}",
@@ -1227,6 +1232,8 @@ pub fn render(r: &Results, wall_time: f64) -> String {
             msingle(ModelKind::LumpedMass).map_or("–".into(), |x| f(x.omega_end(), 4)));
     }
 
+    paper_cable_section(&mut t, r);
+
     // ---------------------------------------------------------------- 4.3
     let _ = writeln!(t, "## 4.3 Natural frequencies (Tables 4–5, Figs. 16–17)\n");
     let _ = writeln!(t, "Axial modes of the main tether by `tether_dae::modal` at the discretisations the paper states, beside the printed values (`validation/paper-tables.toml`). Our columns carry one more decimal than the paper prints. Table 5's analytical column is the simplified Eq. (27), whose first root is the printed 1.947 Hz; the full Eq. (26) is given too.\n");
@@ -1465,4 +1472,91 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         }
     }
     t
+}
+
+/// The files' start with the paper's compression-carrying cable of Eq. (12) beside the
+/// tension-only default ([`Variation::PaperCable`]): every number from the runs.
+fn paper_cable_section(t: &mut String, r: &Results) {
+    if r.paper_cable_runs.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        t,
+        "### The paper's ANCF cable: Green strain, carrying compression\n"
+    );
+    let _ = writeln!(t, "The ANCF runs above use the cable's defaults, the engineering strain and a tension-only axial force (`[tether] strain = \"engineering\"`, `tension_only = true`). Eq. (12) of the paper is the Green strain ½(r′ᵀr′ − 1) without a cut-off, a cable that carries compression (the paper: the ANCF tether \"can withstand both\"). The files' start again with that cable (`strain = \"green\"`, `tension_only = false`), RK4 at the same settings:\n");
+    let _ = writeln!(t, "| configuration | ANCF cable | t reached (s) | \\|ω\\|(end) (rad/s) | smallest chaser-end axial force (N) | at t (s) | largest force on the chaser (N) | max \\|Δ\\|ω\\|\\| against the tension-only cable (rad/s) |");
+    let _ = writeln!(t, "|---|---|---|---|---|---|---|---|");
+    let t_end = r.settings.paper.t_end;
+    for layout in Layout::ALL {
+        let (Some(default), Some(paper)) = (
+            find(&r.paper_runs, layout, ModelKind::Ancf),
+            find(&r.paper_cable_runs, layout, ModelKind::Ancf),
+        ) else {
+            continue;
+        };
+        let dw = max_difference(&paper.records, &default.records, t_end, |x| {
+            x.target_omega_norm
+        });
+        for (run, name, diff) in [
+            (
+                default,
+                "tension-only, engineering strain (default)",
+                "–".to_string(),
+            ),
+            (
+                paper,
+                "Green strain, carries compression (Eq. 12)",
+                e(dw, 2),
+            ),
+        ] {
+            let (fmin, tmin) = run.min_force_at();
+            let _ = writeln!(
+                t,
+                "| {} | {name} | {} | {} | {} | {} | {} | {diff} |",
+                layout.name(),
+                f(run.t_reached(), 2),
+                f(run.omega_end(), 4),
+                f(fmin, 3),
+                f(tmin, 3),
+                f(run.peak_force().0, 3),
+            );
+        }
+    }
+    let _ = writeln!(t);
+    for layout in Layout::ALL {
+        let (Some(default), Some(paper)) = (
+            find(&r.paper_runs, layout, ModelKind::Ancf),
+            find(&r.paper_cable_runs, layout, ModelKind::Ancf),
+        ) else {
+            continue;
+        };
+        let (fmin, tmin) = paper.min_force_at();
+        let dumbbell = find(&r.paper_runs, layout, ModelKind::Dumbbell);
+        let carried = if fmin < 0.0 {
+            format!(
+                "goes into compression, down to {} N at t = {} s",
+                f(fmin, 3),
+                f(tmin, 3)
+            )
+        } else {
+            format!(
+                "never goes into compression (smallest force {} N)",
+                f(fmin, 3)
+            )
+        };
+        let ends = match &paper.failure {
+            Some(why) => format!("stops at t = {} s ({why})", f(paper.t_reached(), 3)),
+            None => format!("ends at \\|ω\\| = {} rad/s", f(paper.omega_end(), 4)),
+        };
+        let name = layout.name();
+        let mut chars = name.chars();
+        let name: String = chars
+            .next()
+            .map_or(String::new(), |c| c.to_uppercase().chain(chars).collect());
+        let _ = writeln!(t, "**{name}.** The paper's cable {carried} and {ends}, against {} rad/s for the tension-only cable{}; the tension-only cable's smallest force is {} N.\n",
+            f(default.omega_end(), 4),
+            dumbbell.map_or(String::new(), |d| format!(" and {} rad/s for the dumbbell", f(d.omega_end(), 4))),
+            f(default.min_force(), 3));
+    }
 }

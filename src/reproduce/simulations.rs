@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use nalgebra::Vector3;
 
-use crate::config::{Config, Configuration, IntegratorKind, ModelKind};
+use crate::config::{Config, Configuration, IntegratorKind, ModelKind, StrainMeasure};
 use crate::integrate::SolveOptions;
 use crate::output::snapshot::{self, Shape};
 use crate::scenario::{self, Overrides, ScenarioError};
@@ -86,6 +86,10 @@ pub enum Variation {
     /// Table 1's c = 0.1 read as a damping *ratio* ζ of the dumbbell mode,
     /// c = 2ζ√(k m_eff), k = EA/L₀, m_eff = m_S m_T/(m_S + m_T), instead of 0.1 N·s/m.
     DampingRatio(f64),
+    /// The paper's ANCF cable of Eq. (12): the Green strain ½(r′ᵀr′ − 1), carrying compression
+    /// (`strain = "green"`, `tension_only = false`), instead of the tension-only
+    /// engineering-strain default; the springs are unchanged.
+    PaperCable,
 }
 
 impl Variation {
@@ -96,6 +100,9 @@ impl Variation {
             Variation::Stretch(s) => format!("initial stretch {:.1} cm", 100.0 * s),
             Variation::Separation(v) => format!("target separating at {v:.4} m/s"),
             Variation::DampingRatio(z) => format!("damping ratio ζ = {z}"),
+            Variation::PaperCable => {
+                "the paper's ANCF cable (Green strain, carries compression)".into()
+            }
         }
     }
 }
@@ -166,6 +173,10 @@ pub fn apply(config: &mut Config, variation: Variation) {
             let k = config.tether.material.ea() / config.tether.length;
             let c = 2.0 * zeta * (k * reduced_mass(config)).sqrt();
             config.tether.material.damping_ea = c * config.tether.length;
+        }
+        Variation::PaperCable => {
+            config.tether.material.strain = StrainMeasure::Green;
+            config.tether.material.tension_only = false;
         }
     }
 }
