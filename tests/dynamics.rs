@@ -263,7 +263,9 @@ fn a_collapsing_ancf_element_stops_the_run_and_says_why_whatever_the_step() {
         match solve_system(System::new(&config).unwrap(), &options) {
             Err(SolveError::Integration { failure, .. }) => {
                 assert!(
-                    failure.reason.starts_with("ANCF node 20 of the main tether has |r'| = ")
+                    failure
+                        .reason
+                        .starts_with("ANCF node 20 of the main tether has |r'| = ")
                         && failure.reason.contains("not physical, whatever the step"),
                     "{}",
                     failure.reason
