@@ -178,6 +178,71 @@ fn spring_segments(system: &System) -> Vec<Segment> {
     out
 }
 
+/// Slack intervals listed in [`SlackEpisodes::intervals`]; later ones are counted and timed.
+pub const SLACK_INTERVALS_LISTED: usize = 10;
+
+/// The slack episodes of one segment over a run: the intervals from a slack event (or the
+/// start, if the segment starts slack) to the next taut event (or the end of the run).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct SlackEpisodes {
+    /// The segment (the chaser-end one: [`EventLocator::chaser_end`]); `None` without one.
+    pub segment: Option<Segment>,
+    /// Whether it is slack (g ≤ 0) at the start.
+    pub slack_at_start: bool,
+    /// Whether it is slack at the end of the run.
+    pub slack_at_end: bool,
+    /// Number of slack intervals.
+    pub count: usize,
+    /// Their total duration, s.
+    pub total_time: f64,
+    /// The first [`SLACK_INTERVALS_LISTED`] intervals, [start, end] in s.
+    pub intervals: Vec<[f64; 2]>,
+}
+
+impl SlackEpisodes {
+    /// The episodes of `segment` (with its state at the start, `Some((segment, slack))`) from
+    /// the time-ordered `events` of a run from `t_start` to `t_end`, s. Events beyond
+    /// [`MAX_EVENTS`] were not kept: the episodes then end with the last kept event.
+    pub fn of(
+        events: &[TetherEvent],
+        segment: Option<(Segment, bool)>,
+        t_start: f64,
+        t_end: f64,
+    ) -> SlackEpisodes {
+        let Some((segment, slack_at_start)) = segment else {
+            return SlackEpisodes::default();
+        };
+        let mut out = SlackEpisodes {
+            segment: Some(segment),
+            slack_at_start,
+            ..SlackEpisodes::default()
+        };
+        let mut since = slack_at_start.then_some(t_start);
+        let close = |out: &mut SlackEpisodes, a: f64, b: f64| {
+            out.count += 1;
+            out.total_time += b - a;
+            if out.intervals.len() < SLACK_INTERVALS_LISTED {
+                out.intervals.push([a, b]);
+            }
+        };
+        for e in events.iter().filter(|e| e.segment == segment) {
+            match (e.kind, since) {
+                (EventKind::Slack, None) => since = Some(e.time),
+                (EventKind::Taut, Some(a)) => {
+                    close(&mut out, a, e.time);
+                    since = None;
+                }
+                _ => {}
+            }
+        }
+        if let Some(a) = since {
+            close(&mut out, a, t_end.max(a));
+            out.slack_at_end = true;
+        }
+        out
+    }
+}
+
 /// Locates the slack and taut events of every tether segment on each accepted step (module
 /// documentation), and the snap loads of the chaser end.
 #[derive(Debug, Clone)]
@@ -252,6 +317,12 @@ impl EventLocator {
         locator.evaluate_all(system, q, v, &mut last);
         locator.last = last;
         locator
+    }
+
+    /// The chaser-end segment, if it is watched, and whether it is slack (g ≤ 0) now (called
+    /// before the first step: at the start).
+    pub fn chaser_end(&self) -> Option<(Segment, bool)> {
+        self.chaser.map(|i| (self.segments[i], self.last[i] <= 0.0))
     }
 
     /// Number of watched places.

@@ -8,7 +8,7 @@ use nalgebra::Vector3;
 
 use crate::config::Config;
 use crate::dae::TetherDae;
-use crate::events::{EventLocator, TetherEvents};
+use crate::events::{EventLocator, SlackEpisodes, TetherEvents};
 use crate::integrate::{integrate, Counters, DenseOutput, SolveOptions, StepFailure};
 use crate::system::{AssemblyError, System, TensionProbe, ANCF_COLLAPSE_SLOPE};
 
@@ -17,13 +17,14 @@ use crate::system::{AssemblyError, System, TensionProbe, ANCF_COLLAPSE_SLOPE};
 pub struct Record {
     /// Time, s.
     pub t: f64,
-    /// Target centre of mass, inertial frame, m.
+    /// Target centre of mass, m: inertial frame, or with `[orbit]` the Hill frame of the
+    /// reference orbit (x radial, y along-track, z orbit normal; [`Statistics::frame`]).
     pub target_position: [f64; 3],
     /// Target angular velocity, body frame, rad/s.
     pub target_omega: [f64; 3],
     /// |ω| of the target, rad/s.
     pub target_omega_norm: f64,
-    /// Chaser centre of mass, inertial frame, m.
+    /// Chaser centre of mass, m, in the frame of `target_position`.
     pub chaser_position: [f64; 3],
     /// Magnitude of the force the tether exerts on the chaser at its attachment, N: the
     /// spring tension (dumbbell, lumped mass), the joint force |λ| (ANCF).
@@ -93,6 +94,19 @@ pub struct Statistics {
     /// The located slack and taut events of every tether segment and the snap loads after
     /// each re-tensioning of the chaser end ([`crate::events`]).
     pub tether_events: TetherEvents,
+    /// The frame of every position written out: `"inertial"`, or `"hill"` with `[orbit]`
+    /// (x radial outward, y along-track, z orbit normal, origin at the reference orbit's point).
+    pub frame: String,
+    /// Smallest chaser–target centre-of-mass distance on the solution (located on each step's
+    /// dense output exactly as [`Statistics::min_tension`] is), m, and when, s.
+    pub min_distance: Extremum,
+    /// Smallest target |ω| over the output samples, rad/s, and its sample's time, s.
+    pub target_omega_min: Extremum,
+    /// Largest target |ω| over the output samples, rad/s, and its sample's time, s.
+    pub target_omega_max: Extremum,
+    /// The slack episodes of the chaser-end segment, from `tether_events` and the segment's
+    /// state at the start ([`SlackEpisodes`]).
+    pub chaser_end_slack: SlackEpisodes,
 }
 
 /// A located extreme value.
@@ -122,6 +136,8 @@ pub const EXTREMA_SAMPLES_PER_STEP: usize = 3;
 #[derive(Debug, Clone)]
 pub struct Extrema {
     probe: TensionProbe,
+    /// Tracks the chaser–target centre distance instead of `probe` ([`Extrema::body_distance`]).
+    distance: bool,
     max: Extremum,
     min: Extremum,
     /// (t, value) at the end of the last step, and of the one before (step-end mode).
@@ -147,6 +163,30 @@ pub(crate) fn probe_value(
     dense.state_at(t, qv);
     let (q, v) = qv.split_at(system.nq);
     system.tension(probe, t, q, v)
+}
+
+/// Distance between the chaser's and the target's centres of mass in q, m.
+pub fn body_distance(system: &System, q: &[f64]) -> f64 {
+    let (a, b) = (system.bodies[0].qoff, system.bodies[1].qoff);
+    let d = Vector3::new(q[b] - q[a], q[b + 1] - q[a + 1], q[b + 2] - q[a + 2]);
+    d.norm()
+}
+
+/// The tracked value at t on a step's dense output: the probe's, or the body distance.
+fn tracked_value(
+    system: &System,
+    probe: &TensionProbe,
+    distance: bool,
+    dense: &mut dyn DenseOutput,
+    t: f64,
+    qv: &mut [f64],
+    lambda: &mut [f64],
+) -> f64 {
+    if distance {
+        dense.state_at(t, qv);
+        return body_distance(system, &qv[..system.nq]);
+    }
+    probe_value(system, probe, dense, t, qv, lambda)
 }
 
 /// The vertex (t, value) of the parabola through three samples, when it is an extremum of
@@ -183,12 +223,23 @@ impl Extrema {
         let start = Extremum { value, time };
         Extrema {
             probe,
+            distance: false,
             max: start,
             min: start,
             last: Some((time, value)),
             before_last: None,
             qv: vec![0.0; system.nq + system.nv],
             lambda: vec![0.0; system.nc()],
+        }
+    }
+
+    /// A tracker of the chaser–target centre-of-mass distance ([`body_distance`]) instead of
+    /// a tension, located the same way, started at t = 0 in q.
+    pub fn body_distance(system: &System, q: &[f64]) -> Extrema {
+        let value = body_distance(system, q);
+        Extrema {
+            distance: true,
+            ..Extrema::starting_at(system, system.chaser_tension, 0.0, value)
         }
     }
 
@@ -208,13 +259,13 @@ impl Extrema {
         if t1 <= t0 {
             return;
         }
-        let probe = self.probe;
+        let (probe, distance) = (self.probe, self.distance);
         let mut qv = std::mem::take(&mut self.qv);
         let mut lambda = std::mem::take(&mut self.lambda);
         if dense.ends_suffice() {
             let end = (
                 t1,
-                probe_value(system, &probe, dense, t1, &mut qv, &mut lambda),
+                tracked_value(system, &probe, distance, dense, t1, &mut qv, &mut lambda),
             );
             if let (Some(a), Some(b)) = (self.before_last, self.last) {
                 if b.0 == t0 {
@@ -248,8 +299,8 @@ impl Extrema {
         lambda: &mut [f64],
     ) {
         let (t0, t1) = dense.interval();
-        let probe = self.probe;
-        let mut value = |t: f64| probe_value(system, &probe, dense, t, qv, lambda);
+        let (probe, distance) = (self.probe, self.distance);
+        let mut value = |t: f64| tracked_value(system, &probe, distance, dense, t, qv, lambda);
         let m = EXTREMA_SAMPLES_PER_STEP + 1;
         let dt = (t1 - t0) / m as f64;
         let mut samples = [(0.0, 0.0); EXTREMA_SAMPLES_PER_STEP + 2];
@@ -541,10 +592,23 @@ struct SampleStatistics {
     max_constraint_residual: f64,
     max_energy_change: f64,
     max_quaternion_norm_error: f64,
+    /// Smallest and largest target |ω| and their samples' times.
+    omega_min: Option<Extremum>,
+    omega_max: Option<Extremum>,
 }
 
 impl SampleStatistics {
     fn add(&mut self, r: &Record) {
+        let w = Extremum {
+            value: r.target_omega_norm,
+            time: r.t,
+        };
+        if self.omega_min.is_none_or(|m| w.value < m.value) {
+            self.omega_min = Some(w);
+        }
+        if self.omega_max.is_none_or(|m| w.value > m.value) {
+            self.omega_max = Some(w);
+        }
         let e0 = *self.e0.get_or_insert(r.energy);
         self.max_constraint_residual = self.max_constraint_residual.max(r.constraint_residual);
         self.max_energy_change = self.max_energy_change.max((r.energy - e0).abs());
@@ -589,7 +653,9 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
     let start = Instant::now();
     let (q0, v0) = dae.system.initial_state();
     let mut extrema = Extrema::new(&dae.system, dae.system.chaser_tension, &q0, &v0);
+    let mut distance = Extrema::body_distance(&dae.system, &q0);
     let mut events = EventLocator::new(&dae.system, &q0, &v0);
+    let chaser_end = events.chaser_end();
     let mut sample_statistics = SampleStatistics::default();
     let (mut first, mut last) = (None, None);
     let mut samples = 0;
@@ -624,6 +690,7 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
         let system = &dae.system;
         integrate(&dae, options, times, &mut observe, &mut |dense| {
             extrema.step(system, dense);
+            distance.step(system, dense);
             events.step(system, dense);
             t_step = dense.interval().1;
             dense.state_at(t_step, &mut step_state);
@@ -706,6 +773,35 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
             ..extrema.min()
         },
         tether_events: events.finish().shifted(t_start),
+        frame: if dae.system.orbit.is_some() {
+            "hill"
+        } else {
+            "inertial"
+        }
+        .to_string(),
+        min_distance: Extremum {
+            time: t_start + distance.min().time,
+            ..distance.min()
+        },
+        target_omega_min: sample_statistics.omega_min.unwrap_or(Extremum {
+            value: f64::NAN,
+            time: f64::NAN,
+        }),
+        target_omega_max: sample_statistics.omega_max.unwrap_or(Extremum {
+            value: f64::NAN,
+            time: f64::NAN,
+        }),
+        chaser_end_slack: SlackEpisodes::default(),
+    };
+    let t_reached = statistics.t_reached;
+    let statistics = Statistics {
+        chaser_end_slack: SlackEpisodes::of(
+            &statistics.tether_events.events,
+            chaser_end,
+            t_start,
+            t_reached,
+        ),
+        ..statistics
     };
     Outcome {
         end,
