@@ -52,7 +52,9 @@ enum Command {
     /// (paper Figs. 16-17): CSV and PNG figures.
     Convergence(ConvergenceArgs),
     /// Simulate the scenario: DIR/trajectory.csv (written as the run goes), DIR/summary.json
-    /// and the paper's plots (target position, target angular velocity, tether force). A
+    /// and plots (target position, target angular velocity, tether force, chaser-target
+    /// distance and, with [orbit], the orbit-plane paths); the summary line gives the peak
+    /// tension and its time, the minimum distance and the chaser end's slack episodes. A
     /// failed run still writes everything up to the failure, then exits with status 1; SIGINT
     /// or SIGTERM stops the run at the next step, writes the same, and exits with 130 or 143.
     Simulate(Box<SimulateArgs>),
@@ -305,7 +307,7 @@ fn simulate(args: SimulateArgs) -> Result<(), Error> {
     let files = sink.writer.finish(&outcome, &status)?;
     let st = &outcome.statistics;
     emit(&format!(
-        "{} ({} model, {}): t = {:.4} s reached, {} steps, {} residual and {} Jacobian evaluations, {:.3} s wall; target |ω| {:.6} -> {:.6} rad/s; largest joint residual {:.2e} m\n",
+        "{} ({} model, {}): t = {:.4} s reached, {} steps, {} residual and {} Jacobian evaluations, {:.3} s wall; target |ω| {:.6} -> {:.6} rad/s; largest joint residual {:.2e} m; {}\n",
         config.name,
         config.model.kind.name(),
         config.solver.integrator.name(),
@@ -317,6 +319,7 @@ fn simulate(args: SimulateArgs) -> Result<(), Error> {
         outcome.first.as_ref().map(|r| r.target_omega_norm).unwrap_or(f64::NAN),
         outcome.last.as_ref().map(|r| r.target_omega_norm).unwrap_or(f64::NAN),
         st.max_constraint_residual,
+        tether_dae::output::run::summary_line(st),
     ))?;
     for f in files {
         emit(&format!("wrote {}\n", f.display()))?;

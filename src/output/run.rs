@@ -1,6 +1,7 @@
-//! What a simulation writes: `trajectory.csv`, `summary.json` and the paper's three plots
+//! What a simulation writes: `trajectory.csv`, `summary.json`, the paper's three plots
 //! (target centre-of-mass position, Figs. 10/13; target angular velocity, Figs. 11/14; tether
-//! force, Figs. 12/15).
+//! force, Figs. 12/15), the chaser–target distance and, with `[orbit]`, the bodies' paths in
+//! the orbit plane of the Hill frame.
 //!
 //! [`RunWriter`] writes them as the run goes (it is the run's [`Sink`]): the output folder and
 //! `trajectory.csv` with its header are created before anything is solved, so an output that
@@ -20,6 +21,7 @@ use std::time::{Duration, Instant};
 use super::plot::{self, LinePlot, Series};
 use super::state::{FinalState, StateHeader};
 use crate::error::Error;
+use crate::events::SlackEpisodes;
 use crate::solve::{End, Outcome, Record, Sink, Statistics};
 
 /// The columns of `trajectory.csv`, in order, with units (the sub-tether columns
@@ -79,6 +81,21 @@ pub struct Summary<'a> {
     pub peak_tension_chaser: f64,
     /// Smallest chaser-end tension on the solution, N.
     pub min_tension_chaser: f64,
+    /// Time of `peak_tension_chaser`, s.
+    pub peak_tension_chaser_time: f64,
+    /// Frame of the positions in `trajectory.csv`: `inertial` or `hill` ([`Statistics::frame`]).
+    pub frame: &'a str,
+    /// Smallest chaser–target centre-of-mass distance on the solution, m
+    /// ([`Statistics::min_distance`]).
+    pub min_distance: f64,
+    /// Its time, s.
+    pub min_distance_time: f64,
+    /// Smallest target |ω| over the output samples, rad/s.
+    pub target_omega_min: f64,
+    /// Largest target |ω| over the output samples, rad/s.
+    pub target_omega_max: f64,
+    /// Slack episodes of the chaser-end segment: count, total time, the first intervals.
+    pub chaser_end_slack: &'a SlackEpisodes,
 }
 
 fn io(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
@@ -207,6 +224,7 @@ enum Quantity {
     TargetOmegaNorm,
     TensionChaser,
     SubTension(usize),
+    Distance,
 }
 
 impl Quantity {
@@ -217,6 +235,10 @@ impl Quantity {
             Quantity::TargetOmegaNorm => r.target_omega_norm,
             Quantity::TensionChaser => r.tension_chaser,
             Quantity::SubTension(i) => r.sub_tensions.get(i).copied().unwrap_or(f64::NAN),
+            Quantity::Distance => {
+                let (a, b) = (r.chaser_position, r.target_position);
+                ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2) + (b[2] - a[2]).powi(2)).sqrt()
+            }
         }
     }
 
@@ -228,6 +250,7 @@ impl Quantity {
             Quantity::TargetOmegaNorm => "|ω|".into(),
             Quantity::TensionChaser => "chaser end".into(),
             Quantity::SubTension(i) => format!("sub-tether {}", i + 1),
+            Quantity::Distance => "chaser–target centre distance".into(),
         }
     }
 }
@@ -288,11 +311,58 @@ impl Decimated {
     }
 }
 
-/// The three figures of a run, filled one sample at a time with bounded memory.
+/// A path (x, y) of one body in the orbit plane, kept at one point per time bucket (the
+/// bucket's first sample) and the last sample.
+#[derive(Debug, Clone)]
+struct PlanePath {
+    span: f64,
+    points: Vec<(f64, f64)>,
+    bucket: Option<usize>,
+    last: Option<(f64, f64)>,
+}
+
+impl PlanePath {
+    fn new(span: f64) -> PlanePath {
+        PlanePath {
+            span,
+            points: Vec::new(),
+            bucket: None,
+            last: None,
+        }
+    }
+
+    fn push(&mut self, t: f64, p: (f64, f64)) {
+        let b = if self.span > 0.0 {
+            ((t / self.span * PLOT_BUCKETS as f64).floor() as usize).min(PLOT_BUCKETS - 1)
+        } else {
+            0
+        };
+        if self.bucket != Some(b) {
+            self.points.push(p);
+            self.bucket = Some(b);
+            self.last = None;
+        } else {
+            self.last = Some(p);
+        }
+    }
+
+    /// The kept points and the last sample.
+    fn points(&self) -> Vec<(f64, f64)> {
+        let mut p = self.points.clone();
+        p.extend(self.last);
+        p
+    }
+}
+
+/// The figures of a run, filled one sample at a time with bounded memory: the paper's three,
+/// the chaser–target distance, and the bodies' paths in the orbit plane (drawn for a run in
+/// the Hill frame only).
 #[derive(Debug, Clone)]
 pub struct PlotRecorder {
     /// Per figure, its lines.
-    lines: [Vec<(Quantity, Decimated)>; 3],
+    lines: [Vec<(Quantity, Decimated)>; 4],
+    /// Chaser's and target's (along-track y, radial x), m.
+    paths: [PlanePath; 2],
 }
 
 impl PlotRecorder {
@@ -309,7 +379,9 @@ impl PlotRecorder {
                     .chain([line(Quantity::TargetOmegaNorm)])
                     .collect(),
                 force,
+                vec![line(Quantity::Distance)],
             ],
+            paths: [PlanePath::new(span), PlanePath::new(span)],
         }
     }
 
@@ -317,6 +389,13 @@ impl PlotRecorder {
     pub fn add(&mut self, r: &Record) {
         for (q, d) in self.lines.iter_mut().flatten() {
             d.push(r.t, q.of(r));
+        }
+        for (path, p) in self
+            .paths
+            .iter_mut()
+            .zip([r.chaser_position, r.target_position])
+        {
+            path.push(r.t, (p[1], p[0]));
         }
     }
 
@@ -327,9 +406,11 @@ impl PlotRecorder {
             .is_some_and(|(_, d)| d.points.len() >= 2)
     }
 
-    /// Draws `target_position.png`, `target_angular_velocity.png` and `tether_force.png` in
-    /// `dir`.
-    pub fn draw(&self, dir: &Path, title: &str) -> Result<Vec<PathBuf>, Error> {
+    /// Draws `target_position.png`, `target_angular_velocity.png`, `tether_force.png`,
+    /// `chaser_target_distance.png` and, when `hill` (positions in the Hill frame of
+    /// `[orbit]`), `orbit_plane_trajectory.png` (along-track y against radial x of both bodies)
+    /// in `dir`.
+    pub fn draw(&self, dir: &Path, title: &str, hill: bool) -> Result<Vec<PathBuf>, Error> {
         let figures = [
             (
                 "target_position.png",
@@ -346,6 +427,11 @@ impl PlotRecorder {
                 format!("{title}: tether force"),
                 "axial force (N)",
             ),
+            (
+                "chaser_target_distance.png",
+                format!("{title}: chaser–target distance"),
+                "distance (m)",
+            ),
         ];
         let mut out = Vec::new();
         for ((file, t, y), lines) in figures.into_iter().zip(&self.lines) {
@@ -357,19 +443,39 @@ impl PlotRecorder {
             plot::draw(&path, &LinePlot::new(&t, "time (s)", y, &series))?;
             out.push(path);
         }
+        if hill {
+            let series: Vec<Series> = ["chaser", "target"]
+                .iter()
+                .zip(&self.paths)
+                .map(|(name, p)| Series::new(*name, p.points()))
+                .collect();
+            let path = dir.join("orbit_plane_trajectory.png");
+            let t = format!("{title}: orbit plane (Hill frame)");
+            plot::draw(
+                &path,
+                &LinePlot::new(&t, "along-track y (m)", "radial x (m)", &series),
+            )?;
+            out.push(path);
+        }
         Ok(out)
     }
 }
 
-/// The three figures of a run, named `target_position.png`, … in `dir`.
-pub fn write_plots(dir: &Path, title: &str, records: &[Record]) -> Result<Vec<PathBuf>, Error> {
+/// The figures of a run, named `target_position.png`, … in `dir` ([`PlotRecorder::draw`];
+/// `hill`: the positions are in the Hill frame).
+pub fn write_plots(
+    dir: &Path,
+    title: &str,
+    records: &[Record],
+    hill: bool,
+) -> Result<Vec<PathBuf>, Error> {
     let span = records.last().map_or(0.0, |r| r.t);
     let subs = records.first().map_or(0, |r| r.sub_tensions.len());
     let mut plots = PlotRecorder::new(span, subs);
     for r in records {
         plots.add(r);
     }
-    plots.draw(dir, title)
+    plots.draw(dir, title, hill)
 }
 
 /// How a run ended, as `summary.json` reports it.
@@ -504,7 +610,7 @@ impl RunWriter {
         state(status).write(&state_path)?;
         let mut files = vec![csv, json_path, state_path];
         if plots.samples_at_least_two() {
-            files.extend(plots.draw(&dir, &scenario)?);
+            files.extend(plots.draw(&dir, &scenario, outcome.statistics.frame == "hill")?);
         }
         Ok(files)
     }
@@ -537,6 +643,21 @@ impl Sink for RunWriter {
     }
 }
 
+/// The peak tension, minimum distance and slack episodes of a run in one line, as the
+/// `tether simulate` summary ends.
+pub fn summary_line(st: &Statistics) -> String {
+    let slack = &st.chaser_end_slack;
+    format!(
+        "peak tension {:.4e} N at {:.4} s; min distance {:.4} m at {:.2} s; chaser end slack {} times, {:.3} s in all",
+        st.peak_tension.value,
+        st.peak_tension.time,
+        st.min_distance.value,
+        st.min_distance.time,
+        slack.count,
+        slack.total_time,
+    )
+}
+
 /// Writes `summary.json`.
 fn write_summary(
     path: &Path,
@@ -559,6 +680,13 @@ pub fn summary_json(scenario: &str, outcome: &Outcome, status: &RunStatus) -> St
         target_omega_end: omega(&outcome.last),
         peak_tension_chaser: outcome.statistics.peak_tension.value,
         min_tension_chaser: outcome.statistics.min_tension.value,
+        peak_tension_chaser_time: outcome.statistics.peak_tension.time,
+        frame: &outcome.statistics.frame,
+        min_distance: outcome.statistics.min_distance.value,
+        min_distance_time: outcome.statistics.min_distance.time,
+        target_omega_min: outcome.statistics.target_omega_min.value,
+        target_omega_max: outcome.statistics.target_omega_max.value,
+        chaser_end_slack: &outcome.statistics.chaser_end_slack,
     };
     // Plain numbers, strings and options of them: serialising cannot fail.
     serde_json::to_string_pretty(&summary).expect("a summary serialises")
