@@ -1,0 +1,300 @@
+//! The de-orbit towing scenario `models/deorbit-tow.toml` (issue 11 item 4): the file loads
+//! with the orbit, burn and geometry its comments state; `tether simulate`'s new summary fields
+//! (minimum chaser–target distance, tumble-rate range, slack episodes, peak-tension time) agree
+//! with what is computed here independently from `trajectory.csv` and the events list; the
+//! paper scenarios' summary keeps its fields.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::Value;
+use tether_dae::config::{GravityModel, LoadFrame, ModelKind};
+use tether_dae::scenario::load;
+
+fn tether(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_tether"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("the tether binary runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("tether-dae-tow-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn the_deorbit_tow_scenario_is_the_documented_burn_and_geometry_in_a_700_km_orbit() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/deorbit-tow.toml");
+    let c = load(&path).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(c.name, "deorbit-tow");
+    assert_eq!(c.chaser.mass, 500.0);
+    assert_eq!(c.target.mass, 8000.0);
+    // Table 6 target: a 5 m cube, m a²/6 on the diagonal, tumbling at 0.1 rad/s about z.
+    let i_cube = 8000.0 * 25.0 / 6.0;
+    for k in 0..3 {
+        assert!((c.target.inertia[(k, k)] - i_cube).abs() < 1e-9 * i_cube);
+    }
+    assert_eq!(c.target.angular_velocity.as_slice(), &[0.0, 0.0, 0.1]);
+    assert_eq!(c.model.kind, ModelKind::Ancf);
+    assert_eq!(c.model.ancf_elements, 20);
+    assert_eq!(c.tether.length, 100.0);
+
+    // [orbit] altitude = 700 km above the default 6378137 m, default μ, exact field.
+    let orbit = c.orbit.as_ref().expect("an [orbit] table");
+    assert_eq!(orbit.radius, 6_378_137.0 + 700e3);
+    assert_eq!(orbit.mu, 3.986004418e14);
+    assert_eq!(orbit.gravity, GravityModel::Exact);
+    let period = 2.0 * std::f64::consts::PI * (orbit.radius.powi(3) / orbit.mu).sqrt();
+    assert!((period - 5926.4).abs() < 0.1, "{period}");
+    assert!(c.solver.t_end >= period, "t_end covers one orbit");
+
+    // The burn: 40 N along −y of the Hill frame (retrograde), 0–120 s with 10 s ramps; none on
+    // the target.
+    assert_eq!(c.chaser.thrust.len(), 1);
+    assert!(c.target.thrust.is_empty());
+    let burn = &c.chaser.thrust[0];
+    assert_eq!(burn.force.as_slice(), &[0.0, -40.0, 0.0]);
+    assert_eq!(burn.torque.as_slice(), &[0.0, 0.0, 0.0]);
+    assert_eq!(burn.frame, LoadFrame::Orbit);
+    assert_eq!((burn.start, burn.duration, burn.ramp), (0.0, 120.0, 10.0));
+
+    // The chaser behind the target along-track, the burn pointing away from it, and the tether
+    // straight along +y at its natural length between the attachments.
+    let a = c.chaser.position + c.chaser.attachment;
+    let b = c.target.position + c.target.attachment;
+    assert!(c.target.position.y > c.chaser.position.y);
+    assert!(
+        burn.force.dot(&(b - a)) < 0.0,
+        "the burn pulls the tether taut"
+    );
+    assert_eq!((b - a).as_slice(), &[0.0, 100.0, 0.0]);
+    assert_eq!(c.chaser.velocity.norm() + c.target.velocity.norm(), 0.0);
+}
+
+/// Column `name` of a CSV text.
+fn column(csv: &str, name: &str) -> Vec<f64> {
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let k = header.iter().position(|h| *h == name).unwrap();
+    lines
+        .map(|l| l.split(',').nth(k).unwrap().parse().unwrap())
+        .collect()
+}
+
+/// The slack intervals of the chaser-end segment from the events list alone: the segment
+/// starts slack when its first event is a taut one.
+fn slack_intervals_from_events(summary: &Value) -> (Vec<[f64; 2]>, bool) {
+    let st = &summary["statistics"];
+    let segment = &summary["chaser_end_slack"]["segment"];
+    let t_end = st["t_reached"].as_f64().unwrap();
+    let events: Vec<&Value> = st["tether_events"]["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| &e["segment"] == segment)
+        .collect();
+    let starts_slack = events.first().is_some_and(|e| e["kind"] == "taut");
+    let mut open = starts_slack.then_some(0.0);
+    let mut out = Vec::new();
+    for e in events {
+        let t = e["time"].as_f64().unwrap();
+        match (e["kind"].as_str().unwrap(), open) {
+            ("slack", None) => open = Some(t),
+            ("taut", Some(a)) => {
+                out.push([a, t]);
+                open = None;
+            }
+            _ => {}
+        }
+    }
+    if let Some(a) = open {
+        out.push([a, t_end]);
+    }
+    (out, starts_slack)
+}
+
+/// The new summary fields of the run in `dir` against `trajectory.csv` and the events list.
+fn check_summary_against_trajectory(dir: &Path) -> Value {
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let csv = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
+    let t = column(&csv, "t");
+    let t_end = *t.last().unwrap();
+    let get = |k: &str| summary[k].as_f64().unwrap_or_else(|| panic!("{k}"));
+
+    // Minimum distance: on the solution, so at most the smallest sample's, and short of it by
+    // no more than the largest change between two samples.
+    let (tx, ty, tz) = (
+        column(&csv, "target_x"),
+        column(&csv, "target_y"),
+        column(&csv, "target_z"),
+    );
+    let (cx, cy, cz) = (
+        column(&csv, "chaser_x"),
+        column(&csv, "chaser_y"),
+        column(&csv, "chaser_z"),
+    );
+    let d: Vec<f64> = (0..t.len())
+        .map(|i| {
+            ((tx[i] - cx[i]).powi(2) + (ty[i] - cy[i]).powi(2) + (tz[i] - cz[i]).powi(2)).sqrt()
+        })
+        .collect();
+    let d_min = d.iter().copied().fold(f64::INFINITY, f64::min);
+    let d_step = d
+        .windows(2)
+        .map(|w| (w[1] - w[0]).abs())
+        .fold(0.0, f64::max);
+    let min_distance = get("min_distance");
+    eprintln!(
+        "min distance {min_distance:.9} m at {:.4} s; samples {d_min:.9} m (largest change between samples {d_step:.3e} m)",
+        get("min_distance_time")
+    );
+    assert!(
+        min_distance <= d_min + 1e-9 * d_min,
+        "{min_distance} > {d_min}"
+    );
+    assert!(min_distance >= d_min - d_step, "{min_distance} << {d_min}");
+    assert!((0.0..=t_end).contains(&get("min_distance_time")));
+    assert_eq!(
+        summary["statistics"]["min_distance"]["value"],
+        summary["min_distance"]
+    );
+
+    // Tumble rate: the samples' range, the first and the last sample.
+    let w = column(&csv, "target_w");
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-10 * b.abs().max(1e-300);
+    let w_min = w.iter().copied().fold(f64::INFINITY, f64::min);
+    let w_max = w.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    assert!(close(get("target_omega_min"), w_min), "{w_min}");
+    assert!(close(get("target_omega_max"), w_max), "{w_max}");
+    assert!(close(get("target_omega_start"), w[0]));
+    assert!(close(get("target_omega_end"), *w.last().unwrap()));
+
+    // Peak tension: on the solution, at least every sample's, at its stated time.
+    let tension = column(&csv, "tension_chaser");
+    let t_max = tension.iter().copied().fold(0.0, f64::max);
+    assert!(get("peak_tension_chaser") >= t_max * (1.0 - 1e-9));
+    assert!((0.0..=t_end).contains(&get("peak_tension_chaser_time")));
+
+    // Slack episodes: the intervals recomputed from the events list.
+    let (intervals, starts_slack) = slack_intervals_from_events(&summary);
+    let slack = &summary["chaser_end_slack"];
+    let total: f64 = intervals.iter().map(|[a, b]| b - a).sum();
+    eprintln!(
+        "chaser end slack: {} intervals, {total:.6} s in all; the first: {:?}",
+        intervals.len(),
+        &intervals[..intervals.len().min(3)]
+    );
+    assert_eq!(slack["count"].as_u64().unwrap() as usize, intervals.len());
+    assert!((slack["total_time"].as_f64().unwrap() - total).abs() <= 1e-9 * t_end);
+    if !intervals.is_empty() {
+        assert_eq!(slack["slack_at_start"].as_bool().unwrap(), starts_slack);
+    }
+    let listed = slack["intervals"].as_array().unwrap();
+    assert_eq!(listed.len(), intervals.len().min(10));
+    for (l, i) in listed.iter().zip(&intervals) {
+        for k in 0..2 {
+            assert!((l[k].as_f64().unwrap() - i[k]).abs() <= 1e-12 * t_end.max(1.0));
+        }
+    }
+    summary
+}
+
+#[test]
+fn a_short_tow_run_reports_distance_tumble_and_slack_as_its_trajectory_gives_them() {
+    let dir = temp_dir("short");
+    let (code, stdout, stderr) = tether(&[
+        "simulate",
+        "models/deorbit-tow.toml",
+        "--t-end",
+        "12",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    assert!(
+        stdout.contains("min distance") && stdout.contains("peak tension"),
+        "{stdout}"
+    );
+    let summary = check_summary_against_trajectory(&dir);
+    assert_eq!(summary["frame"], "hill");
+    assert_eq!(summary["statistics"]["frame"], "hill");
+    for png in [
+        "target_position.png",
+        "target_angular_velocity.png",
+        "tether_force.png",
+        "chaser_target_distance.png",
+        "orbit_plane_trajectory.png",
+    ] {
+        let bytes = std::fs::read(dir.join(png)).unwrap_or_else(|e| panic!("{png}: {e}"));
+        assert_eq!(&bytes[1..4], b"PNG", "{png}");
+    }
+}
+
+#[test]
+fn the_paper_scenarios_summary_keeps_its_fields_and_gains_the_new_ones() {
+    let dir = temp_dir("paper");
+    let (code, stdout, stderr) = tether(&[
+        "simulate",
+        "models/paper-single-tether.toml",
+        "--model",
+        "dumbbell",
+        "--integrator",
+        "bdf",
+        "--t-end",
+        "2",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    let summary = check_summary_against_trajectory(&dir);
+    for key in [
+        "scenario",
+        "status",
+        "error",
+        "statistics",
+        "target_omega_start",
+        "target_omega_end",
+        "peak_tension_chaser",
+        "min_tension_chaser",
+    ] {
+        assert!(summary.get(key).is_some(), "missing {key}");
+    }
+    for key in [
+        "integrator",
+        "model",
+        "step",
+        "unknowns",
+        "jacobian_nonzeros",
+        "steps",
+        "rejected_steps",
+        "residual_evaluations",
+        "jacobian_evaluations",
+        "wall_time",
+        "max_constraint_residual",
+        "energy_drift",
+        "max_quaternion_norm_error",
+        "t_reached",
+        "peak_tension",
+        "min_tension",
+        "tether_events",
+    ] {
+        assert!(
+            summary["statistics"].get(key).is_some(),
+            "missing statistics.{key}"
+        );
+    }
+    assert_eq!(summary["frame"], "inertial");
+    // The paper's start goes slack at 0.129 s: at least one episode.
+    assert!(summary["chaser_end_slack"]["count"].as_u64().unwrap() >= 1);
+    assert!(dir.join("chaser_target_distance.png").exists());
+    assert!(!dir.join("orbit_plane_trajectory.png").exists());
+}
