@@ -214,6 +214,13 @@ fn a_short_tow_run_reports_distance_tumble_and_slack_as_its_trajectory_gives_the
     let (code, stdout, stderr) = tether(&[
         "simulate",
         "models/deorbit-tow.toml",
+        // The file's RK4 takes about 10 s for this; BDF (order 2, motion norm) 0.1 s.
+        "--integrator",
+        "bdf",
+        "--max-order",
+        "2",
+        "--norm",
+        "motion",
         "--t-end",
         "12",
         "--out",
