@@ -66,7 +66,8 @@ fn the_junction_is_placed_at_the_stretched_length_from_every_anchor() {
 /// every element is EA·s (1e-9 relative). The joint force on the target at t = 0 is not
 /// EA·s (measured 9.69 N against 8.75 N): the junction starts out of equilibrium (the main
 /// tether's pull does not balance the four sub-tethers'), its node accelerates at ~1e4 m/s²
-/// and the consistent mass couples that into the anchor joint; it is printed, not asserted.
+/// and the consistent mass couples that into the anchor joint; it is printed, not asserted
+/// here: the next test shows it tend to EA·s as the sub-tethers are refined.
 #[test]
 fn sub_tethers_start_at_the_stretched_length_with_tension_ea_times_the_stretch() {
     let path = scenario("0.01", "tension");
@@ -133,6 +134,44 @@ fn sub_tethers_start_at_the_stretched_length_with_tension_ea_times_the_stretch()
             }
         }
     }
+    let _ = std::fs::remove_file(&path);
+}
+
+/// The ANCF cable's joint force on the target at t = 0 tends to EA·s as each sub-tether gets
+/// more elements: the out-of-balance junction's acceleration reaches the anchor joint through
+/// the consistent mass of the elements between them, which shrinks with the element. Measured
+/// (4 sub-tethers alike, EA·s = 8.7493 N, no damping): 1 element 9.693 N (1.1e-1 relative), 2:
+/// 8.977 N (2.6e-2), 4: 8.763 N (1.6e-3), 8: 1.2e-5, 16: 9.7e-6; asserted: the error falls at
+/// every doubling and is below 1e-4 of EA·s from 8 elements on.
+#[test]
+fn the_ancf_joint_force_on_the_target_tends_to_ea_times_the_stretch_with_more_elements() {
+    let path = scenario("0.01", "refined");
+    let base = std::fs::read_to_string(&path).unwrap();
+    let mut errors = Vec::new();
+    for n in [1, 2, 4, 8, 16] {
+        let text = base.replace("[model]\n", &format!("[model]\nsub_ancf_elements = {n}\n"));
+        assert_ne!(text, base, "the scenario has a [model] table");
+        let config = tether_dae::scenario::parse(&text, &path).unwrap();
+        assert_eq!(config.model.sub_ancf_elements, n);
+        let ea_s = config.tether.material.ea() * STRETCH;
+        let system = System::new(&config).unwrap();
+        let (q, v) = system.initial_state();
+        let r = record(&system, 0.0, &q, &v);
+        let worst = r
+            .sub_tensions
+            .iter()
+            .map(|t| (t - ea_s).abs() / ea_s)
+            .fold(0.0, f64::max);
+        eprintln!(
+            "{n} elements per sub-tether: force on the target {:.6} N, EA·s {ea_s:.6} N, relative error {worst:.2e}",
+            r.sub_tensions[0]
+        );
+        errors.push(worst);
+    }
+    for (k, w) in errors.windows(2).enumerate() {
+        assert!(w[1] < w[0] || w[1] < 1e-5, "doubling {k}: {errors:?}");
+    }
+    assert!(errors[3] < 1e-4 && errors[4] < 1e-4, "{errors:?}");
     let _ = std::fs::remove_file(&path);
 }
 
