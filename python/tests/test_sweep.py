@@ -72,6 +72,11 @@ def test_a_dask_sweep_gives_the_same_csv(failing_spec, tmp_path):
         with distributed.Client(cluster) as client:
             one_each = sweep.run_dask(client)
             batched = sweep.run_dask(client, batch_size=7)
+            # A few hundred short cases: the 300-case spec, 10 per task.
+            big = ts.Sweep(SPEC_300)
+            big_dask = big.run_dask(client, batch_size=10)
+    _, expected_300 = cli_csv(SPEC_300, tmp_path / "cli-300")
+    assert big_dask.csv == expected_300 and len(big_dask.rows) == 300
     assert one_each.csv == expected
     assert batched.csv == expected
     out = tmp_path / "dask.csv"
