@@ -12,7 +12,9 @@ use tether_dae::reproduce::investigation::{investigate, InvestigationSettings};
 use tether_dae::reproduce::simulations::{
     self, max_difference, simulate, Layout, Run, RunSettings, Variation,
 };
-use tether_dae::reproduce::sweep::{power_law_exponent, sweep_case, SweepCase, SweepSettings};
+use tether_dae::reproduce::sweep::{
+    power_law_exponent, sweep_case, SweepCase, SweepSettings, SweepStep,
+};
 use tether_dae::reproduce::{self, Options, Settings};
 
 fn root() -> &'static Path {
@@ -266,6 +268,7 @@ fn sweep_settings() -> SweepSettings {
         early_horizon: 0.25,
         integrator: IntegratorKind::Rk4,
         models: ModelKind::ALL.to_vec(),
+        step: SweepStep::Proposed,
     }
 }
 

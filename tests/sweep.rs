@@ -10,7 +10,7 @@ use tether_dae::config::{IntegratorKind, ModelKind};
 use tether_dae::reproduce::simulations::{
     self, simulate_config, Layout, Run, RunSettings, Variation,
 };
-use tether_dae::reproduce::sweep::{sweep_case, SweepSettings};
+use tether_dae::reproduce::sweep::{sweep_case, SweepSettings, SweepStep};
 use tether_dae::sweep::{self, SweepError, SweepSpec};
 
 fn root() -> &'static Path {
@@ -292,6 +292,9 @@ fn the_fig18_19_spec_expands_to_the_reproductions_cases() {
             (config.model.lumped_points, config.model.ancf_elements),
             (full.lumped_points, full.ancf_elements)
         );
+        let h = full.rk4_step(root()).expect("the full sweep sets its step");
+        let spec_step = config.solver.step.expect("the spec sets the step");
+        assert!((spec_step - h).abs() <= 1e-12 * h, "{spec_step} vs {h}");
     }
 }
 
@@ -310,6 +313,7 @@ fn a_reduced_fig18_19_sweep_gives_the_reproductions_numbers() {
         early_horizon: 0.1,
         integrator: IntegratorKind::Rk4,
         models: ModelKind::ALL.to_vec(),
+        step: SweepStep::Proposed,
     };
     let rates: Vec<String> = settings
         .rates

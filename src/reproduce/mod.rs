@@ -37,7 +37,7 @@ use crate::Error;
 use frequencies::TableComparison;
 use investigation::{Investigation, InvestigationSettings};
 use simulations::{Layout, Run, RunSettings, StepCheck, Variation};
-use sweep::{SweepCase, SweepSettings};
+use sweep::{SweepCase, SweepSettings, SweepStep};
 
 /// Everything that differs between the quick and the full mode.
 #[derive(Debug, Clone, PartialEq)]
@@ -98,6 +98,7 @@ impl Settings {
                 early_horizon: 2.5,
                 integrator,
                 models: ModelKind::ALL.to_vec(),
+                step: SweepStep::Snap,
             },
         }
     }
@@ -174,6 +175,10 @@ pub struct Results {
     pub convergence: ConvergenceStudy,
     /// Figs. 18–19.
     pub sweep: Vec<SweepCase>,
+    /// The sweep's step check ([`sweep::step_check`]).
+    pub sweep_step_check: Vec<SweepCase>,
+    /// The sweep's RK4 step, s (`None`: each case's proposed step).
+    pub sweep_step: Option<f64>,
     /// Wall time of each stage, s.
     pub stage_times: Vec<(&'static str, f64)>,
     /// Number of threads used.
@@ -380,6 +385,9 @@ pub fn run_with(options: &Options) -> Result<ReportSummary, Error> {
     let sweep = sweep::sweep(root, &settings.sweep, &b);
     b.finish();
     stage_times.push(("Kevlar sweep (Section 4.4)", t0.elapsed().as_secs_f64()));
+    let t0 = Instant::now();
+    let sweep_step_check = sweep::step_check(root, &settings.sweep);
+    stage_times.push(("step check of the sweep", t0.elapsed().as_secs_f64()));
 
     // 5. Figures, CSV, report.
     let t0 = Instant::now();
@@ -406,6 +414,8 @@ pub fn run_with(options: &Options) -> Result<ReportSummary, Error> {
         tables,
         convergence,
         sweep,
+        sweep_step_check,
+        sweep_step: settings.sweep.rk4_step(root),
         stage_times,
         threads: rayon::current_num_threads(),
         single,

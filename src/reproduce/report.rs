@@ -6,7 +6,7 @@ use std::fmt::Write;
 use super::frequencies::TableComparison;
 use super::names;
 use super::simulations::{max_difference, model_label, Layout, Run, Variation};
-use super::sweep::{power_law_exponent, SweepCase};
+use super::sweep::{power_law_exponent, SweepCase, SweepStep, SNAP_STEPS_PER_TRANSIT};
 use super::Results;
 use crate::config::ModelKind;
 use crate::modal::{Case, DiscreteModel};
@@ -1301,10 +1301,15 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         t,
         "## 4.4 Influence of the initial angular velocity (Kevlar system, Figs. 18–19)\n"
     );
-    let _ = writeln!(t, "`models/kevlar-tumbling-target.toml` (Table 6: 500 kg chaser, 8000 kg target, 100 m Kevlar tether, E = 131 GPa, d = 50 mm, ρ = {} kg/m³ assumed), bodies at rest, tether straight at its natural length, target spinning at ω₀ about its body z axis. {} rates ω₀ = {}–{} rad/s × {} models, {} s each, {} lumped points / {} ANCF elements, all cases in parallel. The impact force is the largest chaser-end force sampled every {} s; the reduction is ω₀ − |ω|(t_end). The paper does not state the horizon, the rates or the density; its Fig. 18 values are not printed, so only the trend can be compared.\n",
+    let _ = writeln!(t, "`models/kevlar-tumbling-target.toml` (Table 6: 500 kg chaser, 8000 kg target, 100 m Kevlar tether, E = 131 GPa, d = 50 mm, ρ = {} kg/m³ assumed), bodies at rest, tether straight at its natural length, target spinning at ω₀ about its body z axis. {} rates ω₀ = {}–{} rad/s × {} models, {} s each, {} lumped points / {} ANCF elements, all cases in parallel. The impact force is the largest chaser-end force sampled every {} s; the reduction is ω₀ − |ω|(t_end). RK4 runs at {}. The paper does not state the horizon, the rates or the density; its Fig. 18 values are not printed, so only the trend can be compared.\n",
         r.kevlar.tether.material.density,
         sw.rates.len(), f(sw.rates.first().copied().unwrap_or(0.0), 2), f(sw.rates.last().copied().unwrap_or(0.0), 2),
-        sw.models.len(), sw.t_end, sw.lumped_points, sw.ancf_elements, sw.output_interval);
+        sw.models.len(), sw.t_end, sw.lumped_points, sw.ancf_elements, sw.output_interval,
+        match (sw.step, r.sweep_step) {
+            (SweepStep::Snap, Some(h)) => format!("h = {} s in every case, the snap-resolving step (l/c)/{SNAP_STEPS_PER_TRANSIT} of the shortest element or segment l at the axial wave speed c = √(EA/(ρA)): a slack cable snapped taut loads the bodies within about one wave transit of an element (step check below)", e(h, 3)),
+            (_, Some(h)) => format!("h = {} s in every case", e(h, 3)),
+            (_, None) => "the step proposed from each model's stiffest element (its stability limit)".to_string(),
+        });
     fig(&mut t, names::FIG18, "Fig. 18: impact force");
     fig(
         &mut t,
@@ -1400,6 +1405,7 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         .collect();
     let _ = writeln!(t, "\nLog–log fits of the peak force: {}. {growth}. The tether starts unstretched, and what loads it is the centripetal motion of the attachment point {} m from the target's centre, which drags the {} kg chaser; a quasi-static estimate 2·m_S·r·ω₀² (factor 2 for the step load on an undamped spring) gives {} N at ω₀ = 0.1 rad/s, against the computed peaks {} N (D / L / A). Reduction of |ω| over the run, log–log slopes: {}.\n",
         fits.join("; "), f(arm, 2), ms, f(2.0 * ms * arm * 0.01, 1), at_tenth.join(" / "), rfits.join("; "));
+    sweep_step_section(&mut t, r);
     // Does the dumbbell detumble less than both chains at every rate > 0 and both horizons?
     let less_at = |g: &dyn Fn(&SweepCase) -> f64| {
         r.sweep
@@ -1558,5 +1564,54 @@ fn paper_cable_section(t: &mut String, r: &Results) {
             f(default.omega_end(), 4),
             dumbbell.map_or(String::new(), |d| format!(" and {} rad/s for the dumbbell", f(d.omega_end(), 4))),
             f(default.min_force(), 3));
+    }
+}
+
+/// The sweep's step check ([`crate::reproduce::sweep::step_check`]) as a table and a sentence.
+fn sweep_step_section(t: &mut String, r: &Results) {
+    let check = &r.sweep_step_check;
+    let Some(rate) = check.first().map(|c| c.rate) else {
+        return;
+    };
+    let _ = writeln!(t, "**Step check of the sweep** at ω₀ = {} rad/s: the case at RK4's proposed step (the stability limit of each model's stiffest element), at twice and at half the sweep's step, beside the sweep's own.\n", f(rate, 2));
+    let _ = writeln!(t, "| model | RK4 step (s) | steps | peak force (N) | at t (s) | ω₀ − \\|ω\\|(t_end) (rad/s) | peak against the sweep's step |");
+    let _ = writeln!(t, "|---|---|---|---|---|---|---|");
+    for model in [ModelKind::Ancf, ModelKind::LumpedMass] {
+        let Some(own) = sweep_value(&r.sweep, model, rate) else {
+            continue;
+        };
+        let mut rows: Vec<&SweepCase> = check.iter().filter(|c| c.model == model).collect();
+        rows.push(own);
+        rows.sort_by(|a, b| b.step.total_cmp(&a.step));
+        for c in &rows {
+            let status = c
+                .failure
+                .as_ref()
+                .map_or(String::new(), |_| " (failed)".into());
+            let _ = writeln!(
+                t,
+                "| {} | {} | {} | {}{status} | {} | {} | {} % |",
+                model_label(model),
+                e(c.step, 3),
+                c.steps,
+                f(c.peak_force, 3),
+                f(c.peak_time, 3),
+                e(c.reduction, 4),
+                f(100.0 * (c.peak_force / own.peak_force - 1.0), 2)
+            );
+        }
+        let half = rows
+            .last()
+            .filter(|c| c.step < own.step && c.failure.is_none());
+        let proposed = rows
+            .first()
+            .filter(|c| c.step > own.step && c.failure.is_none());
+        let _ = writeln!(t);
+        let _ = writeln!(t, "{}: halving the sweep's step moves the peak by {} % and the reduction by {} %; at the proposed step the peak is {} % off and the reduction {} % off.\n",
+            model_label(model),
+            half.map_or("–".into(), |c| f(100.0 * (c.peak_force / own.peak_force - 1.0), 2)),
+            half.map_or("–".into(), |c| f(100.0 * (c.reduction / own.reduction - 1.0), 2)),
+            proposed.map_or("–".into(), |c| f(100.0 * (c.peak_force / own.peak_force - 1.0), 1)),
+            proposed.map_or("–".into(), |c| f(100.0 * (c.reduction / own.reduction - 1.0), 1)));
     }
 }

@@ -43,12 +43,57 @@ pub struct SweepSettings {
     pub integrator: IntegratorKind,
     /// Models swept.
     pub models: Vec<ModelKind>,
+    /// RK4 step of every case ([`SweepStep`]).
+    pub step: SweepStep,
+}
+
+/// The RK4 step of the sweep's cases.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SweepStep {
+    /// The step proposed from the stiffest element: RK4's stability limit.
+    Proposed,
+    /// [`snap_step`]: the slack Kevlar cable's snap loads rise within about the time an axial
+    /// wave takes to cross one element (or spring segment), l/c; this step resolves it with
+    /// [`SNAP_STEPS_PER_TRANSIT`] steps (the report's step check measures what it buys).
+    Snap,
+    /// This step, s.
+    Fixed(f64),
+}
+
+/// Steps per axial-wave transit of the shortest element or segment in [`snap_step`].
+pub const SNAP_STEPS_PER_TRANSIT: f64 = 25.0;
+
+/// The step that resolves a snap load of the Kevlar sweep's tethers: the shortest element or
+/// spring segment of `lumped_points` / `ancf_elements` over the tether, l, crossed by an axial
+/// wave at c = √(EA/(ρA)) in l/c, divided by [`SNAP_STEPS_PER_TRANSIT`], s.
+pub fn snap_step(root: &Path, lumped_points: usize, ancf_elements: usize) -> Option<f64> {
+    let config = load(
+        root,
+        KEVLAR,
+        ModelKind::Ancf,
+        Some(lumped_points),
+        Some(ancf_elements),
+    )
+    .ok()?;
+    let m = &config.tether.material;
+    let c = (m.ea() / (m.density * m.area)).sqrt();
+    let segments = ancf_elements.max(lumped_points + 1) as f64;
+    Some(config.tether.length / segments / c / SNAP_STEPS_PER_TRANSIT)
 }
 
 impl SweepSettings {
     /// The early horizon actually used: `early_horizon`, at most `t_end`, s.
     pub fn early(&self) -> f64 {
         self.early_horizon.min(self.t_end)
+    }
+
+    /// The RK4 step of every case, s (`None`: the proposed one).
+    pub fn rk4_step(&self, root: &Path) -> Option<f64> {
+        match self.step {
+            SweepStep::Proposed => None,
+            SweepStep::Snap => snap_step(root, self.lumped_points, self.ancf_elements),
+            SweepStep::Fixed(h) => Some(h),
+        }
     }
 }
 
@@ -82,6 +127,8 @@ pub struct SweepCase {
     pub t_reached: f64,
     /// Integrator steps.
     pub steps: usize,
+    /// RK4 step, s (NaN for the implicit methods).
+    pub step: f64,
     /// Wall time, s.
     pub wall_time: f64,
     /// Why the case stopped early, if it did.
@@ -104,6 +151,14 @@ pub fn sweep_case(root: &Path, settings: &SweepSettings, model: ModelKind, rate:
         Some(settings.ancf_elements),
     ) {
         Ok(mut config) => {
+            let step = settings.rk4_step(root);
+            if let Some(h) = step {
+                // Room for the whole horizon at this step.
+                config.solver.max_steps = config
+                    .solver
+                    .max_steps
+                    .max((settings.t_end / h).ceil() as usize + 16);
+            }
             let w = config.target.angular_velocity;
             let axis = if w.norm() > 0.0 {
                 w / w.norm()
@@ -116,7 +171,7 @@ pub fn sweep_case(root: &Path, settings: &SweepSettings, model: ModelKind, rate:
                 integrator: settings.integrator,
                 output_interval: settings.output_interval,
                 snapshot_times: Vec::new(),
-                step: None,
+                step,
             };
             simulate_config(&config, &run_settings, &mut run);
         }
@@ -143,6 +198,11 @@ pub fn sweep_case(root: &Path, settings: &SweepSettings, model: ModelKind, rate:
                 .map_or(f64::NAN, |r| r.target_omega_norm),
         t_reached: run.t_reached(),
         steps: run.statistics.as_ref().map_or(0, |s| s.counters.steps),
+        step: run
+            .statistics
+            .as_ref()
+            .and_then(|s| s.step)
+            .unwrap_or(f64::NAN),
         wall_time: start.elapsed().as_secs_f64(),
         failure: run.failure,
     }
@@ -177,6 +237,56 @@ pub fn sweep(root: &Path, settings: &SweepSettings, bar: &ProgressBar) -> Vec<Sw
         .collect();
     done.sort_by_key(|(i, _)| *i);
     done.into_iter().map(|(_, c)| c).collect()
+}
+
+/// The rate the sweep's step check looks at (the nearest swept rate above 0), rad/s.
+pub const STEP_CHECK_RATE: f64 = 0.1;
+
+/// The step check of the sweep: for the lumped-mass and ANCF models (those swept), the case at
+/// the swept rate nearest [`STEP_CHECK_RATE`] run at RK4's proposed step, at twice and at half
+/// the sweep's step (the sweep's own step is in the sweep), in that order per model. Empty when
+/// the sweep runs at the proposed step or has no rate above 0.
+pub fn step_check(root: &Path, settings: &SweepSettings) -> Vec<SweepCase> {
+    let Some(h) = settings
+        .rk4_step(root)
+        .filter(|_| settings.step != SweepStep::Proposed)
+    else {
+        return Vec::new();
+    };
+    let Some(rate) = settings
+        .rates
+        .iter()
+        .copied()
+        .filter(|&r| r > 0.0)
+        .min_by(|a, b| {
+            (a - STEP_CHECK_RATE)
+                .abs()
+                .total_cmp(&(b - STEP_CHECK_RATE).abs())
+        })
+    else {
+        return Vec::new();
+    };
+    let jobs: Vec<(ModelKind, SweepStep)> = [ModelKind::Ancf, ModelKind::LumpedMass]
+        .into_iter()
+        .filter(|m| settings.models.contains(m))
+        .flat_map(|m| {
+            [
+                SweepStep::Proposed,
+                SweepStep::Fixed(2.0 * h),
+                SweepStep::Fixed(0.5 * h),
+            ]
+            .map(|step| (m, step))
+        })
+        .collect();
+    jobs.par_iter()
+        .map(|&(model, step)| {
+            let s = SweepSettings {
+                step,
+                ..settings.clone()
+            };
+            sweep_case(root, &s, model, rate)
+        })
+        .collect()
 }
 
 /// Least-squares exponent p of F = a ω₀ᵖ over the cases of one model with ω₀ > 0 and F > 0
