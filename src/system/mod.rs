@@ -51,6 +51,8 @@ use std::sync::Arc;
 use nalgebra::{DMatrix, Matrix3, Vector3, Vector4};
 
 use crate::config::{Config, Configuration, ModelKind};
+use crate::math::banded::BandedCholesky;
+use crate::math::dense::solve_in_place;
 use crate::math::gauss::{gauss_legendre, GaussRule};
 use crate::math::rotation::d_rotate_transpose;
 use crate::math::rotation::skew;
@@ -1521,40 +1523,6 @@ impl System {
     }
 }
 
-/// Solves A x = b by Gaussian elimination with partial pivoting, overwriting A and leaving x
-/// in b; no allocation. Fails on a zero or non-finite pivot (A singular, or a non-finite
-/// state).
-fn solve_in_place(a: &mut DMatrix<f64>, b: &mut [f64]) -> Result<(), ()> {
-    let n = b.len();
-    for k in 0..n {
-        let p = (k..n)
-            .max_by(|&i, &j| a[(i, k)].abs().total_cmp(&a[(j, k)].abs()))
-            .expect("k < n");
-        if a[(p, k)] == 0.0 || !a[(p, k)].is_finite() {
-            return Err(());
-        }
-        if p != k {
-            a.swap_rows(p, k);
-            b.swap(p, k);
-        }
-        for i in k + 1..n {
-            let factor = a[(i, k)] / a[(k, k)];
-            for j in k..n {
-                a[(i, j)] -= factor * a[(k, j)];
-            }
-            b[i] -= factor * b[k];
-        }
-    }
-    for k in (0..n).rev() {
-        let mut x = b[k];
-        for j in k + 1..n {
-            x -= a[(k, j)] * b[j];
-        }
-        b[k] = x / a[(k, k)];
-    }
-    Ok(())
-}
-
 /// Buffers for [`System::accelerations`], made once.
 #[derive(Debug, Clone)]
 pub struct Workspace {
@@ -1638,71 +1606,6 @@ impl MassSolver {
             for comp in 0..3 {
                 chol.solve_strided(x, |i| t.v + 3 * i + comp);
             }
-        }
-    }
-}
-
-/// Cholesky factorisation of a symmetric positive-definite band matrix (lower band of
-/// half-width p), stored row by row: `l[i*(p+1) + (i-j)]` holds L(i, j) for i − p ≤ j ≤ i.
-#[derive(Debug, Clone)]
-struct BandedCholesky {
-    n: usize,
-    p: usize,
-    l: Vec<f64>,
-}
-
-impl BandedCholesky {
-    fn zeros(n: usize, p: usize) -> BandedCholesky {
-        BandedCholesky {
-            n,
-            p,
-            l: vec![0.0; n * (p + 1)],
-        }
-    }
-    fn add(&mut self, i: usize, j: usize, v: f64) {
-        debug_assert!(j <= i && i - j <= self.p);
-        self.l[i * (self.p + 1) + (i - j)] += v;
-    }
-    fn get(&self, i: usize, j: usize) -> f64 {
-        self.l[i * (self.p + 1) + (i - j)]
-    }
-    fn factor(&mut self) -> Result<(), String> {
-        let p = self.p;
-        for i in 0..self.n {
-            for j in i.saturating_sub(p)..=i {
-                let mut s = self.get(i, j);
-                for k in i.saturating_sub(p).max(j.saturating_sub(p))..j {
-                    s -= self.get(i, k) * self.get(j, k);
-                }
-                let idx = i * (p + 1) + (i - j);
-                if i == j {
-                    if s <= 0.0 {
-                        return Err(format!("not positive definite at row {i}"));
-                    }
-                    self.l[idx] = s.sqrt();
-                } else {
-                    self.l[idx] = s / self.get(j, j);
-                }
-            }
-        }
-        Ok(())
-    }
-    /// Solves L Lᵀ y = x in place on the entries x[index(i)].
-    fn solve_strided(&self, x: &mut [f64], index: impl Fn(usize) -> usize) {
-        let p = self.p;
-        for i in 0..self.n {
-            let mut s = x[index(i)];
-            for k in i.saturating_sub(p)..i {
-                s -= self.get(i, k) * x[index(k)];
-            }
-            x[index(i)] = s / self.get(i, i);
-        }
-        for i in (0..self.n).rev() {
-            let mut s = x[index(i)];
-            for k in (i + 1)..(i + 1 + p).min(self.n) {
-                s -= self.get(k, i) * x[index(k)];
-            }
-            x[index(i)] = s / self.get(i, i);
         }
     }
 }
