@@ -16,13 +16,14 @@
 //! diag(I, M)·[q̇; v̇] = [N(q)v; f(q, v)] with y = [q, v] and a constant, non-singular mass.
 //!
 //! The Jacobian ∂F/∂y is analytic and sparse. Its structural pattern is recorded once by running
-//! the assembly in recording mode (see [`crate::system::sparse`]), including entries that are
+//! the assembly in recording mode (see [`crate::math::sparse`]), including entries that are
 //! zero at the moment (a slack segment); each evaluation refills the values in place.
 
 use std::cell::RefCell;
 
-use crate::system::sparse::{Pattern, Sink};
-use crate::system::{JacobianColumns, System, Workspace};
+use crate::config::Config;
+pub use crate::math::sparse::{Pattern, Sink};
+use crate::system::{AssemblyError, JacobianColumns, System, Workspace};
 
 /// Layout of y.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -131,6 +132,11 @@ impl TetherDae {
         dae.assemble_jacobian(0.0, &y0, &mut Sink::Record(&mut writes));
         dae.pattern = Pattern::build(layout.n(), layout.n(), &writes);
         dae
+    }
+
+    /// Assembles the system of `config` ([`System::new`]) and builds its DAE.
+    pub fn from_config(config: &Config) -> Result<TetherDae, AssemblyError> {
+        System::new(config).map(TetherDae::new)
     }
 
     /// Number of unknowns.

@@ -91,8 +91,7 @@ use super::{
     Counters, DenseOutput, Observer, OutputTimes, SolveOptions, StepFailure, StepObserver,
 };
 use crate::config::{ErrorNorm, IntegratorKind};
-use crate::dae::TetherDae;
-use crate::system::sparse::Pattern;
+use crate::dae::{Pattern, TetherDae};
 
 type Mat = FaerSparseMat<f64>;
 type Vec64 = FaerVec<f64>;
@@ -1011,7 +1010,7 @@ mod tests {
                     ..Default::default()
                 };
                 let config = crate::scenario::load_with(&path, &ov).unwrap();
-                TetherDae::new(crate::system::System::new(&config).unwrap())
+                TetherDae::from_config(&config).unwrap()
             })
             .collect()
     }

@@ -1036,7 +1036,7 @@ mod tests {
             .join("models")
             .join(file);
         let config = crate::scenario::load_with(&path, &Default::default()).unwrap();
-        let dae = TetherDae::new(crate::system::System::new(&config).unwrap());
+        let dae = TetherDae::from_config(&config).unwrap();
         (dae, SolveOptions::from_config(&config))
     }
 

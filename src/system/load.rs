@@ -12,10 +12,10 @@ use std::fmt::Debug;
 use nalgebra::{Matrix3, Vector3};
 
 use super::point::BodyFrame;
-use super::sparse::Sink;
 use super::JacobianColumns;
 use crate::config::{AtmosphereConfig, DragConfig, LoadFrame, ThrustConfig};
 use crate::math::rotation::{d_rotate, d_rotate_transpose};
+use crate::math::sparse::Sink;
 use crate::model::orbit::OrbitField;
 
 /// A force and a torque on one body.

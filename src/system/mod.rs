@@ -44,7 +44,6 @@
 
 pub mod load;
 pub mod point;
-pub mod sparse;
 
 use std::sync::Arc;
 
@@ -56,13 +55,13 @@ use crate::math::dense::solve_in_place;
 use crate::math::gauss::{gauss_legendre, GaussRule};
 use crate::math::rotation::d_rotate_transpose;
 use crate::math::rotation::skew;
+use crate::math::sparse::Sink;
 use crate::model::ancf::{AncfCable, AncfEval, ElementVector};
 use crate::model::lumping::node_masses;
 use crate::model::orbit::OrbitField;
 use crate::model::spring::SpringDamper;
 use load::{AtmosphericDrag, Load, Thrust};
 use point::{BodyFrame, Point};
-use sparse::Sink;
 
 /// Rate κ (1/s) of the quaternion-norm stabilisation in the kinematics
 /// q̇ = ½ q⊗(0, ω) − κ(|q|² − 1) q: drift of |q| decays like e^{−2κt}. Slow against every

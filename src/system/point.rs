@@ -14,8 +14,8 @@
 
 use nalgebra::{Matrix3, Matrix3x4, Vector3, Vector4};
 
-use super::sparse::Sink;
 use crate::math::rotation::{d_rotate, d_rotate_transpose, rotation_matrix, skew};
+use crate::math::sparse::Sink;
 
 /// A point of the system.
 #[derive(Debug, Clone, Copy, PartialEq)]
