@@ -20,9 +20,10 @@
 //! Every model carries the whole tether mass ρA·L (and the sub-tethers'), split as the modal
 //! analysis splits it ([`crate::modal::discrete`]):
 //!
-//! - lumped mass: the chain's node masses of [`node_masses`]; an end node at a body's
-//!   attachment point is carried by that body (the modal analysis adds m_S, m_T to the end
-//!   nodes: the same masses moving together), an end node at the junction P is summed into P;
+//! - lumped mass: the chain's node masses of [`crate::model::lumping::node_masses`]; an end
+//!   node at a body's attachment point is carried by that body (the modal analysis adds m_S,
+//!   m_T to the end nodes: the same masses moving together), an end node at the junction P is
+//!   summed into P;
 //! - single-tether dumbbell: m_t/2 at each attachment, carried by the bodies (the modal
 //!   dumbbell of the tether alone, Eqs. 28–30, m₁ = m₂ = m_t/2);
 //! - sub-tether dumbbell: the junction P carries the main tether's and the sub-tethers' mass
@@ -42,14 +43,16 @@
 //! a pin, not the six-coordinate tie Eq. 21 reads as, see FACTS.md). They are enforced at
 //! acceleration level with Baumgarte stabilisation, Φ̈ + 2ω_b Φ̇ + ω_b² Φ = 0 (Eq. 20).
 
+mod assembly;
 pub mod load;
 pub mod point;
+mod tethers;
 
 use std::sync::Arc;
 
 use nalgebra::{DMatrix, Matrix3, Vector3, Vector4};
 
-use crate::config::{Config, Configuration, ModelKind};
+use crate::config::{Config, ModelKind};
 use crate::math::banded::BandedCholesky;
 use crate::math::dense::solve_in_place;
 use crate::math::gauss::{gauss_legendre, GaussRule};
@@ -57,10 +60,10 @@ use crate::math::rotation::d_rotate_transpose;
 use crate::math::rotation::skew;
 use crate::math::sparse::Sink;
 use crate::model::ancf::{AncfCable, AncfEval, ElementVector};
-use crate::model::lumping::node_masses;
 use crate::model::orbit::OrbitField;
 use crate::model::spring::SpringDamper;
-use load::{AtmosphericDrag, Load, Thrust};
+use assembly::Assembly;
+use load::Load;
 use point::{BodyFrame, Point};
 
 /// Rate κ (1/s) of the quaternion-norm stabilisation in the kinematics
@@ -100,18 +103,6 @@ impl RigidBody {
             .inertia
             .try_inverse()
             .expect("a positive-definite inertia plus a point mass's stays invertible");
-    }
-}
-
-/// Adds `mass` to the body `point` lies on ([`RigidBody::carry`]); a node point carries its own
-/// mass and is left to the caller. Returns whether a body took it.
-fn carry_at(bodies: &mut [RigidBody], point: &Point, mass: f64) -> bool {
-    match point {
-        Point::Body { body, local } => {
-            bodies[*body].carry(mass, local);
-            true
-        }
-        Point::Node { .. } => false,
     }
 }
 
@@ -304,428 +295,28 @@ pub struct JacobianColumns {
     pub v: usize,
 }
 
-struct Builder {
-    nq: usize,
-    nv: usize,
-}
-
-impl Builder {
-    fn alloc(&mut self, nq: usize, nv: usize) -> (usize, usize) {
-        let out = (self.nq, self.nv);
-        self.nq += nq;
-        self.nv += nv;
-        out
-    }
-}
-
 /// The frames of the two bodies (chaser, target) at (q, v).
 fn body_frames(bodies: &[RigidBody], q: &[f64], v: &[f64]) -> [BodyFrame; 2] {
     [0, 1].map(|k| BodyFrame::new(bodies[k].qoff, bodies[k].voff, q, v))
 }
 
-/// Initial position and velocity of a point.
-fn point_state(
-    p: &Point,
-    frames: &[BodyFrame],
-    q: &[f64],
-    v: &[f64],
-) -> (Vector3<f64>, Vector3<f64>) {
-    (p.position(frames, q), p.velocity(frames, v))
-}
-
-/// The body points the tethers attach to: the main tether's start (the chaser's attachment)
-/// and end (the target's attachment, or the junction P placed from the target), and the
-/// sub-tethers' anchors on the target.
-fn tether_points(config: &Config) -> (Point, Point, Vec<Point>) {
-    let on = |body: usize, local: Vector3<f64>| Point::Body { body, local };
-    let start = on(0, config.chaser.attachment);
-    match &config.configuration {
-        Configuration::Single => (start, on(1, config.target.attachment), Vec::new()),
-        Configuration::SubTether(g) => (
-            start,
-            on(1, g.junction),
-            g.anchors.iter().map(|a| on(1, *a)).collect(),
-        ),
-    }
-}
-
-/// Adds the rigid rotation `config.initial.assembly_angular_velocity` Ω about the system centre
-/// of mass r_c (bodies, and every tether's mass at the midpoint of its straight initial span)
-/// to the bodies' velocities in `v`: v_b += Ω × (r_b − r_c), ω_b += R_bᵀ Ω. Tether points
-/// take their velocities from the ends they are placed between, so they rotate with it.
-fn add_assembly_rotation(config: &Config, bodies: &[RigidBody], q: &[f64], v: &mut [f64]) {
-    let omega = config.initial.assembly_angular_velocity;
-    if omega == Vector3::zeros() {
-        return;
-    }
-    let frames = body_frames(bodies, q, v);
-    let (start, end, anchors) = tether_points(config);
-    let at = |p: &Point| p.position(&frames, q);
-    let (start, end) = (at(&start), at(&end));
-    let anchors: Vec<Vector3<f64>> = anchors.iter().map(at).collect();
-    let mu = config.tether.material.mass_per_length();
-    let mut masses: Vec<(f64, Vector3<f64>)> = bodies
-        .iter()
-        .zip(&frames)
-        .map(|(b, f)| (b.mass, f.r))
-        .collect();
-    masses.push((mu * config.tether.length, (start + end) / 2.0));
-    if let Configuration::SubTether(g) = &config.configuration {
-        masses.extend(anchors.iter().map(|a| (mu * g.length, (end + a) / 2.0)));
-    }
-    let total: f64 = masses.iter().map(|m| m.0).sum();
-    let centre = masses.iter().map(|(m, r)| r * *m).sum::<Vector3<f64>>() / total;
-    for (b, f) in bodies.iter().zip(&frames) {
-        let dv = omega.cross(&(f.r - centre));
-        let dw = f.rot.transpose() * omega;
-        for i in 0..3 {
-            v[b.voff + i] += dv[i];
-            v[b.voff + 3 + i] += dw[i];
-        }
-    }
-}
-
 impl System {
-    /// Assembles the system of `config` with its tether model `config.model.kind`.
+    /// Assembles the system of `config` with its tether model `config.model.kind`
+    /// ([`assembly`]): bodies, tether ends, the tether model, loads, then the mass matrix and
+    /// its solver.
     pub fn new(config: &Config) -> Result<System, AssemblyError> {
-        let fail = |reason: String| AssemblyError {
-            scenario: config.name.clone(),
-            reason,
+        let mut parts = Assembly::with_bodies(config)?;
+        let ends = parts.tether_ends(config)?;
+        let (chaser_tension, chaser_axial_force) = match config.model.kind {
+            ModelKind::Dumbbell => parts.dumbbell(config, &ends),
+            ModelKind::LumpedMass => parts.lumped_mass(config, &ends),
+            ModelKind::Ancf => parts.ancf_cables(config, &ends),
         };
-        let mat = &config.tether.material;
-        let mut b = Builder { nq: 0, nv: 0 };
-        let mut bodies = Vec::new();
-        for body in [&config.chaser, &config.target] {
-            let (qoff, voff) = b.alloc(7, 6);
-            let inertia_inv = body
-                .inertia
-                .try_inverse()
-                .ok_or_else(|| fail("a body inertia tensor is singular".into()))?;
-            bodies.push(RigidBody {
-                mass: body.mass,
-                inertia: body.inertia,
-                inertia_inv,
-                half_extents: body.half_extents,
-                qoff,
-                voff,
-            });
-        }
-        // Body part of the initial state, so that node placement can use body points.
-        let mut q = vec![0.0; 14];
-        let mut v = vec![0.0; 12];
-        for (rb, body) in bodies.iter().zip([&config.chaser, &config.target]) {
-            let (oq, ov) = (rb.qoff, rb.voff);
-            let uq = body.orientation.quaternion();
-            let qs = [
-                body.position.x,
-                body.position.y,
-                body.position.z,
-                uq.w,
-                uq.i,
-                uq.j,
-                uq.k,
-            ];
-            q[oq..oq + 7].copy_from_slice(&qs);
-            for i in 0..3 {
-                v[ov + i] = body.velocity[i];
-                v[ov + 3 + i] = body.angular_velocity[i];
-            }
-        }
-        add_assembly_rotation(config, &bodies, &q, &mut v);
-        let frames0 = body_frames(&bodies, &q, &v);
-        let (chaser_point, target_end, anchor_points) = tether_points(config);
-        let sub = match &config.configuration {
-            Configuration::Single => None,
-            Configuration::SubTether(g) => Some(g.clone()),
-        };
-        let (p_start, v_start) = point_state(&chaser_point, &frames0, &q, &v);
-        let (p_end, v_end) = point_state(&target_end, &frames0, &q, &v);
-        let check_strain = |what: &str, a: &Vector3<f64>, bpt: &Vector3<f64>, l0: f64| {
-            let gap = (bpt - a).norm();
-            let strain = (gap - l0) / l0;
-            if strain > MAX_INITIAL_STRAIN {
-                Err(fail(format!(
-                    "{what} of natural length {l0} m must span {gap:.6} m between its ends at t = 0, a strain of {:.1} % (at most {:.0} % is accepted: move the bodies closer or lengthen the tether)",
-                    100.0 * strain,
-                    100.0 * MAX_INITIAL_STRAIN
-                )))
-            } else {
-                Ok(())
-            }
-        };
-        check_strain("the main tether", &p_start, &p_end, config.tether.length)?;
-        let anchors: Vec<(Point, Vector3<f64>, Vector3<f64>)> = anchor_points
-            .into_iter()
-            .map(|p| {
-                let (x, xd) = point_state(&p, &frames0, &q, &v);
-                (p, x, xd)
-            })
-            .collect();
-        if let Some(g) = &sub {
-            for (i, (_, x, _)) in anchors.iter().enumerate() {
-                check_strain(&format!("sub-tether {}", i + 1), &p_end, x, g.length)?;
-            }
-        }
-
-        let mut point_masses = Vec::new();
-        let mut ancf = Vec::new();
-        let mut springs = Vec::new();
-        let mut joints = Vec::new();
-        let mut sub_tensions = Vec::new();
-        // Node states are appended to q, v as nodes are allocated.
-        let push_node =
-            |q: &mut Vec<f64>, v: &mut Vec<f64>, x: &Vector3<f64>, xd: &Vector3<f64>| {
-                q.extend_from_slice(x.as_slice());
-                v.extend_from_slice(xd.as_slice());
-            };
-        let chaser_tension;
-        let chaser_axial_force;
-        match config.model.kind {
-            ModelKind::Dumbbell => {
-                let end = match &sub {
-                    None => target_end,
-                    Some(g) => {
-                        // Eq. 4: the junction is a point mass carrying the tethers' mass.
-                        let mass = mat.mass_per_length() * (config.tether.length + 4.0 * g.length);
-                        let (pq, pv) = b.alloc(3, 3);
-                        push_node(&mut q, &mut v, &p_end, &v_end);
-                        point_masses.push(PointMass { mass, q: pq, v: pv });
-                        Point::Node { q: pq, v: pv }
-                    }
-                };
-                if sub.is_none() {
-                    // The modal dumbbell's tether alone (Eqs. 28–30): m_t/2 at each end, here
-                    // carried by the bodies at the attachment points.
-                    let half = 0.5 * mat.mass_per_length() * config.tether.length;
-                    carry_at(&mut bodies, &chaser_point, half);
-                    carry_at(&mut bodies, &end, half);
-                }
-                springs.push(SpringLink {
-                    element: SpringDamper::from_material(mat, config.tether.length),
-                    a: chaser_point,
-                    b: end,
-                });
-                chaser_tension = TensionProbe::Spring(0);
-                chaser_axial_force = chaser_tension;
-                if let Some(g) = &sub {
-                    for (anchor, _, _) in &anchors {
-                        sub_tensions.push(TensionProbe::Spring(springs.len()));
-                        springs.push(SpringLink {
-                            element: SpringDamper::from_material(mat, g.length),
-                            a: end,
-                            b: *anchor,
-                        });
-                    }
-                }
-            }
-            ModelKind::LumpedMass => {
-                let lumping = config.model.lumping;
-                // A chain of `n` interior nodes from `a` to `b`; returns the first spring index.
-                // End-node masses of chains ending on a body are carried by the body
-                // ([`RigidBody::carry`]); at the junction they are summed into P.
-                let chain = |q: &mut Vec<f64>,
-                             v: &mut Vec<f64>,
-                             b: &mut Builder,
-                             point_masses: &mut Vec<PointMass>,
-                             springs: &mut Vec<SpringLink>,
-                             (a, xa, va): (Point, Vector3<f64>, Vector3<f64>),
-                             (bp, xb, vb): (Point, Vector3<f64>, Vector3<f64>),
-                             n: usize,
-                             length: f64|
-                 -> (usize, [f64; 2]) {
-                    let segs = n + 1;
-                    let masses = node_masses(mat.mass_per_length() * length, segs, lumping);
-                    let element = SpringDamper::from_material(mat, length / segs as f64);
-                    let first = springs.len();
-                    let mut prev = a;
-                    for (k, &mass) in masses.iter().enumerate().take(n + 1).skip(1) {
-                        let s = k as f64 / segs as f64;
-                        let (nq, nv) = b.alloc(3, 3);
-                        push_node(q, v, &(xa + (xb - xa) * s), &(va + (vb - va) * s));
-                        point_masses.push(PointMass { mass, q: nq, v: nv });
-                        let node = Point::Node { q: nq, v: nv };
-                        springs.push(SpringLink {
-                            element,
-                            a: prev,
-                            b: node,
-                        });
-                        prev = node;
-                    }
-                    springs.push(SpringLink {
-                        element,
-                        a: prev,
-                        b: bp,
-                    });
-                    (first, [masses[0], masses[segs]])
-                };
-                // The main chain ends on the target (single tether) or on the junction P, a
-                // point mass whose mass is summed below from the chains meeting there.
-                let junction = sub.as_ref().map(|_| {
-                    let (pq, pv) = b.alloc(3, 3);
-                    push_node(&mut q, &mut v, &p_end, &v_end);
-                    point_masses.push(PointMass {
-                        mass: 0.0,
-                        q: pq,
-                        v: pv,
-                    });
-                    (point_masses.len() - 1, Point::Node { q: pq, v: pv })
-                });
-                let main_end = junction.map_or(target_end, |(_, p)| p);
-                let (first, main_ends) = chain(
-                    &mut q,
-                    &mut v,
-                    &mut b,
-                    &mut point_masses,
-                    &mut springs,
-                    (chaser_point, p_start, v_start),
-                    (main_end, p_end, v_end),
-                    config.model.lumped_points,
-                    config.tether.length,
-                );
-                carry_at(&mut bodies, &chaser_point, main_ends[0]);
-                carry_at(&mut bodies, &main_end, main_ends[1]);
-                chaser_tension = TensionProbe::Spring(first);
-                chaser_axial_force = chaser_tension;
-                if let (Some(g), Some((index, junction))) = (&sub, junction) {
-                    let mut junction_mass = main_ends[1];
-                    for (anchor, x, xd) in &anchors {
-                        let (_, ends) = chain(
-                            &mut q,
-                            &mut v,
-                            &mut b,
-                            &mut point_masses,
-                            &mut springs,
-                            (junction, p_end, v_end),
-                            (*anchor, *x, *xd),
-                            config.model.sub_lumped_points,
-                            g.length,
-                        );
-                        sub_tensions.push(TensionProbe::Spring(springs.len() - 1));
-                        carry_at(&mut bodies, anchor, ends[1]);
-                        junction_mass += ends[0];
-                    }
-                    point_masses[index].mass = junction_mass;
-                }
-            }
-            ModelKind::Ancf => {
-                let tether = |q: &mut Vec<f64>,
-                              v: &mut Vec<f64>,
-                              b: &mut Builder,
-                              (xa, va): (Vector3<f64>, Vector3<f64>),
-                              (xb, vb): (Vector3<f64>, Vector3<f64>),
-                              n: usize,
-                              length: f64| {
-                    let (tq, tv) = b.alloc(6 * (n + 1), 6 * (n + 1));
-                    let slope = (xb - xa) / length;
-                    let slope_rate = (vb - va) / length;
-                    for k in 0..=n {
-                        let s = k as f64 / n as f64;
-                        push_node(q, v, &(xa + (xb - xa) * s), &(va + (vb - va) * s));
-                        push_node(q, v, &slope, &slope_rate);
-                    }
-                    AncfTether {
-                        element: AncfCable::from_material(mat, length / n as f64),
-                        elements: n,
-                        q: tq,
-                        v: tv,
-                    }
-                };
-                let main = tether(
-                    &mut q,
-                    &mut v,
-                    &mut b,
-                    (p_start, v_start),
-                    (p_end, v_end),
-                    config.model.ancf_elements,
-                    config.tether.length,
-                );
-                joints.push(SphereJoint {
-                    a: chaser_point,
-                    b: main.node(0),
-                });
-                chaser_tension = TensionProbe::Joint(joints.len() - 1);
-                chaser_axial_force = TensionProbe::Ancf {
-                    tether: 0,
-                    element: 0,
-                    xi: 0.0,
-                };
-                ancf.push(main);
-                match &sub {
-                    None => joints.push(SphereJoint {
-                        a: target_end,
-                        b: main.node(main.elements),
-                    }),
-                    Some(g) => {
-                        for (anchor, x, xd) in &anchors {
-                            let t = tether(
-                                &mut q,
-                                &mut v,
-                                &mut b,
-                                (p_end, v_end),
-                                (*x, *xd),
-                                config.model.sub_ancf_elements,
-                                g.length,
-                            );
-                            joints.push(SphereJoint {
-                                a: main.node(main.elements),
-                                b: t.node(0),
-                            });
-                            joints.push(SphereJoint {
-                                a: t.node(t.elements),
-                                b: *anchor,
-                            });
-                            sub_tensions.push(TensionProbe::Joint(joints.len() - 1));
-                            ancf.push(t);
-                        }
-                    }
-                }
-            }
-        }
-        debug_assert_eq!(q.len(), b.nq);
-        debug_assert_eq!(v.len(), b.nv);
-        let mut system = System {
-            name: config.name.clone(),
-            model: config.model.kind,
-            bodies,
-            point_masses,
-            ancf,
-            springs,
-            joints,
-            nq: b.nq,
-            nv: b.nv,
-            chaser_tension,
-            chaser_axial_force,
-            sub_tensions,
-            baumgarte: config.solver.baumgarte,
-            main_tether_stiffness: mat.ea() / config.tether.length,
-            main_tether_length: config.tether.length,
-            mass_entries: Vec::new(),
-            mass_solver: MassSolver::default(),
-            translational: Vec::new(),
-            initial_q: q,
-            initial_v: v,
-            joint_force_work: JointForceCache::default(),
-            orbit: config.orbit.as_ref().map(OrbitField::new),
-            loads: Vec::new(),
-        };
-        for (k, body) in [&config.chaser, &config.target].into_iter().enumerate() {
-            for thrust in &body.thrust {
-                system.loads.push(Arc::new(Thrust::new(k, thrust)));
-            }
-            if let (Some(drag), Some(orbit), Some(field)) =
-                (&body.drag, &config.orbit, system.orbit)
-            {
-                system.loads.push(Arc::new(AtmosphericDrag::new(
-                    k,
-                    drag,
-                    field,
-                    &orbit.atmosphere,
-                )));
-            }
-        }
+        let mut system = parts.into_system(config, chaser_tension, chaser_axial_force);
+        system.loads = assembly::scenario_loads(config, system.orbit);
         system.mass_entries = system.assemble_mass();
         system.translational = system.find_translational_blocks();
-        system.mass_solver = MassSolver::new(&system).map_err(fail)?;
+        system.mass_solver = MassSolver::new(&system).map_err(|e| assembly::fail(config, e))?;
         Ok(system)
     }
 
