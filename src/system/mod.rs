@@ -301,9 +301,9 @@ fn body_frames(bodies: &[RigidBody], q: &[f64], v: &[f64]) -> [BodyFrame; 2] {
 }
 
 impl System {
-    /// Assembles the system of `config` with its tether model `config.model.kind`
-    /// ([`assembly`]): bodies, tether ends, the tether model, loads, then the mass matrix and
-    /// its solver.
+    /// Assembles the system of `config` with its tether model `config.model.kind`, in steps
+    /// (`system/assembly.rs`, `system/tethers.rs`): bodies, tether ends, the tether model,
+    /// loads, then the mass matrix and its solver.
     pub fn new(config: &Config) -> Result<System, AssemblyError> {
         let mut parts = Assembly::with_bodies(config)?;
         let ends = parts.tether_ends(config)?;
