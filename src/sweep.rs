@@ -394,18 +394,6 @@ fn flatten(table: &toml::Table, prefix: &str, out: &mut Vec<(String, String)>) {
     }
 }
 
-/// 1-based line and column of a byte offset.
-fn line_column(text: &str, offset: usize) -> (usize, usize) {
-    let mut offset = offset.min(text.len());
-    while !text.is_char_boundary(offset) {
-        offset -= 1;
-    }
-    let before = &text[..offset];
-    let line = before.matches('\n').count() + 1;
-    let start = before.rfind('\n').map_or(0, |i| i + 1);
-    (line, before[start..].chars().count() + 1)
-}
-
 impl SweepSpec {
     /// Reads and checks a spec file (its base scenario is read too).
     pub fn load(path: &Path) -> Result<SweepSpec, SweepError> {
@@ -420,7 +408,8 @@ impl SweepSpec {
     /// its folder, its stem is the default name, and it names every message.
     pub fn parse(text: &str, origin: &Path) -> Result<SweepSpec, SweepError> {
         let file: SpecFile = toml::from_str(text).map_err(|e| {
-            let (line, column) = line_column(text, e.span().map_or(0, |s| s.start));
+            let (line, column) =
+                crate::scenario::line_column(text, e.span().map_or(0, |s| s.start));
             SweepError::Parse {
                 path: origin.to_path_buf(),
                 line,

@@ -4,29 +4,16 @@
 //! with what is computed here independently from `trajectory.csv` and the events list; the
 //! paper scenarios' summary keeps its fields.
 
+mod common;
+use common::tether;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use serde_json::Value;
 use tether_dae::config::{GravityModel, LoadFrame, ModelKind};
 use tether_dae::scenario::load;
 
-fn tether(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_tether"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("the tether binary runs");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
 fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("tether-dae-tow-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
+    let d = common::temp_path("tow", name);
     d
 }
 

@@ -2,6 +2,8 @@
 //! interruptions reported in one line with the partial trajectory kept, scenarios that cannot
 //! be assembled and outputs that cannot be written rejected before solving.
 
+mod common;
+use common::tether;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -12,22 +14,8 @@ use tether_dae::output::run::{write_csv, FLUSH_BYTES};
 use tether_dae::scenario::{load_with, Overrides};
 use tether_dae::solve_dae;
 
-fn tether(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_tether"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("the tether binary runs");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
 fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("tether-dae-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
+    let d = common::temp_path("test", name);
     d
 }
 

@@ -1,27 +1,14 @@
 //! `tether sweep` and `tether simulate --vtk` end to end: exit status, one-line stderr, the
 //! files written and what they hold.
 
+mod common;
+use common::tether;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use nalgebra::Vector3;
 
-fn tether(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_tether"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("the tether binary runs");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
 fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("tether-dae-sweep-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
+    let d = common::temp_path("sweep", name);
     std::fs::create_dir_all(&d).unwrap();
     d
 }

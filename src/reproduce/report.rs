@@ -1494,13 +1494,18 @@ fn paper_cable_section(t: &mut String, r: &Results) {
     let _ = writeln!(t, "| configuration | ANCF cable | t reached (s) | \\|ω\\|(end) (rad/s) | smallest chaser-end axial force (N) | at t (s) | largest force on the chaser (N) | max \\|Δ\\|ω\\|\\| against the tension-only cable (rad/s) |");
     let _ = writeln!(t, "|---|---|---|---|---|---|---|---|");
     let t_end = r.settings.paper.t_end;
-    for layout in Layout::ALL {
-        let (Some(default), Some(paper)) = (
-            find(&r.paper_runs, layout, ModelKind::Ancf),
-            find(&r.paper_cable_runs, layout, ModelKind::Ancf),
-        ) else {
-            continue;
-        };
+    // (layout, tension-only default, the paper's cable) for each layout with both runs.
+    let pairs: Vec<(Layout, &Run, &Run)> = Layout::ALL
+        .into_iter()
+        .filter_map(|layout| {
+            Some((
+                layout,
+                find(&r.paper_runs, layout, ModelKind::Ancf)?,
+                find(&r.paper_cable_runs, layout, ModelKind::Ancf)?,
+            ))
+        })
+        .collect();
+    for &(layout, default, paper) in &pairs {
         let dw = max_difference(&paper.records, &default.records, t_end, |x| {
             x.target_omega_norm
         });
@@ -1530,13 +1535,7 @@ fn paper_cable_section(t: &mut String, r: &Results) {
         }
     }
     let _ = writeln!(t);
-    for layout in Layout::ALL {
-        let (Some(default), Some(paper)) = (
-            find(&r.paper_runs, layout, ModelKind::Ancf),
-            find(&r.paper_cable_runs, layout, ModelKind::Ancf),
-        ) else {
-            continue;
-        };
+    for &(layout, default, paper) in &pairs {
         let (fmin, tmin) = paper.min_force_at();
         let dumbbell = find(&r.paper_runs, layout, ModelKind::Dumbbell);
         let carried = if fmin < 0.0 {

@@ -71,3 +71,25 @@ pub fn spin_assembly(config: &mut Config, rate: f64) {
 pub fn undamped(config: &mut Config) {
     config.tether.material.damping_ea = 0.0;
 }
+
+/// Runs the `tether` program built with the tests from the crate root: (exit status, stdout,
+/// stderr).
+pub fn tether(args: &[&str]) -> (i32, String, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_tether"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("the tether binary runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// A fresh (removed, not created) temporary path `tether-dae-<tag>-<pid>-<name>`.
+pub fn temp_path(tag: &str, name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("tether-dae-{tag}-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
