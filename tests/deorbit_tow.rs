@@ -13,8 +13,7 @@ use tether_dae::config::{GravityModel, LoadFrame, ModelKind};
 use tether_dae::scenario::load;
 
 fn temp_dir(name: &str) -> PathBuf {
-    let d = common::temp_path("tow", name);
-    d
+    common::temp_path("tow", name)
 }
 
 #[test]

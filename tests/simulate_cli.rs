@@ -15,8 +15,7 @@ use tether_dae::scenario::{load_with, Overrides};
 use tether_dae::solve_dae;
 
 fn temp_dir(name: &str) -> PathBuf {
-    let d = common::temp_path("test", name);
-    d
+    common::temp_path("test", name)
 }
 
 /// `tether simulate` of the sub-tether configuration, lumped-mass model, RK4, to `t_end`.
