@@ -118,6 +118,31 @@ pub struct Extremum {
     pub time: f64,
 }
 
+impl Extremum {
+    /// No value (NaN at NaN).
+    pub const NONE: Extremum = Extremum {
+        value: f64::NAN,
+        time: f64::NAN,
+    };
+
+    /// The same value `dt` later.
+    fn later(self, dt: f64) -> Extremum {
+        Extremum {
+            time: self.time + dt,
+            ..self
+        }
+    }
+}
+
+/// What an [`Extrema`] tracks.
+#[derive(Debug, Clone, Copy)]
+enum Tracked {
+    /// A tension probe.
+    Probe(TensionProbe),
+    /// The chaser–target centre-of-mass distance ([`body_distance`]).
+    Distance,
+}
+
 /// Interior samples per step at which [`Extrema`] evaluates the tension.
 pub const EXTREMA_SAMPLES_PER_STEP: usize = 3;
 
@@ -135,9 +160,7 @@ pub const EXTREMA_SAMPLES_PER_STEP: usize = 3;
 /// Output sampling does not enter.
 #[derive(Debug, Clone)]
 pub struct Extrema {
-    probe: TensionProbe,
-    /// Tracks the chaser–target centre distance instead of `probe` ([`Extrema::body_distance`]).
-    distance: bool,
+    tracked: Tracked,
     max: Extremum,
     min: Extremum,
     /// (t, value) at the end of the last step, and of the one before (step-end mode).
@@ -175,18 +198,19 @@ pub fn body_distance(system: &System, q: &[f64]) -> f64 {
 /// The tracked value at t on a step's dense output: the probe's, or the body distance.
 fn tracked_value(
     system: &System,
-    probe: &TensionProbe,
-    distance: bool,
+    tracked: Tracked,
     dense: &mut dyn DenseOutput,
     t: f64,
     qv: &mut [f64],
     lambda: &mut [f64],
 ) -> f64 {
-    if distance {
-        dense.state_at(t, qv);
-        return body_distance(system, &qv[..system.nq]);
+    match tracked {
+        Tracked::Probe(probe) => probe_value(system, &probe, dense, t, qv, lambda),
+        Tracked::Distance => {
+            dense.state_at(t, qv);
+            body_distance(system, &qv[..system.nq])
+        }
     }
-    probe_value(system, probe, dense, t, qv, lambda)
 }
 
 /// The vertex (t, value) of the parabola through three samples, when it is an extremum of
@@ -220,10 +244,13 @@ impl Extrema {
     /// steps it is given next start at `time` (a later part of a step: pass the step's dense
     /// output restricted to it).
     pub fn starting_at(system: &System, probe: TensionProbe, time: f64, value: f64) -> Extrema {
+        Extrema::tracking(system, Tracked::Probe(probe), time, value)
+    }
+
+    fn tracking(system: &System, tracked: Tracked, time: f64, value: f64) -> Extrema {
         let start = Extremum { value, time };
         Extrema {
-            probe,
-            distance: false,
+            tracked,
             max: start,
             min: start,
             last: Some((time, value)),
@@ -236,11 +263,7 @@ impl Extrema {
     /// A tracker of the chaser–target centre-of-mass distance ([`body_distance`]) instead of
     /// a tension, located the same way, started at t = 0 in q.
     pub fn body_distance(system: &System, q: &[f64]) -> Extrema {
-        let value = body_distance(system, q);
-        Extrema {
-            distance: true,
-            ..Extrema::starting_at(system, system.chaser_tension, 0.0, value)
-        }
+        Extrema::tracking(system, Tracked::Distance, 0.0, body_distance(system, q))
     }
 
     /// Largest value and its time.
@@ -259,13 +282,13 @@ impl Extrema {
         if t1 <= t0 {
             return;
         }
-        let (probe, distance) = (self.probe, self.distance);
+        let tracked = self.tracked;
         let mut qv = std::mem::take(&mut self.qv);
         let mut lambda = std::mem::take(&mut self.lambda);
         if dense.ends_suffice() {
             let end = (
                 t1,
-                tracked_value(system, &probe, distance, dense, t1, &mut qv, &mut lambda),
+                tracked_value(system, tracked, dense, t1, &mut qv, &mut lambda),
             );
             if let (Some(a), Some(b)) = (self.before_last, self.last) {
                 if b.0 == t0 {
@@ -299,8 +322,8 @@ impl Extrema {
         lambda: &mut [f64],
     ) {
         let (t0, t1) = dense.interval();
-        let (probe, distance) = (self.probe, self.distance);
-        let mut value = |t: f64| tracked_value(system, &probe, distance, dense, t, qv, lambda);
+        let tracked = self.tracked;
+        let mut value = |t: f64| tracked_value(system, tracked, dense, t, qv, lambda);
         let m = EXTREMA_SAMPLES_PER_STEP + 1;
         let dt = (t1 - t0) / m as f64;
         let mut samples = [(0.0, 0.0); EXTREMA_SAMPLES_PER_STEP + 2];
@@ -634,7 +657,7 @@ fn collapse_reason(tether: usize, node: usize, slope: f64) -> String {
     )
 }
 
-/// Solves an assembled system, handing each output sample/// Solves an assembled system, handing each output sample to `sink` as soon as it is computed
+/// Solves an assembled system, handing each output sample to `sink` as soon as it is computed
 /// and asking it after every step whether to go on. Nothing of the samples is kept here but
 /// the running statistics and the first and last record.
 pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn Sink) -> Outcome {
@@ -712,25 +735,19 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
         })
     };
     let wall_time = start.elapsed().as_secs_f64();
-    let (counters, end) = match (result, collapse) {
-        (Ok(c), Some(f)) | (Err((c, _)), Some(f)) => (
-            c,
-            End::Failed(StepFailure {
-                time: t_start + f.time,
-                ..f
-            }),
-        ),
-        (result, None) => match result {
-            Ok(c) if samples == times.len() => (c, End::Completed),
-            Ok(c) => (c, End::Stopped),
-            Err((c, f)) => (
-                c,
-                End::Failed(StepFailure {
-                    time: t_start + f.time,
-                    ..f
-                }),
-            ),
-        },
+    let (counters, failure) = match result {
+        Ok(c) => (c, None),
+        Err((c, f)) => (c, Some(f)),
+    };
+    // A collapsed node stops the run from the step observer: it is the reason, not the
+    // integrator's report of the stop.
+    let end = match collapse.or(failure) {
+        Some(f) => End::Failed(StepFailure {
+            time: t_start + f.time,
+            ..f
+        }),
+        None if samples == times.len() => End::Completed,
+        None => End::Stopped,
     };
     let final_state = match (&end, stepped) {
         (End::Completed, _) | (_, false) => (last.as_ref().map_or(t_start, |r| r.t), sample_state),
@@ -741,6 +758,14 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
         q: final_state.1[..nq].to_vec(),
         v: final_state.1[nq..].to_vec(),
     };
+    // The integrator's time, not the last sample's: a failure between samples says where.
+    let t_reached = match &end {
+        End::Completed => t_start + options.t_end,
+        End::Stopped => t_start + t_step,
+        End::Failed(f) => f.time,
+    };
+    let tether_events = events.finish().shifted(t_start);
+    let chaser_end_slack = SlackEpisodes::of(&tether_events.events, chaser_end, t_start, t_reached);
     let statistics = Statistics {
         integrator: options.integrator.name().to_string(),
         model: dae.system.model.name().to_string(),
@@ -759,50 +784,20 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
         max_constraint_residual: sample_statistics.max_constraint_residual,
         energy_drift: sample_statistics.energy_drift(),
         max_quaternion_norm_error: sample_statistics.max_quaternion_norm_error,
-        // The integrator's time, not the last sample's: a failure between samples says where.
-        t_reached: match &end {
-            End::Completed => t_start + options.t_end,
-            End::Stopped => t_start + t_step,
-            End::Failed(f) => f.time,
-        },
-        peak_tension: Extremum {
-            time: t_start + extrema.max().time,
-            ..extrema.max()
-        },
-        min_tension: Extremum {
-            time: t_start + extrema.min().time,
-            ..extrema.min()
-        },
-        tether_events: events.finish().shifted(t_start),
+        t_reached,
+        peak_tension: extrema.max().later(t_start),
+        min_tension: extrema.min().later(t_start),
+        tether_events,
         frame: if dae.system.orbit.is_some() {
             "hill"
         } else {
             "inertial"
         }
         .to_string(),
-        min_distance: Extremum {
-            time: t_start + distance.min().time,
-            ..distance.min()
-        },
-        target_omega_min: sample_statistics.omega_min.unwrap_or(Extremum {
-            value: f64::NAN,
-            time: f64::NAN,
-        }),
-        target_omega_max: sample_statistics.omega_max.unwrap_or(Extremum {
-            value: f64::NAN,
-            time: f64::NAN,
-        }),
-        chaser_end_slack: SlackEpisodes::default(),
-    };
-    let t_reached = statistics.t_reached;
-    let statistics = Statistics {
-        chaser_end_slack: SlackEpisodes::of(
-            &statistics.tether_events.events,
-            chaser_end,
-            t_start,
-            t_reached,
-        ),
-        ..statistics
+        min_distance: distance.min().later(t_start),
+        target_omega_min: sample_statistics.omega_min.unwrap_or(Extremum::NONE),
+        target_omega_max: sample_statistics.omega_max.unwrap_or(Extremum::NONE),
+        chaser_end_slack,
     };
     Outcome {
         end,

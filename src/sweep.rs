@@ -282,7 +282,7 @@ pub struct SweepRow {
     pub min_tension: Option<f64>,
     /// Its time, s.
     pub min_tension_time: Option<f64>,
-    /// Smallest distance between the bodies' centres over the output samples, m.
+    /// Smallest distance between the bodies' centres, located on the solution (`Statistics::min_distance`), m.
     pub min_centre_distance: Option<f64>,
     /// Energy of the last sample minus that of the first, J.
     pub energy_change: Option<f64>,
@@ -908,15 +908,12 @@ fn set_key(text: &str, origin: &Path, key: &str, literal: &str) -> Result<String
     )
 }
 
-/// What a case's run watches: |ω| near the report times, the smallest centre distance, the
-/// first and last energy; and, with `--keep-runs`, the run's files.
+/// What a case's run watches: |ω| near the report times; and, with `--keep-runs`, the run's
+/// files (the rest of a row comes from the run's `Outcome`).
 struct CaseSink<'a> {
     report_times: &'a [f64],
     /// (|t − t_report|, |ω|) of the nearest sample so far.
     nearest: Vec<Option<(f64, f64)>>,
-    min_distance: Option<f64>,
-    first_energy: Option<f64>,
-    last_energy: Option<f64>,
     writer: Option<RunWriter>,
 }
 
@@ -928,13 +925,6 @@ impl Sink for CaseSink<'_> {
                 *nearest = Some((d, r.target_omega_norm));
             }
         }
-        let distance = (0..3)
-            .map(|k| (r.target_position[k] - r.chaser_position[k]).powi(2))
-            .sum::<f64>()
-            .sqrt();
-        self.min_distance = Some(self.min_distance.map_or(distance, |m| m.min(distance)));
-        self.first_energy.get_or_insert(r.energy);
-        self.last_energy = Some(r.energy);
         match &mut self.writer {
             Some(w) => w.sample(r, q, v),
             None => std::ops::ControlFlow::Continue(()),
@@ -1023,9 +1013,6 @@ fn fill_row(
     let mut sink = CaseSink {
         report_times,
         nearest: vec![None; report_times.len()],
-        min_distance: None,
-        first_energy: None,
-        last_energy: None,
         writer,
     };
     let outcome = solve_system_into(system, &options, &mut sink);
@@ -1040,8 +1027,12 @@ fn fill_row(
     row.peak_tension_time = Some(st.peak_tension.time);
     row.min_tension = Some(st.min_tension.value);
     row.min_tension_time = Some(st.min_tension.time);
-    row.min_centre_distance = sink.min_distance;
-    row.energy_change = sink.first_energy.zip(sink.last_energy).map(|(a, b)| b - a);
+    row.min_centre_distance = Some(st.min_distance.value);
+    row.energy_change = outcome
+        .first
+        .as_ref()
+        .zip(outcome.last.as_ref())
+        .map(|(a, b)| b.energy - a.energy);
     row.energy_drift = Some(st.energy_drift);
     row.steps = st.counters.steps;
     row.t_reached = Some(st.t_reached);

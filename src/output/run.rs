@@ -98,7 +98,8 @@ pub struct Summary<'a> {
     pub chaser_end_slack: &'a SlackEpisodes,
 }
 
-fn io(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
+/// Maps an I/O error on `path` to [`Error::Output`].
+pub(crate) fn io(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
     move |source| Error::Output {
         path: path.to_path_buf(),
         source,
@@ -259,6 +260,15 @@ impl Quantity {
 /// bucket are finer than a pixel.
 pub const PLOT_BUCKETS: usize = 4 * plot::WIDTH as usize;
 
+/// The plot bucket (of [`PLOT_BUCKETS`] over `span`, s) that time t falls in.
+fn bucket(span: f64, t: f64) -> usize {
+    if span > 0.0 {
+        ((t / span * PLOT_BUCKETS as f64).floor() as usize).min(PLOT_BUCKETS - 1)
+    } else {
+        0
+    }
+}
+
 /// One line's points, at most two per time bucket — the bucket's smallest and largest value,
 /// in time order: exact while no bucket holds more than two samples (a 5 s run sampled every
 /// 10 ms has one per bucket), and bounded however many samples come.
@@ -281,11 +291,7 @@ impl Decimated {
     }
 
     fn push(&mut self, t: f64, y: f64) {
-        let b = if self.span > 0.0 {
-            ((t / self.span * PLOT_BUCKETS as f64).floor() as usize).min(PLOT_BUCKETS - 1)
-        } else {
-            0
-        };
+        let b = bucket(self.span, t);
         match self.bucket {
             Some((current, 2)) if current == b => {
                 // Keep the smallest and the largest of the three (NaN counts as largest).
@@ -332,11 +338,7 @@ impl PlanePath {
     }
 
     fn push(&mut self, t: f64, p: (f64, f64)) {
-        let b = if self.span > 0.0 {
-            ((t / self.span * PLOT_BUCKETS as f64).floor() as usize).min(PLOT_BUCKETS - 1)
-        } else {
-            0
-        };
+        let b = bucket(self.span, t);
         if self.bucket != Some(b) {
             self.points.push(p);
             self.bucket = Some(b);

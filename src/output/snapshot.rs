@@ -31,6 +31,7 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::model::ancf::ElementVector;
+use crate::system::point::BodyFrame;
 use crate::system::System;
 use crate::Error;
 
@@ -111,6 +112,23 @@ impl Shape {
     }
 }
 
+/// The bodies' boxes in their `frames`: eight corners each (corner i has the signs of bits
+/// 0, 1, 2 of i on the half extents a, b, c), inertial frame, m.
+pub fn box_corners(system: &System, frames: &[BodyFrame; 2]) -> Vec<[Vector3<f64>; 8]> {
+    system
+        .bodies
+        .iter()
+        .zip(frames.iter())
+        .map(|(body, frame)| {
+            let h = body.half_extents;
+            std::array::from_fn(|i| {
+                let sign = |bit: usize| if i & (1 << bit) != 0 { 1.0 } else { -1.0 };
+                frame.r + frame.rot * Vector3::new(sign(0) * h.x, sign(1) * h.y, sign(2) * h.z)
+            })
+        })
+        .collect()
+}
+
 /// The geometry of `system` at positions `q` (velocities `v` are needed only to read the body
 /// frames; they do not change the shape).
 ///
@@ -127,20 +145,9 @@ pub fn shape(system: &System, q: &[f64], v: &[f64]) -> Shape {
         system.nv
     );
     let frames = system.frames(q, v);
-    let bodies = system
-        .bodies
-        .iter()
-        .zip(frames.iter())
-        .map(|(body, frame)| {
-            let h = body.half_extents;
-            let mut corners = [Vector3::zeros(); 8];
-            for (i, c) in corners.iter_mut().enumerate() {
-                let sign = |bit: usize| if i & (1 << bit) != 0 { 1.0 } else { -1.0 };
-                let local = Vector3::new(sign(0) * h.x, sign(1) * h.y, sign(2) * h.z);
-                *c = frame.r + frame.rot * local;
-            }
-            BodyBox { corners }
-        })
+    let bodies = box_corners(system, &frames)
+        .into_iter()
+        .map(|corners| BodyBox { corners })
         .collect();
     let mut tethers: Vec<Vec<Vector3<f64>>> = system
         .springs

@@ -24,6 +24,7 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::Vector3;
 
+use super::run::io;
 use crate::model::ancf::ElementVector;
 use crate::solve::Record;
 use crate::system::System;
@@ -102,22 +103,9 @@ pub fn tether_lines(system: &System, q: &[f64], v: &[f64]) -> Vec<TetherLine> {
     lines
 }
 
-/// The bodies' boxes at (q, v): eight corners each (corner i has the signs of bits 0, 1, 2 of
-/// i on the half extents a, b, c), inertial frame, m.
+/// The bodies' boxes at (q, v) ([`super::snapshot::box_corners`]), inertial frame, m.
 pub fn body_corners(system: &System, q: &[f64], v: &[f64]) -> Vec<[Vector3<f64>; 8]> {
-    let frames = system.frames(q, v);
-    system
-        .bodies
-        .iter()
-        .zip(frames.iter())
-        .map(|(body, frame)| {
-            let h = body.half_extents;
-            std::array::from_fn(|i| {
-                let sign = |bit: usize| if i & (1 << bit) != 0 { 1.0 } else { -1.0 };
-                frame.r + frame.rot * Vector3::new(sign(0) * h.x, sign(1) * h.y, sign(2) * h.z)
-            })
-        })
-        .collect()
+    super::snapshot::box_corners(system, &system.frames(q, v))
 }
 
 /// The six faces of a box as corner indices, each counter-clockwise seen from outside.
@@ -133,12 +121,21 @@ pub const BOX_FACES: [[usize; 4]; 6] = [
 const HEADER: &str = "<?xml version=\"1.0\"?>\n<VTKFile type=\"PolyData\" version=\"0.1\" byte_order=\"LittleEndian\">\n  <PolyData>\n";
 const FOOTER: &str = "  </PolyData>\n</VTKFile>\n";
 
-fn data_array(
+/// A number written as `{:.12e}`, as in `trajectory.csv`.
+struct Sci(f64);
+
+impl std::fmt::Display for Sci {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:.12e}", self.0)
+    }
+}
+
+fn data_array<D: std::fmt::Display>(
     out: &mut String,
     kind: &str,
     name: Option<&str>,
     components: usize,
-    values: impl Iterator<Item = String>,
+    values: impl Iterator<Item = D>,
 ) {
     let name = name.map_or_else(String::new, |n| format!(" Name=\"{n}\""));
     let components = if components > 1 {
@@ -152,7 +149,7 @@ fn data_array(
     );
     for (i, v) in values.enumerate() {
         out.push_str(if i % 6 == 0 { "\n          " } else { " " });
-        out.push_str(&v);
+        let _ = write!(out, "{v}");
     }
     out.push_str("\n        </DataArray>\n");
 }
@@ -164,10 +161,7 @@ fn points_block(out: &mut String, points: &[Vector3<f64>]) {
         "Float64",
         Some("Points"),
         3,
-        points
-            .iter()
-            .flat_map(|p| [p.x, p.y, p.z])
-            .map(|x| format!("{x:.12e}")),
+        points.iter().flat_map(|p| [p.x, p.y, p.z]).map(Sci),
     );
     out.push_str("      </Points>\n");
 }
@@ -179,7 +173,7 @@ fn cells_block(out: &mut String, tag: &str, cells: &[Vec<usize>]) {
         "Int64",
         Some("connectivity"),
         1,
-        cells.iter().flatten().map(|i| i.to_string()),
+        cells.iter().flatten(),
     );
     let mut end = 0;
     data_array(
@@ -189,7 +183,7 @@ fn cells_block(out: &mut String, tag: &str, cells: &[Vec<usize>]) {
         1,
         cells.iter().map(|c| {
             end += c.len();
-            end.to_string()
+            end
         }),
     );
     let _ = writeln!(out, "      </{tag}>");
@@ -215,7 +209,7 @@ pub fn tether_polydata(lines: &[TetherLine]) -> String {
         lines.len()
     );
     out.push_str("      <PointData Scalars=\"axial_force\">\n");
-    let number = |x: &f64| format!("{x:.12e}");
+    let number = |x: &f64| Sci(*x);
     data_array(
         &mut out,
         "Float64",
@@ -260,7 +254,7 @@ pub fn bodies_polydata(boxes: &[[Vector3<f64>; 8]]) -> String {
         "Int32",
         Some("body"),
         1,
-        (0..cells.len()).map(|c| (c / 6).to_string()),
+        (0..cells.len()).map(|c| c / 6),
     );
     out.push_str("      </CellData>\n");
     points_block(&mut out, &points);
@@ -287,10 +281,6 @@ pub struct VtkWriter {
 impl VtkWriter {
     /// Creates `dir` and an empty (valid) `dir/run.pvd` for a run of `system`.
     pub fn create(dir: &Path, system: &System) -> Result<VtkWriter, Error> {
-        let io = |path: &Path| {
-            let path = path.to_path_buf();
-            move |source| Error::Output { path, source }
-        };
         fs::create_dir_all(dir).map_err(io(dir))?;
         let pvd_path = dir.join("run.pvd");
         let mut pvd = File::create(&pvd_path).map_err(io(&pvd_path))?;
@@ -322,40 +312,27 @@ impl VtkWriter {
         let mut entries = String::new();
         for (part, (name, text)) in files.iter().enumerate() {
             let path = self.dir.join(name);
-            fs::write(&path, text).map_err(|source| Error::Output { path, source })?;
+            fs::write(&path, text).map_err(io(&path))?;
             let _ = writeln!(
                 entries,
                 "    <DataSet timestep=\"{:.12e}\" group=\"\" part=\"{part}\" file=\"{name}\"/>",
                 record.t
             );
         }
-        let io = |source| Error::Output {
-            path: self.pvd_path.clone(),
-            source,
-        };
-        self.pvd.seek(SeekFrom::Start(self.tail_at)).map_err(io)?;
+        self.pvd
+            .seek(SeekFrom::Start(self.tail_at))
+            .map_err(io(&self.pvd_path))?;
         self.pvd
             .write_all(format!("{entries}{PVD_TAIL}").as_bytes())
-            .map_err(|source| Error::Output {
-                path: self.pvd_path.clone(),
-                source,
-            })?;
+            .map_err(io(&self.pvd_path))?;
         self.tail_at += entries.len() as u64;
         self.samples += 1;
         Ok(())
     }
 
-    /// Samples written so far.
-    pub fn samples(&self) -> usize {
-        self.samples
-    }
-
     /// Flushes `run.pvd` (complete after every sample already) and returns its path.
     pub fn finish(mut self) -> Result<PathBuf, Error> {
-        self.pvd.flush().map_err(|source| Error::Output {
-            path: self.pvd_path.clone(),
-            source,
-        })?;
+        self.pvd.flush().map_err(io(&self.pvd_path))?;
         Ok(self.pvd_path)
     }
 }
