@@ -187,24 +187,38 @@ fn sweep_cases(spec_json: &str) -> PyResult<Vec<String>> {
         .collect())
 }
 
+/// A `SweepCase` from its JSON.
+fn case_of(case_json: &str) -> PyResult<SweepCase> {
+    serde_json::from_str(case_json)
+        .map_err(|e| ScenarioError::new_err(format!("not a sweep case: {e}")))
+}
+
 /// Runs one case (JSON of a `SweepCase`) and returns its row as JSON; never raises for a
 /// failed run (the row's status says why). Releases the GIL.
 #[pyfunction]
 fn sweep_run_case(py: Python<'_>, case_json: &str, report_times: Vec<f64>) -> PyResult<String> {
-    let case: SweepCase = serde_json::from_str(case_json)
-        .map_err(|e| ScenarioError::new_err(format!("not a sweep case: {e}")))?;
+    let case = case_of(case_json)?;
     let row = py.detach(|| sweep::run_case(&case, &report_times));
     Ok(serde_json::to_string(&row).expect("a row serialises"))
 }
 
-/// Runs every case of the spec on `jobs` threads here (None: all cores); the rows as JSON, in
-/// case order. Releases the GIL.
+/// Runs the cases (JSON of `SweepCase`s, as `sweep_cases` gives them: expanded and validated
+/// once) on `jobs` threads here (None: all cores); the rows as JSON, in case order. Releases
+/// the GIL.
 #[pyfunction]
-#[pyo3(signature = (spec_json, jobs=None))]
-fn sweep_run_local(py: Python<'_>, spec_json: &str, jobs: Option<usize>) -> PyResult<Vec<String>> {
-    let spec = spec_of(spec_json)?;
+#[pyo3(signature = (cases_json, report_times, jobs=None))]
+fn sweep_run_local(
+    py: Python<'_>,
+    cases_json: Vec<String>,
+    report_times: Vec<f64>,
+    jobs: Option<usize>,
+) -> PyResult<Vec<String>> {
+    let cases = cases_json
+        .iter()
+        .map(|c| case_of(c))
+        .collect::<PyResult<Vec<_>>>()?;
     let rows = py
-        .detach(|| sweep::run_local(&spec, jobs, false))
+        .detach(|| sweep::run_cases(&cases, &report_times, jobs, false, None))
         .map_err(|e| raise(e.into()))?;
     Ok(rows
         .iter()

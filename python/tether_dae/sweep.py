@@ -70,7 +70,7 @@ class Sweep:
 
     def run(self, jobs: Optional[int] = None) -> SweepResult:
         """Runs every case here, on ``jobs`` threads (default: all cores)."""
-        return SweepResult(self.spec_json, _native.sweep_run_local(self.spec_json, jobs))
+        return SweepResult(self.spec_json, _native.sweep_run_local(self.cases, self.report_times, jobs))
 
     def run_dask(self, client: Any, batch_size: Optional[int] = None) -> SweepResult:
         """Runs every case as a task on the Dask ``client``'s cluster and gathers the rows.
