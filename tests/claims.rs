@@ -1,21 +1,21 @@
 //! The paper's quantitative claims (Shan & Shi 2022, Section 4) that can be checked on short or
 //! reduced runs, through the same library code that writes `validation/REPORT.md`
-//! (`tether_dae::reproduce`). RK4 at its proposed step throughout. Every tolerance is a
+//! (`tether_reproduce`). RK4 at its proposed step throughout. Every tolerance is a
 //! measured value (printed with `--nocapture`) with a stated margin; where our model does not
 //! reproduce a claim, the test asserts what does hold, as the report says.
 
 use std::path::{Path, PathBuf};
 
 use tether_dae::config::{IntegratorKind, ModelKind};
-use tether_dae::reproduce::frequencies::{compare_tables, read_paper_tables};
-use tether_dae::reproduce::investigation::{investigate, InvestigationSettings};
-use tether_dae::reproduce::simulations::{
+use tether_reproduce::frequencies::{compare_tables, read_paper_tables};
+use tether_reproduce::investigation::{investigate, InvestigationSettings};
+use tether_reproduce::simulations::{
     self, max_difference, simulate, Layout, Run, RunSettings, Variation,
 };
-use tether_dae::reproduce::sweep::{
+use tether_reproduce::sweep::{
     power_law_exponent, sweep_case, SweepCase, SweepSettings, SweepStep,
 };
-use tether_dae::reproduce::{self, Options, Settings};
+use tether_reproduce::{Options, Settings};
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -378,7 +378,7 @@ fn the_reproduction_writes_its_report_and_figures() {
     settings.sweep.lumped_points = 4;
     settings.sweep.ancf_elements = 4;
     let out = std::env::temp_dir().join(format!("tether-claims-{}", std::process::id()));
-    let summary = reproduce::run_with(&Options {
+    let summary = tether_reproduce::run_with(&Options {
         root: PathBuf::from(root()),
         out_dir: out.clone(),
         progress: false,
@@ -411,7 +411,7 @@ fn regenerate_validation_report() {
     let out = std::env::var("TETHER_REPRODUCE_OUT")
         .map_or_else(|_| root().join("validation"), PathBuf::from);
     let quick = std::env::var("TETHER_REPRODUCE_QUICK").is_ok();
-    let summary = reproduce::run(&out, quick, true).expect("the reproduction runs");
+    let summary = tether_reproduce::run(&out, quick, true).expect("the reproduction runs");
     eprintln!(
         "wrote {} files into {} in {:.1} s ({} failures)",
         summary.files.len(),
@@ -434,7 +434,7 @@ fn the_sweep_keeps_every_case_when_one_fails() {
     settings.models = vec![ModelKind::Dumbbell];
     settings.t_end = 0.2;
     let bar = indicatif::ProgressBar::hidden();
-    let cases = tether_dae::reproduce::sweep::sweep(root(), &settings, &bar);
+    let cases = tether_reproduce::sweep::sweep(root(), &settings, &bar);
     assert_eq!(cases.len(), 3);
     assert!(cases[1].failure.is_some(), "{:?}", cases[1]);
     for c in [&cases[0], &cases[2]] {

@@ -1,4 +1,4 @@
-//! The diffsol adapter (src/integrate/implicit.rs): the matrices diffsol assembles through it,
+//! The diffsol adapter (lib/src/integrate/implicit.rs): the matrices diffsol assembles through it,
 //! agreement of BDF, ESDIRK34 and TR-BDF2 with a small-step RK4 reference before the first
 //! slack event, and failures that come back as errors with the samples observed before them.
 

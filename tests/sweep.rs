@@ -7,11 +7,9 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use tether_dae::config::{IntegratorKind, ModelKind};
-use tether_dae::reproduce::simulations::{
-    self, simulate_config, Layout, Run, RunSettings, Variation,
-};
-use tether_dae::reproduce::sweep::{sweep_case, SweepSettings, SweepStep};
 use tether_dae::sweep::{self, SweepError, SweepSpec};
+use tether_reproduce::simulations::{self, simulate_config, Layout, Run, RunSettings, Variation};
+use tether_reproduce::sweep::{sweep_case, SweepSettings, SweepStep};
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -269,7 +267,7 @@ fn a_few_hundred_short_cases_are_deterministic_and_keep_a_failing_case() {
 fn the_fig18_19_spec_expands_to_the_reproductions_cases() {
     let spec = SweepSpec::load(&root().join("sweeps/fig18-19.toml")).unwrap();
     let cases = spec.cases().unwrap();
-    let full = tether_dae::reproduce::Settings::full(IntegratorKind::Rk4).sweep;
+    let full = tether_reproduce::Settings::full(IntegratorKind::Rk4).sweep;
     assert_eq!(cases.len(), 3 * full.rates.len());
     assert_eq!(spec.report_times, [full.early_horizon, full.t_end]);
     for (c, case) in cases.iter().enumerate() {

@@ -239,12 +239,12 @@ fn run(command: Command) -> Result<(), Error> {
                     reason: format!("--integrator: {e}"),
                 })?;
             let settings = if args.quick {
-                tether_dae::reproduce::Settings::quick(integrator)
+                tether_reproduce::Settings::quick(integrator)
             } else {
-                tether_dae::reproduce::Settings::full(integrator)
+                tether_reproduce::Settings::full(integrator)
             };
-            let summary = tether_dae::reproduce::run_with(&tether_dae::reproduce::Options {
-                root: tether_dae::reproduce::default_root(),
+            let summary = tether_reproduce::run_with(&tether_reproduce::Options {
+                root: tether_reproduce::default_root(),
                 out_dir: args.out.clone(),
                 progress: true,
                 settings,

@@ -20,7 +20,7 @@ use std::path::Path;
 use rayon::prelude::*;
 
 use super::simulations::{simulate, Layout, Run, RunSettings, Variation};
-use crate::config::{IntegratorKind, ModelKind};
+use tether_dae::config::{IntegratorKind, ModelKind};
 
 /// The investigation's settings.
 #[derive(Debug, Clone, PartialEq)]

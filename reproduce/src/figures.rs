@@ -6,11 +6,11 @@ use std::path::Path;
 use super::investigation::{Investigation, Probe};
 use super::simulations::{model_label, Layout, Run, Variation};
 use super::sweep::SweepCase;
-use crate::config::ModelKind;
-use crate::output::plot::{draw, draw_panels, Legend, LinePlot, Series};
-use crate::output::snapshot::{self, Shape, View};
-use crate::solve::Record;
-use crate::Error;
+use tether_dae::config::ModelKind;
+use tether_dae::output::plot::{draw, draw_panels, Legend, LinePlot, Series};
+use tether_dae::output::snapshot::{self, Shape, View};
+use tether_dae::solve::Record;
+use tether_dae::Error;
 
 /// Legend label of a run: the model, and where it stopped if it failed.
 fn label(run: &Run) -> String {

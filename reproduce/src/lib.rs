@@ -31,13 +31,13 @@ use std::time::Instant;
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
 
-use crate::config::{Config, IntegratorKind, ModelKind};
-use crate::modal::{self, ConvergenceStudy};
-use crate::Error;
 use frequencies::TableComparison;
 use investigation::{Investigation, InvestigationSettings};
 use simulations::{Layout, Run, RunSettings, StepCheck, Variation};
 use sweep::{SweepCase, SweepSettings, SweepStep};
+use tether_dae::config::{Config, IntegratorKind, ModelKind};
+use tether_dae::modal::{self, ConvergenceStudy};
+use tether_dae::Error;
 
 /// Everything that differs between the quick and the full mode.
 #[derive(Debug, Clone, PartialEq)]
@@ -195,11 +195,11 @@ impl Results {
     /// Distance of the sub-tether anchors from their centroid (the face centre), m.
     pub fn sub_anchor_radius(&self) -> f64 {
         match &self.sub.configuration {
-            crate::config::Configuration::SubTether(g) => {
+            tether_dae::config::Configuration::SubTether(g) => {
                 let c = g.anchors.iter().sum::<nalgebra::Vector3<f64>>() / 4.0;
                 (g.anchors[0] - c).norm()
             }
-            crate::config::Configuration::Single => f64::NAN,
+            tether_dae::config::Configuration::Single => f64::NAN,
         }
     }
 
@@ -209,14 +209,14 @@ impl Results {
     }
 }
 
-/// The repository root: the current directory if it has `models/`, else the crate's source
-/// directory (where the shipped scenario files are).
+/// The repository root: the current directory if it has `models/`, else the repository this
+/// crate was built in (the parent of `reproduce/`, where the shipped scenario files are).
 pub fn default_root() -> PathBuf {
     let cwd = PathBuf::from(".");
     if cwd.join("models").join(simulations::PAPER_SINGLE).is_file() {
         cwd
     } else {
-        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
     }
 }
 

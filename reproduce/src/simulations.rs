@@ -7,13 +7,13 @@ use std::time::Instant;
 
 use nalgebra::Vector3;
 
-use crate::config::{Config, Configuration, IntegratorKind, ModelKind, StrainMeasure};
-use crate::integrate::SolveOptions;
-use crate::output::snapshot::{self, Shape};
-use crate::scenario::{self, Overrides, ScenarioError};
-use crate::solve::{Record, Statistics};
-use crate::system::System;
-use crate::{solve_system, SolveError};
+use tether_dae::config::{Config, Configuration, IntegratorKind, ModelKind, StrainMeasure};
+use tether_dae::integrate::SolveOptions;
+use tether_dae::output::snapshot::{self, Shape};
+use tether_dae::scenario::{self, Overrides, ScenarioError};
+use tether_dae::solve::{Record, Statistics};
+use tether_dae::system::System;
+use tether_dae::{solve_system, SolveError};
 
 /// The single-tether scenario of Section 4.1 (Table 1).
 pub const PAPER_SINGLE: &str = "paper-single-tether.toml";

@@ -510,6 +510,8 @@ pub fn record_with(
 /// ```
 /// use std::path::Path;
 /// use tether_dae::{scenario, solve_dae, integrate::SolveOptions};
+/// # // Paths are relative to the repository root (rustdoc runs this in lib/).
+/// # std::env::set_current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))?;
 ///
 /// let config = scenario::load(Path::new("models/paper-single-tether.toml"))?;
 /// let mut options = SolveOptions::from_config(&config);

@@ -998,7 +998,7 @@ mod tests {
     use std::ops::ControlFlow;
 
     fn lumped_and_ancf() -> Vec<TetherDae> {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
             .join("models/paper-single-tether.toml");
         ["ancf", "lumped-mass"]
             .iter()
@@ -1079,7 +1079,7 @@ mod tests {
     #[test]
     fn a_panic_in_the_callers_observer_is_passed_on() {
         let dae = &lumped_and_ancf()[1];
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
             .join("models/paper-single-tether.toml");
         let config = crate::scenario::load_with(&path, &Default::default()).unwrap();
         let mut options = SolveOptions::from_config(&config);
@@ -1109,7 +1109,7 @@ mod tests {
         // diffsol would start the lumped-mass model from ẏ₀ = F(y₀); the adapter gives M⁻¹F.
         let dae = &lumped_and_ancf()[1];
         assert!(!dae.layout.constrained);
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
             .join("models/paper-single-tether.toml");
         let config = crate::scenario::load_with(&path, &Default::default()).unwrap();
         let options = SolveOptions::from_config(&config);

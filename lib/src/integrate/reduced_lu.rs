@@ -1032,7 +1032,7 @@ mod tests {
     use std::ops::ControlFlow;
 
     fn dae_and_options(file: &str) -> (TetherDae, SolveOptions) {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
             .join("models")
             .join(file);
         let config = crate::scenario::load_with(&path, &Default::default()).unwrap();

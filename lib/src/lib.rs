@@ -29,7 +29,6 @@ pub mod math;
 pub mod modal;
 pub mod model;
 pub mod output;
-pub mod reproduce;
 pub mod scenario;
 pub mod solve;
 pub mod sweep;

@@ -1,12 +1,12 @@
-//! Section 4.3: Tables 4–5 (natural frequencies, Hz) computed by [`crate::modal`] beside the
+//! Section 4.3: Tables 4–5 (natural frequencies, Hz) computed by [`tether_dae::modal`] beside the
 //! values the paper prints (`validation/paper-tables.toml`), and the convergence study of
 //! Figs. 16–17.
 
 use std::path::Path;
 
-use crate::config::Config;
-use crate::modal::{self, ModalResults};
-use crate::Error;
+use tether_dae::config::Config;
+use tether_dae::modal::{self, ModalResults};
+use tether_dae::Error;
 
 /// One of the paper's tables as transcribed in `validation/paper-tables.toml`.
 #[derive(Debug, Clone, PartialEq, serde::Deserialize)]

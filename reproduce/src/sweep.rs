@@ -21,7 +21,7 @@ use rayon::prelude::*;
 use super::simulations::{
     load, record_at, simulate_config, Layout, Run, RunSettings, Variation, KEVLAR,
 };
-use crate::config::{IntegratorKind, ModelKind};
+use tether_dae::config::{IntegratorKind, ModelKind};
 
 /// Sweep settings.
 #[derive(Debug, Clone, PartialEq)]
