@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{scenario, spin_assembly};
+use common::{scenario, spin_assembly, vary};
 use tether_dae::config::{IntegratorKind, StrainMeasure};
 use tether_dae::integrate::SolveOptions;
 use tether_dae::solve::Record;
@@ -36,14 +36,17 @@ fn differences(a: &[Record], b: &[Record], until: f64) -> (f64, f64) {
     out
 }
 
+/// `config` with the ANCF cable's strain measure `strain`.
+fn with_strain(config: &Config, strain: StrainMeasure) -> Config {
+    vary(config, |s| s.tether.strain = Some(strain.name().into()))
+}
+
 fn three_models(file: &str, spin: Option<f64>, t_end: f64) -> Vec<(&'static str, Vec<Record>)> {
     ["dumbbell", "lumped-mass", "ancf"]
         .into_iter()
         .map(|m| {
-            let mut c = scenario(file, m, 10, 7);
-            if let Some(w) = spin {
-                spin_assembly(&mut c, w);
-            }
+            let c = scenario(file, m, 10, 7);
+            let c = spin.map_or(c.clone(), |w| spin_assembly(&c, w));
             (m, run(&c, t_end))
         })
         .collect()
@@ -96,9 +99,10 @@ fn the_compression_carrying_green_cable_departs_from_the_tension_only_models() {
         &scenario("paper-single-tether.toml", "dumbbell", 10, 7),
         5.0,
     );
-    let mut c = scenario("paper-single-tether.toml", "ancf", 10, 7);
-    c.tether.material.strain = StrainMeasure::Green;
-    c.tether.material.tension_only = false;
+    let c = vary(&scenario("paper-single-tether.toml", "ancf", 10, 7), |s| {
+        s.tether.strain = Some(StrainMeasure::Green.name().into());
+        s.tether.tension_only = Some(false);
+    });
     let green = run(&c, 5.0);
     let (dp, dw) = differences(&dumbbell, &green, 5.0);
     let min_axial = green
@@ -222,8 +226,7 @@ fn the_force_on_the_chaser_is_the_joint_force_and_follows_the_strain_law() {
     use tether_dae::system::System;
     let eps: f64 = 0.01 / 2.25;
     for strain in [StrainMeasure::Engineering, StrainMeasure::Green] {
-        let mut c = scenario("paper-single-tether.toml", "ancf", 10, 7);
-        c.tether.material.strain = strain;
+        let c = with_strain(&scenario("paper-single-tether.toml", "ancf", 10, 7), strain);
         let ea = c.tether.material.ea();
         let system = System::new(&c).unwrap();
         let (q, v) = system.initial_state();
@@ -320,9 +323,8 @@ fn ancf_tension_follows_a_spring_damper_quasi_statically() {
     // apart.
     use tether_dae::system::{point::Point, System};
     for strain in [StrainMeasure::Engineering, StrainMeasure::Green] {
-        let mut c = scenario("paper-single-tether.toml", "ancf", 10, 7);
-        c.tether.material.strain = strain;
-        spin_assembly(&mut c, 1.0);
+        let c = with_strain(&scenario("paper-single-tether.toml", "ancf", 10, 7), strain);
+        let c = spin_assembly(&c, 1.0);
         let mut o = SolveOptions::from_config(&c);
         o.integrator = IntegratorKind::Rk4;
         o.t_end = 2.0;
@@ -386,10 +388,10 @@ fn the_lumped_chain_converges_onto_the_engineering_strain_cable_and_not_the_gree
     // on the body is EA ε(1 + ε/2)(1 + ε) ≈ (1 + 3ε/2)·EA ε sample by sample is
     // `ancf_tension_follows_a_spring_damper_quasi_statically`.)
     let spun = |model: &str, n: usize, strain: StrainMeasure| {
-        let mut c = scenario("paper-single-tether.toml", model, n, n);
-        c.tether.material.strain = strain;
-        spin_assembly(&mut c, 1.0);
-        c
+        spin_assembly(
+            &with_strain(&scenario("paper-single-tether.toml", model, n, n), strain),
+            1.0,
+        )
     };
     let solve = |c: &Config| {
         let mut o = SolveOptions::from_config(c);

@@ -52,11 +52,10 @@ fn drifts(config: &tether_dae::Config, h: f64, t_end: f64) -> Drift {
 
 #[test]
 fn undamped_runs_conserve_momentum_and_energy_at_rk4_order() {
-    for (name, mut config) in six_combinations(4, 3) {
-        undamped(&mut config);
+    for (name, config) in six_combinations(4, 3) {
         // 1 rad/s about the common centre of mass: centrifugal tension ≈ 7 N against 3.9 N from
         // the 1 cm initial stretch, so no segment ever goes slack and the motion is smooth.
-        spin_assembly(&mut config, 1.0);
+        let config = spin_assembly(&undamped(&config), 1.0);
         let dae = TetherDae::new(System::new(&config).unwrap());
         // An eighth of the proposed (near-stability-limit) step: the convergence ratio is only
         // asymptotic once hω is small for the fastest axial modes. Measured ratios on halving,
@@ -173,13 +172,14 @@ fn lumped_mass_and_dumbbell_dynamics_carry_the_tether_mass_as_the_modal_analysis
     ] {
         for model in ["dumbbell", "lumped-mass"] {
             for lumping in [Lumping::Uniform, Lumping::Paper] {
-                let mut c = common::scenario(file, model, 6, 4);
-                c.model.lumping = lumping;
-                c.chaser.angular_velocity = nalgebra::Vector3::zeros();
-                c.target.angular_velocity = nalgebra::Vector3::zeros();
-                c.initial.assembly_angular_velocity = nalgebra::Vector3::zeros();
-                c.chaser.velocity = velocity;
-                c.target.velocity = velocity;
+                let c = common::vary(&common::scenario(file, model, 6, 4), |s| {
+                    s.model.lumping = Some(tether_dae::scenario::lumping_name(lumping).into());
+                    for body in [&mut s.chaser, &mut s.target] {
+                        body.angular_velocity = Some([0.0; 3]);
+                        body.velocity = Some(common::arr(velocity));
+                    }
+                    s.initial.assembly_angular_velocity = Some([0.0; 3]);
+                });
                 let system = System::new(&c).unwrap();
                 let mu = c.tether.material.mass_per_length();
                 let bodies = c.chaser.mass + c.target.mass;

@@ -5,11 +5,10 @@
 
 mod common;
 
-use common::{scenario, six_combinations, Lcg};
-use tether_dae::config::{
-    AtmosphereConfig, DragConfig, GravityModel, LoadFrame, OrbitConfig, ThrustConfig,
-};
+use common::{scenario, six_combinations, vary, Lcg};
+use tether_dae::config::{BodyConfig, GravityModel, LoadFrame};
 use tether_dae::dae::TetherDae;
+use tether_dae::scenario::{OrbitTable, ThrustTable};
 use tether_dae::system::{System, TensionProbe};
 use tether_dae::Config;
 
@@ -24,38 +23,33 @@ const TIME: f64 = 2.5;
 /// with drag in an atmosphere of scale height 100 m (so that ∂ρ/∂r matters) and a density
 /// giving a drag of the tether's order at 1e4 m/s.
 fn orbit_case(model: &str, gravity: GravityModel) -> Config {
-    let mut config = scenario("paper-single-tether.toml", model, 4, 3);
-    config.orbit = Some(OrbitConfig {
-        radius: 1e4,
-        mu: 1e12,
-        gravity,
-        atmosphere: AtmosphereConfig {
-            earth_radius: 9e3,
-            density: 1e-8,
-            density_altitude: 1e3,
-            scale_height: 100.0,
-        },
-    });
-    for body in [&mut config.chaser, &mut config.target] {
-        body.drag = Some(DragConfig {
-            area: 0.36,
-            coefficient: 2.2,
+    let thrust = |frame: LoadFrame| ThrustTable {
+        force: Some([0.3, -0.2, 0.5]),
+        torque: Some([-0.05, 0.02, 0.04]),
+        frame: Some(frame.name().to_string()),
+        start: Some(2.0),
+        duration: Some(10.0),
+        ramp: Some(1.0),
+    };
+    vary(&scenario("paper-single-tether.toml", model, 4, 3), |s| {
+        s.orbit = Some(OrbitTable {
+            radius: Some(1e4),
+            mu: Some(1e12),
+            gravity: Some(gravity.name().to_string()),
+            earth_radius: Some(9e3),
+            density: Some(1e-8),
+            density_altitude: Some(1e3),
+            scale_height: Some(100.0),
+            ..OrbitTable::default()
         });
-    }
-    for (body, frame) in [
-        (&mut config.chaser, LoadFrame::Body),
-        (&mut config.target, LoadFrame::Orbit),
-    ] {
-        body.thrust.push(ThrustConfig {
-            force: nalgebra::Vector3::new(0.3, -0.2, 0.5),
-            torque: nalgebra::Vector3::new(-0.05, 0.02, 0.04),
-            frame,
-            start: 2.0,
-            duration: 10.0,
-            ramp: 1.0,
-        });
-    }
-    config
+        for (body, frame) in [
+            (&mut s.chaser, LoadFrame::Body),
+            (&mut s.target, LoadFrame::Orbit),
+        ] {
+            (body.drag_area, body.drag_coefficient) = (Some(0.36), Some(2.2));
+            body.thrust.push(thrust(frame));
+        }
+    })
 }
 
 /// Relative part of the entry-wise bound: central differences at h = 1e-6 of the unknown's
@@ -70,17 +64,22 @@ const ROUND_OFF_FACTOR: f64 = 10.0;
 /// Gives both bodies a box inertia with three distinct principal moments (edges a, 0.8a, 0.6a of
 /// the drawn cube, same mass): for the shipped cubes J = j·I and the gyroscopic block
 /// ∂(−ω×Jω)/∂ω = [Jω]× − [ω]×J vanishes identically, so no check could see an error in it.
-fn unequal_inertia(config: &mut Config) {
-    for body in [&mut config.chaser, &mut config.target] {
+fn unequal_inertia(config: &Config) -> Config {
+    let inertia = |body: &BodyConfig| {
         let a = 2.0 * body.half_extents.x;
         let (x, y, z) = (a, 0.8 * a, 0.6 * a);
         let m = body.mass / 12.0;
-        body.inertia = nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(
+        let d = [
             m * (y * y + z * z),
             m * (x * x + z * z),
             m * (x * x + y * y),
-        ));
-    }
+        ];
+        Some([[d[0], 0.0, 0.0], [0.0, d[1], 0.0], [0.0, 0.0, d[2]]])
+    };
+    let (chaser, target) = (inertia(&config.chaser), inertia(&config.target));
+    vary(config, |s| {
+        (s.chaser.inertia, s.target.inertia) = (chaser, target)
+    })
 }
 
 /// The configurations checked: the six paper combinations (4 lumped points, 3 ANCF elements)
@@ -105,10 +104,9 @@ fn cases() -> Vec<(String, Config)> {
         "orbit-linear/ancf".to_string(),
         orbit_case("ancf", GravityModel::Linear),
     ));
-    for (_, config) in &mut out {
-        unequal_inertia(config);
-    }
-    out
+    out.into_iter()
+        .map(|(name, config)| (name, unequal_inertia(&config)))
+        .collect()
 }
 
 /// A random state near y0: positions moved by up to 2 cm (the paper's segments of 0.1–0.56 m

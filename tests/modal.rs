@@ -84,18 +84,15 @@ const OTHER: [Params; 4] = [
 
 /// The paper configuration with its physical parameters replaced by `p`.
 fn config_with(p: Params, lumping: Lumping) -> Config {
-    let mut c = paper(10, 7);
-    c.chaser.mass = p.chaser;
-    c.target.mass = p.target;
-    c.tether.length = p.length;
-    let m = &mut c.tether.material;
-    m.diameter = p.diameter;
-    m.area = PI * p.diameter * p.diameter / 4.0;
-    m.youngs_modulus = p.youngs_modulus;
-    m.density = p.density;
-    m.bending_stiffness = p.youngs_modulus * PI * p.diameter.powi(4) / 64.0;
-    c.model.lumping = lumping;
-    c
+    scenario::variant(&paper(10, 7), |s| {
+        (s.chaser.mass, s.target.mass) = (p.chaser, p.target);
+        let t = &mut s.tether;
+        (t.length, t.diameter, t.area) = (p.length, Some(p.diameter), None);
+        (t.youngs_modulus, t.density) = (p.youngs_modulus, p.density);
+        t.bending_stiffness = Some(p.youngs_modulus * PI * p.diameter.powi(4) / 64.0);
+        s.model.lumping = Some(scenario::lumping_name(lumping).into());
+    })
+    .expect("the parameter set is a valid scenario")
 }
 
 fn tips_of(c: &Config) -> TipMasses {
@@ -276,8 +273,10 @@ fn sub_tether_configuration_uses_the_main_tether_only() {
     };
     let sub = scenario::load_with(&root().join("models/paper-sub-tether.toml"), &overrides)
         .expect("sub-tether scenario loads");
-    let mut single = paper(10, 7);
-    single.model.lumping = sub.model.lumping;
+    let single = scenario::variant(&paper(10, 7), |s| {
+        s.model.lumping = Some(scenario::lumping_name(sub.model.lumping).into());
+    })
+    .unwrap();
     assert_eq!(
         sub.tether, single.tether,
         "same main tether as the single scenario"
@@ -595,9 +594,11 @@ fn oversized_discretisations_are_refused() {
             other => panic!("N={points}, n={elements}: expected an error, got {other:?}"),
         }
     }
-    let mut c = paper(10, 7);
-    c.model.lumped_points = 0;
-    assert!(matches!(modal::modes(&c, 5), Err(Error::Modal { .. })));
+    // No chain at all cannot reach the modal analysis: a Config is validated, and a variant
+    // without lumped points is refused by the scenario layer, naming the field.
+    let none = scenario::variant(&paper(10, 7), |s| s.model.lumped_points = Some(0));
+    let e = none.expect_err("0 lumped points is refused").to_string();
+    assert!(e.contains("model.lumped_points"), "{e}");
 }
 
 #[test]

@@ -1170,8 +1170,10 @@ fn extremes_inside_the_bounds_give_finite_energies_and_accelerations_at_t0() {
     for (label, text) in corners {
         let config = parse(&text).unwrap_or_else(|e| panic!("{label}: {e}"));
         for kind in ModelKind::ALL {
-            let mut config = config.clone();
-            config.model.kind = kind;
+            let config = tether_dae::scenario::variant(&config, |s| {
+                s.model.kind = Some(kind.name().into());
+            })
+            .unwrap_or_else(|e| panic!("{label}, {}: {e}", kind.name()));
             let system = tether_dae::system::System::new(&config)
                 .unwrap_or_else(|e| panic!("{label}, {}: {e}", kind.name()));
             let (q, v) = system.initial_state();
@@ -1548,4 +1550,44 @@ fn set_keys_errors_name_the_key() {
     // A value of the right syntax but out of range is caught by validation, with its field.
     let text = scenario::set_keys(BASE, origin(), &[("target.mass".into(), "-1".into())]).unwrap();
     assert_invalid_contains(&text, "target.mass", "must be");
+}
+
+#[test]
+fn a_variant_without_edits_is_the_configuration_and_an_edit_is_validated_like_the_file() {
+    // A Config is immutable; scenario::variant rebuilds one from the scenario it was validated
+    // from. With no edit it must give the same values for every shipped file and every override
+    // set (exact equality: the scenario is written back as TOML with round-trip floats), and an
+    // edit goes through the same checks as the file, reported under the field's key.
+    let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&models)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 5, "{files:?}");
+    let overrides = Overrides {
+        model: Some("lumped-mass".into()),
+        t_end: Some(1.0),
+        rtol: Some(1e-7),
+        lumped_points: Some(13),
+        ..Overrides::default()
+    };
+    for file in &files {
+        for ov in [Overrides::default(), overrides.clone()] {
+            let config = scenario::load_with(file, &ov).unwrap();
+            let same = scenario::variant(&config, |_| {}).unwrap();
+            assert_eq!(same, config, "{}", file.display());
+            assert_eq!(same.name, config.name);
+        }
+        let config = scenario::load(file).unwrap();
+        let longer = scenario::variant(&config, |s| s.tether.length *= 2.0).unwrap();
+        assert_eq!(longer.tether.length, 2.0 * config.tether.length);
+        let e = scenario::variant(&config, |s| s.target.mass = -1.0).unwrap_err();
+        let (text, path) = (e.to_string(), file.display().to_string());
+        assert!(
+            text.contains("target.mass") && text.contains(&path),
+            "{text}"
+        );
+    }
 }

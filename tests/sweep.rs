@@ -356,9 +356,13 @@ fn a_reduced_fig18_19_sweep_gives_the_reproductions_numbers() {
         );
         assert_eq!(row.steps, reference.steps);
         // The located peak of the same run, as the reproduction's simulation computes it.
-        let mut config =
+        let config =
             simulations::load(root(), simulations::KEVLAR, model, Some(4), Some(4)).unwrap();
-        config.target.angular_velocity.z = rate;
+        let w = config.target.angular_velocity;
+        let config = tether_dae::scenario::variant(&config, |s| {
+            s.target.angular_velocity = Some([w.x, w.y, rate]);
+        })
+        .unwrap();
         let mut run = Run::empty(Layout::Single, model, Variation::Scenario);
         simulate_config(
             &config,

@@ -461,8 +461,20 @@ pub fn scaling(
         .iter()
         .map(|&n| {
             progress(&format!("{} with {n} ANCF elements", method.name()));
-            let mut c = config.clone();
-            c.model.ancf_elements = n;
+            let c = match crate::scenario::variant(config, |s| {
+                s.model.ancf_elements = Some(n as i64);
+            }) {
+                Ok(c) => c,
+                Err(e) => {
+                    return ScalingRow {
+                        elements: n,
+                        unknowns: 0,
+                        steps: 0,
+                        wall_per_simulated_second: f64::NAN,
+                        status: crate::error::one_line(&e.to_string()),
+                    }
+                }
+            };
             let settings = Settings {
                 t_end,
                 tolerances: vec![],

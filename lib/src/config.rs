@@ -5,12 +5,59 @@
 //! moduli positive; counts non-zero; the sub-tether geometry closes. All quantities are SI
 //! (kg, m, s, N, Pa, rad). Downstream layers (system assembly, modal analysis, integrators)
 //! read only this type, never the TOML mirror.
+//!
+//! A `Config` is read-only: it dereferences to its [`ConfigValues`] and has no mutable access.
+//! A variant (another element count, a damping ratio, a start) is built through the scenario
+//! layer, [`crate::scenario::variant`], which edits the scenario the configuration was
+//! validated from and validates the result exactly like a file.
+
+use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
-/// One validated scenario.
-#[derive(Debug, Clone, PartialEq)]
+/// One validated scenario (read through [`ConfigValues`]; see the module docs).
+#[derive(Debug, Clone)]
 pub struct Config {
+    values: ConfigValues,
+    /// The scenario text it was validated from (the file with every override written in;
+    /// `None` only if the mirror could not be written back as TOML) and the file it came from.
+    source: Option<String>,
+    origin: PathBuf,
+}
+
+impl Config {
+    /// Wraps values that validation produced from `source` (the scenario as TOML) and `origin`.
+    pub(crate) fn validated(values: ConfigValues, source: Option<String>, origin: &Path) -> Config {
+        Config {
+            values,
+            source,
+            origin: origin.to_path_buf(),
+        }
+    }
+
+    /// The scenario text this configuration was validated from, and its file.
+    pub(crate) fn source(&self) -> (Option<&str>, &Path) {
+        (self.source.as_deref(), &self.origin)
+    }
+}
+
+impl std::ops::Deref for Config {
+    type Target = ConfigValues;
+    fn deref(&self) -> &ConfigValues {
+        &self.values
+    }
+}
+
+/// Two configurations are equal when their values are (however their text was written).
+impl PartialEq for Config {
+    fn eq(&self, other: &Config) -> bool {
+        self.values == other.values
+    }
+}
+
+/// The values of one validated scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConfigValues {
     /// Name of the scenario (the file stem unless the file sets `name`).
     pub name: String,
     /// The chaser (service) satellite, index 0 in the system.

@@ -77,7 +77,7 @@ fn set_keys(text: &str, origin: &str, keys: Vec<(String, String)>) -> PyResult<S
 /// Validates scenario `text` and returns the scenario's name.
 #[pyfunction]
 fn validate(text: &str, origin: &str) -> PyResult<String> {
-    Ok(config(text, origin)?.name)
+    Ok(config(text, origin)?.name.clone())
 }
 
 /// The output samples of a run, column by column.

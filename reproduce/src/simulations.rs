@@ -153,8 +153,9 @@ pub fn reduced_mass(config: &Config) -> f64 {
     a * b / (a + b)
 }
 
-/// Applies a [`Variation`] to a loaded configuration.
-pub fn apply(config: &mut Config, variation: Variation) {
+/// A [`Variation`] of a loaded configuration, built through the scenario layer
+/// ([`scenario::variant`]: the file's scenario edited and validated again).
+pub fn apply(config: &Config, variation: Variation) -> Result<Config, ScenarioError> {
     let (start, end) = main_tether_ends(config);
     let gap = end - start;
     let along = if gap.norm() > 0.0 {
@@ -163,22 +164,32 @@ pub fn apply(config: &mut Config, variation: Variation) {
         Vector3::x()
     };
     match variation {
-        Variation::Scenario => {}
+        Variation::Scenario => Ok(config.clone()),
         Variation::Stretch(stretch) => {
-            let current = gap.norm() - config.tether.length;
-            config.target.position += along * (stretch - current);
+            let shift = along * (stretch - (gap.norm() - config.tether.length));
+            scenario::variant(config, |s| {
+                s.target.position = plus(Some(s.target.position), shift);
+            })
         }
-        Variation::Separation(velocity) => config.target.velocity += along * velocity,
+        Variation::Separation(velocity) => scenario::variant(config, |s| {
+            s.target.velocity = Some(plus(s.target.velocity, along * velocity));
+        }),
         Variation::DampingRatio(zeta) => {
             let k = config.tether.material.ea() / config.tether.length;
             let c = 2.0 * zeta * (k * reduced_mass(config)).sqrt();
-            config.tether.material.damping_ea = c * config.tether.length;
+            scenario::variant(config, |s| s.tether.damping = c)
         }
-        Variation::PaperCable => {
-            config.tether.material.strain = StrainMeasure::Green;
-            config.tether.material.tension_only = false;
-        }
+        Variation::PaperCable => scenario::variant(config, |s| {
+            s.tether.strain = Some(StrainMeasure::Green.name().to_string());
+            s.tether.tension_only = Some(false);
+        }),
     }
+}
+
+/// A scenario vector (absent: zero) plus `d`.
+fn plus(v: Option<[f64; 3]>, d: Vector3<f64>) -> [f64; 3] {
+    let v = v.unwrap_or([0.0; 3]);
+    [v[0] + d.x, v[1] + d.y, v[2] + d.z]
 }
 
 /// Settings of a simulation (SI units).
@@ -345,14 +356,14 @@ pub fn simulate(
 ) -> Run {
     let start = Instant::now();
     let mut run = Run::empty(layout, model, variation);
-    let mut config = match load(root, layout.file(), model, None, None) {
-        Ok(c) => c,
-        Err(e) => {
-            run.failure = Some(e.to_string());
-            return run;
-        }
-    };
-    apply(&mut config, variation);
+    let config =
+        match load(root, layout.file(), model, None, None).and_then(|c| apply(&c, variation)) {
+            Ok(c) => c,
+            Err(e) => {
+                run.failure = Some(e.to_string());
+                return run;
+            }
+        };
     run.contact_distance = config.chaser.half_extents.min() + config.target.half_extents.min();
     simulate_config(&config, settings, &mut run);
     run.wall_time = start.elapsed().as_secs_f64();

@@ -22,6 +22,7 @@ use super::simulations::{
     load, record_at, simulate_config, Layout, Run, RunSettings, Variation, KEVLAR,
 };
 use tether_dae::config::{IntegratorKind, ModelKind};
+use tether_dae::scenario;
 
 /// Sweep settings.
 #[derive(Debug, Clone, PartialEq)]
@@ -143,29 +144,38 @@ fn model_name<S: serde::Serializer>(m: &ModelKind, s: S) -> Result<S::Ok, S::Err
 pub fn sweep_case(root: &Path, settings: &SweepSettings, model: ModelKind, rate: f64) -> SweepCase {
     let start = Instant::now();
     let mut run = Run::empty(Layout::Single, model, Variation::Scenario);
-    match load(
+    let step = settings.rk4_step(root);
+    let case = load(
         root,
         KEVLAR,
         model,
         Some(settings.lumped_points),
         Some(settings.ancf_elements),
-    ) {
-        Ok(mut config) => {
-            let step = settings.rk4_step(root);
-            if let Some(h) = step {
-                // Room for the whole horizon at this step.
-                config.solver.max_steps = config
-                    .solver
-                    .max_steps
-                    .max((settings.t_end / h).ceil() as usize + 16);
+    )
+    .and_then(|config| {
+        // Room for the whole horizon at this step.
+        let max_steps = step.map(|h| {
+            config
+                .solver
+                .max_steps
+                .max((settings.t_end / h).ceil() as usize + 16)
+        });
+        let w = config.target.angular_velocity;
+        let axis = if w.norm() > 0.0 {
+            w / w.norm()
+        } else {
+            Vector3::z()
+        };
+        let w = axis * rate;
+        scenario::variant(&config, |s| {
+            s.target.angular_velocity = Some([w.x, w.y, w.z]);
+            if let Some(m) = max_steps {
+                s.solver.max_steps = Some(m as i64);
             }
-            let w = config.target.angular_velocity;
-            let axis = if w.norm() > 0.0 {
-                w / w.norm()
-            } else {
-                Vector3::z()
-            };
-            config.target.angular_velocity = axis * rate;
+        })
+    });
+    match case {
+        Ok(config) => {
             let run_settings = RunSettings {
                 t_end: settings.t_end,
                 integrator: settings.integrator,

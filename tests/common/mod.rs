@@ -4,7 +4,9 @@
 
 use std::path::{Path, PathBuf};
 
-use tether_dae::scenario::{load_with, Overrides};
+use nalgebra::Vector3;
+use tether_dae::config::BodyConfig;
+use tether_dae::scenario::{load_with, variant, Overrides, Scenario};
 use tether_dae::Config;
 
 /// Path of a file in models/.
@@ -52,24 +54,41 @@ impl Lcg {
     }
 }
 
+/// A variant of `config` through the scenario layer ([`variant`]: edited and validated again).
+pub fn vary(config: &Config, edit: impl FnOnce(&mut Scenario)) -> Config {
+    variant(config, edit).expect("the test's variant is a valid scenario")
+}
+
+/// A scenario vector from a nalgebra one.
+pub fn arr(v: Vector3<f64>) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
 /// Puts the whole assembly into rigid rotation at `rate` (rad/s) about the z axis through the
 /// bodies' common centre of mass (each body also spins at `rate`), which keeps the tether taut
 /// by centrifugal tension: a start whose motion stays smooth, for convergence-order tests.
-pub fn spin_assembly(config: &mut Config, rate: f64) {
-    use nalgebra::Vector3;
+pub fn spin_assembly(config: &Config, rate: f64) -> Config {
     let (mc, mt) = (config.chaser.mass, config.target.mass);
     let cm = (config.chaser.position * mc + config.target.position * mt) / (mc + mt);
     let w = Vector3::new(0.0, 0.0, rate);
-    for body in [&mut config.chaser, &mut config.target] {
-        body.velocity = w.cross(&(body.position - cm));
-        // Body-frame rate; the shipped scenarios start at the identity orientation.
-        body.angular_velocity = body.orientation.inverse() * w;
-    }
+    // Velocity, and the body-frame rate (the shipped scenarios start at the identity
+    // orientation).
+    let spin = |b: &BodyConfig| {
+        (
+            arr(w.cross(&(b.position - cm))),
+            arr(b.orientation.inverse() * w),
+        )
+    };
+    let ((vc, wc), (vt, wt)) = (spin(&config.chaser), spin(&config.target));
+    vary(config, |s| {
+        (s.chaser.velocity, s.chaser.angular_velocity) = (Some(vc), Some(wc));
+        (s.target.velocity, s.target.angular_velocity) = (Some(vt), Some(wt));
+    })
 }
 
 /// Removes all damping (Kelvin–Voigt η·A = 0).
-pub fn undamped(config: &mut Config) {
-    config.tether.material.damping_ea = 0.0;
+pub fn undamped(config: &Config) -> Config {
+    vary(config, |s| s.tether.damping = 0.0)
 }
 
 /// Runs the `tether` program built with the tests from the crate root: (exit status, stdout,

@@ -200,8 +200,8 @@ use crate::error::one_line;
 
 pub use names::{lumping_name, UnknownName, LUMPING_NAMES};
 pub use table::{
-    BodyTable, ConfigurationTable, InitialTable, ModelTable, OutputTable, Scenario, SolverTable,
-    TetherTable,
+    BodyTable, ConfigurationTable, InitialTable, ModelTable, OrbitTable, OutputTable, Scenario,
+    SolverTable, TetherTable, ThrustTable,
 };
 pub use validate::{
     folder_name_problem, output_samples, Bounds, BAUMGARTE, DAMPING, DEFAULT_ANCF_ELEMENTS,
@@ -362,6 +362,35 @@ pub fn parse_with(
     overrides: &Overrides,
 ) -> Result<Config, ScenarioError> {
     Scenario::from_toml(text, origin)?.validate_with(origin, overrides)
+}
+
+/// A variant of a validated configuration: the scenario it was validated from (its file with
+/// every override written in), changed by `edit` and validated again exactly like a file. A
+/// [`Config`] is immutable, so this is how tests, sweeps and the paper's reproduction vary one;
+/// a value `edit` puts out of range is reported like the file's, naming the field.
+///
+/// ```
+/// # std::env::set_current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/..")).unwrap();
+/// use std::path::Path;
+/// use tether_dae::scenario;
+///
+/// let config = scenario::load(Path::new("models/paper-single-tether.toml"))?;
+/// let finer = scenario::variant(&config, |s| s.model.ancf_elements = Some(20))?;
+/// assert_eq!((config.model.ancf_elements, finer.model.ancf_elements), (7, 20));
+/// assert!(scenario::variant(&config, |s| s.tether.length = -1.0).is_err());
+/// # Ok::<(), scenario::ScenarioError>(())
+/// ```
+pub fn variant(config: &Config, edit: impl FnOnce(&mut Scenario)) -> Result<Config, ScenarioError> {
+    let (text, origin) = config.source();
+    let text = text.ok_or_else(|| ScenarioError::Invalid {
+        path: origin.to_path_buf(),
+        field: "(whole scenario)".into(),
+        value: String::new(),
+        allowed: "a scenario that can be written back as TOML to build a variant".into(),
+    })?;
+    let mut scenario = Scenario::from_toml(text, origin)?;
+    edit(&mut scenario);
+    scenario.validate(origin)
 }
 
 /// Writes values into scenario text by dotted key path before it is parsed: the generic form of

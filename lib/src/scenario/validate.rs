@@ -11,10 +11,10 @@ use super::table::{
 };
 use super::{Overrides, ScenarioError};
 use crate::config::{
-    AtmosphereConfig, BodyConfig, Config, Configuration, DragConfig, ErrorNorm, GravityModel,
-    InitialConfig, IntegratorKind, LoadFrame, Lumping, ModelConfig, ModelKind, OrbitConfig,
-    OutputConfig, SolverConfig, StrainMeasure, SubTetherGeometry, TetherConfig, TetherMaterial,
-    ThrustConfig,
+    AtmosphereConfig, BodyConfig, Config, ConfigValues, Configuration, DragConfig, ErrorNorm,
+    GravityModel, InitialConfig, IntegratorKind, LoadFrame, Lumping, ModelConfig, ModelKind,
+    OrbitConfig, OutputConfig, SolverConfig, StrainMeasure, SubTetherGeometry, TetherConfig,
+    TetherMaterial, ThrustConfig,
 };
 
 /// Largest accepted count of lumped points or ANCF elements (per tether). Far beyond what can
@@ -282,7 +282,7 @@ pub(crate) fn validate(
     let solver = check.solver(&scenario.solver)?;
     let output = check.output(&scenario.output, solver.t_end)?;
     let initial = check.initial(&scenario.initial, extent(&chaser, &target, &configuration))?;
-    Ok(Config {
+    let values = ConfigValues {
         name,
         chaser,
         target,
@@ -293,7 +293,10 @@ pub(crate) fn validate(
         initial,
         output,
         orbit,
-    })
+    };
+    // Kept for building variants (scenario::variant); only valid values reach this point.
+    let source = toml::to_string(&scenario).ok();
+    Ok(Config::validated(values, source, origin))
 }
 
 /// A bound on the distance of every material point of the initial state from the system's
