@@ -65,7 +65,7 @@ use crate::error::one_line;
 use crate::integrate::SolveOptions;
 use crate::output::run::{RunStatus, RunWriter};
 use crate::output::state::StateHeader;
-use crate::scenario::{self, ScenarioError};
+use crate::scenario;
 use crate::solve::{solve_system_into, End, Record, Sink};
 use crate::system::System;
 
@@ -497,7 +497,7 @@ impl SweepSpec {
         let mut parameters: Vec<Parameter> = Vec::new();
         for (i, p) in file.parameter.into_iter().enumerate() {
             let field = |f: &str| format!("parameter[{i}].{f}");
-            split_index(&p.key)
+            scenario::split_index(&p.key)
                 .filter(|(path, _)| {
                     !path.is_empty() && path.split('.').all(|s| !s.trim().is_empty())
                 })
@@ -776,7 +776,7 @@ impl SweepSpec {
             };
             let mut text = based.clone();
             for (key, literal) in &values {
-                text = set_key(&text, &self.base, key, literal)
+                text = scenario::set_keys(&text, &self.base, &[(key.clone(), literal.clone())])
                     .map_err(|e| case_error(one_line(&e.to_string())))?;
             }
             let config = scenario::parse(&text, &self.base)
@@ -825,87 +825,6 @@ impl SweepSpec {
         );
         columns
     }
-}
-
-/// `key` without and with its trailing `[k]` component index.
-fn split_index(key: &str) -> Option<(&str, Option<usize>)> {
-    let key = key.trim();
-    match key.strip_suffix(']') {
-        None => Some((key, None)),
-        Some(head) => {
-            let (path, index) = head.rsplit_once('[')?;
-            Some((path.trim(), Some(index.trim().parse().ok()?)))
-        }
-    }
-}
-
-/// Writes `literal` at `key` into scenario text with [`scenario::set_keys`]; a key ending in
-/// `[k]` replaces component k of the array the text holds at the key's path.
-fn set_key(text: &str, origin: &Path, key: &str, literal: &str) -> Result<String, ScenarioError> {
-    let invalid = |allowed: String| ScenarioError::Invalid {
-        path: origin.to_path_buf(),
-        field: key.to_string(),
-        value: literal.to_string(),
-        allowed,
-    };
-    let (path, index) = split_index(key).ok_or_else(|| invalid("not a key path".into()))?;
-    let Some(k) = index else {
-        return scenario::set_keys(text, origin, &[(path.to_string(), literal.to_string())]);
-    };
-    let document: toml_edit::DocumentMut = text
-        .parse()
-        .map_err(|e: toml_edit::TomlError| invalid(one_line(e.message())))?;
-    let missing = || {
-        invalid(format!(
-            "the scenario has no array `{path}` to take component {k} of (set the whole array in [set])"
-        ))
-    };
-    let segments: Vec<&str> = path.split('.').map(str::trim).collect();
-    let (last, heads) = segments.split_last().ok_or_else(missing)?;
-    let mut table: &dyn toml_edit::TableLike = document.as_table();
-    let mut i = 0;
-    while i < heads.len() {
-        let item = table.get(heads[i]).ok_or_else(missing)?;
-        match heads.get(i + 1).and_then(|s| s.parse::<usize>().ok()) {
-            Some(at) => {
-                let entry = item.as_array_of_tables().and_then(|a| a.get(at));
-                table = entry
-                    .map(|t| t as &dyn toml_edit::TableLike)
-                    .ok_or_else(missing)?;
-                i += 2;
-            }
-            None => {
-                table = item.as_table_like().ok_or_else(missing)?;
-                i += 1;
-            }
-        }
-    }
-    let array = table
-        .get(last)
-        .and_then(|item| item.as_array())
-        .ok_or_else(missing)?;
-    if k >= array.len() {
-        return Err(invalid(format!(
-            "`{path}` has {} entries (indices from 0)",
-            array.len()
-        )));
-    }
-    let parts: Vec<String> = array
-        .iter()
-        .enumerate()
-        .map(|(i, v)| {
-            if i == k {
-                literal.trim().to_string()
-            } else {
-                v.to_string().trim().to_string()
-            }
-        })
-        .collect();
-    scenario::set_keys(
-        text,
-        origin,
-        &[(path.to_string(), format!("[{}]", parts.join(", ")))],
-    )
 }
 
 /// What a case's run watches: |ω| near the report times; and, with `--keep-runs`, the run's

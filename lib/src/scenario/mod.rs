@@ -396,7 +396,9 @@ pub fn variant(config: &Config, edit: impl FnOnce(&mut Scenario)) -> Result<Conf
 /// Writes values into scenario text by dotted key path before it is parsed: the generic form of
 /// [`Overrides`], for sweeps and scripting. Each entry is a key path (`target.mass`,
 /// `initial.assembly_angular_velocity`; an integer segment indexes an array of tables) and a
-/// TOML value literal (`2.5`, `"ancf"`, `[0.0, 0.0, 0.1]`). Missing tables are created; the
+/// TOML value literal (`2.5`, `"ancf"`, `[0.0, 0.0, 0.1]`); a key ending in `[k]`
+/// (`target.velocity[2]`) replaces component k of the array the text holds there. Missing
+/// tables are created; the
 /// result is then parsed and validated like a file, so a value is checked exactly like the
 /// file's, and a wrong one is reported with its field. A path through a value that is not a
 /// table, an index past the end of an array, or a literal that is not a TOML value is an
@@ -428,13 +430,63 @@ pub fn set_keys(
             .trim()
             .parse()
             .map_err(|_| invalid("not a TOML value (strings need quotes)".into()))?;
-        let segments: Vec<&str> = key.split('.').map(str::trim).collect();
+        let (path, component) =
+            split_index(key).ok_or_else(|| invalid("not a dotted key path".into()))?;
+        let segments: Vec<&str> = path.split('.').map(str::trim).collect();
         if segments.iter().any(|s| s.is_empty()) {
             return Err(invalid("not a dotted key path".into()));
         }
+        let value = match component {
+            None => value,
+            Some(k) => {
+                let missing = || {
+                    format!("the scenario has no array `{path}` to take component {k} of (set the whole array)")
+                };
+                let mut array = array_at(document.as_table(), &segments)
+                    .ok_or_else(|| invalid(missing()))?
+                    .clone();
+                if k >= array.len() {
+                    let n = array.len();
+                    return Err(invalid(format!(
+                        "`{path}` has {n} entries (indices from 0)"
+                    )));
+                }
+                array.replace(k, value);
+                toml_edit::Value::Array(array)
+            }
+        };
         set_in(document.as_table_mut(), &segments, value).map_err(invalid)?;
     }
     Ok(document.to_string())
+}
+
+/// A key path and the component index of a key ending in `[k]` (`target.velocity[2]`), or
+/// `None` if the brackets do not hold an index.
+pub(crate) fn split_index(key: &str) -> Option<(&str, Option<usize>)> {
+    let key = key.trim();
+    match key.strip_suffix(']') {
+        None => Some((key, None)),
+        Some(head) => {
+            let (path, index) = head.rsplit_once('[')?;
+            Some((path.trim(), Some(index.trim().parse().ok()?)))
+        }
+    }
+}
+
+/// The array value at `path` below `table` (an integer segment indexes an array of tables).
+fn array_at<'a>(
+    table: &'a dyn toml_edit::TableLike,
+    path: &[&str],
+) -> Option<&'a toml_edit::Array> {
+    let (first, rest) = path.split_first()?;
+    let item = table.get(first)?;
+    match rest.split_first() {
+        None => item.as_array(),
+        Some((index, after)) => match index.parse::<usize>() {
+            Ok(i) => array_at(item.as_array_of_tables()?.get(i)?, after),
+            Err(_) => array_at(item.as_table_like()?, rest),
+        },
+    }
 }
 
 /// Sets `path` (below `table`) to `value`, creating missing tables; an integer segment indexes
