@@ -305,11 +305,14 @@ fn work_of_fixed_runs_is_pinned() {
 
 /// Through the taut→slack event at 0.129 s. The tension-only cable goes slack without
 /// buckling; the compression-carrying Green cable took (373, 245, 568) here, measured, its
-/// Newton failures on the buckled cable refreshing the Jacobian often.
-const PIN_A: (usize, usize, usize) = (99, 18, 35);
+/// Newton failures on the buckled cable refreshing the Jacobian often. Before the ESDIRKs'
+/// Jacobian refresh on slow Newton convergence (`implicit::JACOBIAN_REFRESH_ITERATIONS`):
+/// (99, 18, 35).
+const PIN_A: (usize, usize, usize) = (98, 22, 45);
 /// BDF capped at order 2 on the stiff Kevlar tether (uncapped: 8,889 steps, measured).
 const PIN_B: (usize, usize, usize) = (117, 18, 37);
-const PIN_C: (usize, usize, usize) = (607, 19, 15);
+/// Before the ESDIRKs' Jacobian refresh on slow Newton convergence: (607, 19, 15).
+const PIN_C: (usize, usize, usize) = (526, 27, 17);
 const PIN_D: (usize, usize, usize) = (803, 39, 48);
 
 /// The motion norm ([`ErrorNorm::Motion`]) on the tumbling Kevlar target (20 elements, 1 s, the

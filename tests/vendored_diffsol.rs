@@ -2,9 +2,11 @@
 //!
 //! - `OdeSolverOptions::bdf_max_order` caps the order of the BDF solver;
 //! - `OdeSolverProblem::error_atol` replaces `atol` in the local error test only (BDF and
-//!   SDIRK), not in the Newton convergence test.
+//!   SDIRK), not in the Newton convergence test;
+//! - `OdeSolverOptions::sdirk_jacobian_refresh_iterations` refreshes the SDIRK Newton matrix
+//!   after an accepted step whose stages took more Newton iterations than it on average.
 //!
-//! Against the crates.io diffsol 0.19.0 this file does not compile (neither field exists there);
+//! Against the crates.io diffsol 0.19.0 this file does not compile (no field exists there);
 //! if the fields exist but do nothing, the assertions fail.
 //!
 //! Model: two unit masses on a line, wall —k1— m1 —k2, c— m2. The slow mode (both masses
@@ -338,4 +340,44 @@ fn error_atol_takes_a_component_out_of_the_error_test_only() {
             "{method:?}: error_atol leaked into the Newton convergence test"
         );
     }
+}
+
+/// ESDIRK34 on the DAE chain with `sdirk_jacobian_refresh_iterations = limit`: (accepted steps,
+/// Newton iterations, Newton-matrix set-ups after accepted steps, final y).
+fn esdirk_refresh_run(limit: Option<f64>) -> (usize, usize, usize, Vec<f64>) {
+    let mut problem = chain_dae!(DAE_RTOL, DAE_ATOL);
+    assert_eq!(
+        problem.ode_options.sdirk_jacobian_refresh_iterations, None,
+        "default must be None"
+    );
+    problem.ode_options.sdirk_jacobian_refresh_iterations = limit;
+    problem.ode_options.max_number_timesteps = 100_000;
+    let tableau = Tableau::<f64>::esdirk34();
+    let mut state = problem.rk_state_and_consistent::<LS>(&tableau).unwrap();
+    *state.as_mut().h = DAE_H0;
+    let mut solver = problem.sdirk_solver::<LS, _>(state, tableau).unwrap();
+    solver.set_stop_time(DAE_T_END).unwrap();
+    while !matches!(solver.step().unwrap(), OdeSolverStopReason::TstopReached) {}
+    let stats = solver.get_statistics();
+    (
+        stats.number_of_steps,
+        stats.number_of_nonlinear_solver_iterations,
+        stats.number_of_linear_solver_setups_from_step_success,
+        solver.state().y.clone_as_vec(),
+    )
+}
+
+#[test]
+fn sdirk_jacobian_refresh_iterations_refreshes_after_slow_steps_only() {
+    // A limit of 1 refreshes the Newton matrix after every accepted step in which some stage
+    // took more than one Newton iteration (measured: every step here, 391 of 391, against 38
+    // set-ups without the option); a limit no step reaches changes nothing, bit for bit;
+    // without the patch the field does not exist.
+    let (steps, iterations, setups, y) = esdirk_refresh_run(None);
+    let (steps_1, _, setups_1, _) = esdirk_refresh_run(Some(1.0));
+    let never = esdirk_refresh_run(Some(1e9));
+    assert_eq!(never, (steps, iterations, setups, y.clone()));
+    eprintln!("none: {steps} steps, {iterations} iterations, {setups} set-ups; limit 1: {steps_1} steps, {setups_1} set-ups");
+    assert!(setups < steps / 4, "{setups} set-ups in {steps} steps");
+    assert!(setups_1 >= steps_1, "{setups_1} set-ups in {steps_1} steps");
 }

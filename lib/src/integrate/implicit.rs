@@ -132,12 +132,33 @@ pub struct ImplicitTuning {
     pub update_rhs_jacobian_after_steps: usize,
     /// Relative step change |h/h_J − 1| that refreshes M − c·J (diffsol default 0.3, kept).
     pub threshold_to_update_jacobian: f64,
+    /// ESDIRKs and TR-BDF2: after an accepted step whose implicit stages took more than this
+    /// many Newton iterations each on average, J is evaluated again at the new state (the
+    /// vendored diffsol's `sdirk_jacobian_refresh_iterations`). `None` (the `Default`): never
+    /// for that reason. [`ImplicitTuning::for_method`] sets [`JACOBIAN_REFRESH_ITERATIONS`] for
+    /// the ESDIRKs.
+    pub jacobian_refresh_iterations: Option<f64>,
     /// Solve the Newton systems with the position and velocity rows eliminated
     /// ([`super::reduced_lu`]; default true). Off: diffsol's `FaerSparseLU` on the full matrix.
     /// Both solve the same systems to round-off; the reduced solve is the faster (measured on
     /// the taut Kevlar case, see the module docs of [`super::reduced_lu`]).
     pub reduced_lu: bool,
 }
+
+/// Newton iterations per implicit stage, on average over an accepted ESDIRK step, above which
+/// J is evaluated again at the new state ([`ImplicitTuning::jacobian_refresh_iterations`]).
+///
+/// With a fresh J a stage converges in about 2 iterations; diffsol's modified Newton keeps J
+/// for up to `update_rhs_jacobian_after_steps` steps, and on a rotating stiff tether J then
+/// lags the rotation and a stage takes 2.5–4. Measured with ESDIRK547 at rtol 1e-6 over 2 s
+/// (residual evaluations, Jacobians, wall time; none → 2.5): taut Kevlar case 42,643 → 33,901,
+/// 41 → 65, 1.63 → 1.34 s (ESDIRK436 23,678 → 15,217 residuals, 0.93 → 0.62 s; ESDIRK34
+/// 15,704 → 11,883, 0.66 → 0.55 s); the paper's sub-tether ANCF case 93,880 → 87,163, 1.93 →
+/// 1.72 s; the tumbling Kevlar case over 1 s 133,033 → 102,760, 2.26 → 2.02 s; the paper's
+/// single tether over 5 s unchanged within timing noise (0.32–0.39 s against 0.34–0.42 s).
+/// Not for TR-BDF2: on the tumbling case it took 3,893 Jacobians instead of 502 and 2.36 s
+/// instead of 1.64 s (at 3: unchanged), and on the taut case it gained nothing (1.13 → 1.11 s).
+pub const JACOBIAN_REFRESH_ITERATIONS: f64 = 2.5;
 
 impl ImplicitTuning {
     /// The settings [`integrate`] uses for `dae`: the defaults, with the algebraic unknowns'
@@ -147,6 +168,19 @@ impl ImplicitTuning {
         ImplicitTuning {
             algebraic_rate: dae.system.fundamental_rate(),
             ..ImplicitTuning::default()
+        }
+    }
+
+    /// [`ImplicitTuning::for_dae`] with the Jacobian refresh on slow Newton convergence for the
+    /// ESDIRKs ([`JACOBIAN_REFRESH_ITERATIONS`]): what [`integrate`] uses for `method`.
+    pub fn for_method(dae: &TetherDae, method: IntegratorKind) -> ImplicitTuning {
+        let esdirk = matches!(
+            method,
+            IntegratorKind::Esdirk34 | IntegratorKind::Esdirk436 | IntegratorKind::Esdirk547
+        );
+        ImplicitTuning {
+            jacobian_refresh_iterations: esdirk.then_some(JACOBIAN_REFRESH_ITERATIONS),
+            ..ImplicitTuning::for_dae(dae)
         }
     }
 }
@@ -159,6 +193,7 @@ impl Default for ImplicitTuning {
             update_jacobian_after_steps: 50,
             update_rhs_jacobian_after_steps: 100,
             threshold_to_update_jacobian: 0.3,
+            jacobian_refresh_iterations: None,
             reduced_lu: true,
         }
     }
@@ -185,7 +220,7 @@ pub fn integrate<'t>(
         dae,
         method,
         options,
-        &ImplicitTuning::for_dae(dae),
+        &ImplicitTuning::for_method(dae, method),
         output_times,
         observe,
         on_step,
@@ -354,6 +389,14 @@ fn check_inputs(
     if tuning.max_newton_iterations == 0 {
         return Err("max_newton_iterations must be at least 1".into());
     }
+    if let Some(k) = tuning
+        .jacobian_refresh_iterations
+        .filter(|k| !(*k >= 1.0 && k.is_finite()))
+    {
+        return Err(format!(
+            "jacobian_refresh_iterations must be at least 1 and finite, got {k}"
+        ));
+    }
     times.check()
 }
 
@@ -407,6 +450,7 @@ fn build_problem<'d>(
         update_rhs_jacobian_after_steps: tuning.update_rhs_jacobian_after_steps,
         threshold_to_update_jacobian: tuning.threshold_to_update_jacobian,
         bdf_max_order: options.max_order,
+        sdirk_jacobian_refresh_iterations: tuning.jacobian_refresh_iterations,
         ..OdeSolverOptions::default()
     };
     Ok(problem)
