@@ -311,7 +311,7 @@ fn work_of_fixed_runs_is_pinned() {
 const PIN_A: (usize, usize, usize) = (98, 22, 45);
 /// BDF capped at order 2 on the stiff Kevlar tether (uncapped: 8,889 steps, measured).
 const PIN_B: (usize, usize, usize) = (117, 18, 37);
-/// Before the ESDIRKs' Jacobian refresh on slow Newton convergence: (607, 19, 15).
+/// Before the ESDIRKs' Jacobian refresh on slow Newton convergence (`implicit::JACOBIAN_REFRESH_ITERATIONS`, `JACOBIAN_REFRESH_MIN_STEPS`): (607, 19, 15).
 const PIN_C: (usize, usize, usize) = (526, 27, 17);
 const PIN_D: (usize, usize, usize) = (803, 39, 48);
 

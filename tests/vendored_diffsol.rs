@@ -4,7 +4,8 @@
 //! - `OdeSolverProblem::error_atol` replaces `atol` in the local error test only (BDF and
 //!   SDIRK), not in the Newton convergence test;
 //! - `OdeSolverOptions::sdirk_jacobian_refresh_iterations` refreshes the SDIRK Newton matrix
-//!   after an accepted step whose stages took more Newton iterations than it on average.
+//!   after an accepted step whose stages took more Newton iterations than it on average (and
+//!   `sdirk_jacobian_refresh_min_steps` spaces those refreshes).
 //!
 //! Against the crates.io diffsol 0.19.0 this file does not compile (no field exists there);
 //! if the fields exist but do nothing, the assertions fail.
@@ -344,13 +345,15 @@ fn error_atol_takes_a_component_out_of_the_error_test_only() {
 
 /// ESDIRK34 on the DAE chain with `sdirk_jacobian_refresh_iterations = limit`: (accepted steps,
 /// Newton iterations, Newton-matrix set-ups after accepted steps, final y).
-fn esdirk_refresh_run(limit: Option<f64>) -> (usize, usize, usize, Vec<f64>) {
+fn esdirk_refresh_run(limit: Option<f64>, min_steps: usize) -> (usize, usize, usize, Vec<f64>) {
     let mut problem = chain_dae!(DAE_RTOL, DAE_ATOL);
     assert_eq!(
         problem.ode_options.sdirk_jacobian_refresh_iterations, None,
         "default must be None"
     );
+    assert_eq!(problem.ode_options.sdirk_jacobian_refresh_min_steps, 0);
     problem.ode_options.sdirk_jacobian_refresh_iterations = limit;
+    problem.ode_options.sdirk_jacobian_refresh_min_steps = min_steps;
     problem.ode_options.max_number_timesteps = 100_000;
     let tableau = Tableau::<f64>::esdirk34();
     let mut state = problem.rk_state_and_consistent::<LS>(&tableau).unwrap();
@@ -373,11 +376,22 @@ fn sdirk_jacobian_refresh_iterations_refreshes_after_slow_steps_only() {
     // took more than one Newton iteration (measured: every step here, 391 of 391, against 38
     // set-ups without the option); a limit no step reaches changes nothing, bit for bit;
     // without the patch the field does not exist.
-    let (steps, iterations, setups, y) = esdirk_refresh_run(None);
-    let (steps_1, _, setups_1, _) = esdirk_refresh_run(Some(1.0));
-    let never = esdirk_refresh_run(Some(1e9));
-    assert_eq!(never, (steps, iterations, setups, y.clone()));
-    eprintln!("none: {steps} steps, {iterations} iterations, {setups} set-ups; limit 1: {steps_1} steps, {setups_1} set-ups");
+    // With a minimum of 4 steps since the last evaluation, the refreshes after slow steps come
+    // at most every 4 steps.
+    let (steps, iterations, setups, y) = esdirk_refresh_run(None, 0);
+    let (steps_1, _, setups_1, _) = esdirk_refresh_run(Some(1.0), 0);
+    let (steps_4, _, setups_4, _) = esdirk_refresh_run(Some(1.0), 4);
+    let none = (steps, iterations, setups, y);
+    assert_eq!(esdirk_refresh_run(Some(1e9), 0), none);
+    assert_eq!(esdirk_refresh_run(Some(1.0), usize::MAX), none);
+    eprintln!(
+        "none: {steps} steps, {iterations} iterations, {setups} set-ups; limit 1: {steps_1} \
+         steps, {setups_1} set-ups; limit 1 every 4 steps: {steps_4} steps, {setups_4} set-ups"
+    );
     assert!(setups < steps / 4, "{setups} set-ups in {steps} steps");
     assert!(setups_1 >= steps_1, "{setups_1} set-ups in {steps_1} steps");
+    assert!(
+        setups_4 <= steps_4 / 4 + setups && setups_4 > setups,
+        "{setups_4} set-ups in {steps_4} steps"
+    );
 }

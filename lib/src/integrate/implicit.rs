@@ -138,6 +138,9 @@ pub struct ImplicitTuning {
     /// for that reason. [`ImplicitTuning::for_method`] sets [`JACOBIAN_REFRESH_ITERATIONS`] for
     /// the ESDIRKs.
     pub jacobian_refresh_iterations: Option<f64>,
+    /// With `jacobian_refresh_iterations`: the least number of steps since J was last
+    /// evaluated before a slow step evaluates it again (default 0).
+    pub jacobian_refresh_min_steps: usize,
     /// Solve the Newton systems with the position and velocity rows eliminated
     /// ([`super::reduced_lu`]; default true). Off: diffsol's `FaerSparseLU` on the full matrix.
     /// Both solve the same systems to round-off; the reduced solve is the faster (measured on
@@ -160,6 +163,14 @@ pub struct ImplicitTuning {
 /// instead of 1.64 s (at 3: unchanged), and on the taut case it gained nothing (1.13 → 1.11 s).
 pub const JACOBIAN_REFRESH_ITERATIONS: f64 = 2.5;
 
+/// Least number of steps since J was evaluated before a slow step evaluates it again
+/// ([`ImplicitTuning::jacobian_refresh_min_steps`] of [`ImplicitTuning::for_method`]). Where
+/// the stages converge slowly because the state jumps (the tumbling case's snaps) rather than
+/// turns, a fresh J does not help for long: there (ESDIRK547, rtol 1e-7, 1 s) the refresh alone
+/// took 3,589 Jacobians instead of 902, at 10 steps 964, for the same wall time (3.54–3.73 s);
+/// on the taut case 10 changes nothing (65 Jacobians, 33,901 residuals).
+pub const JACOBIAN_REFRESH_MIN_STEPS: usize = 10;
+
 impl ImplicitTuning {
     /// The settings [`integrate`] uses for `dae`: the defaults, with the algebraic unknowns'
     /// Newton weights at the rate of the tethered system's fundamental axial mode
@@ -172,7 +183,8 @@ impl ImplicitTuning {
     }
 
     /// [`ImplicitTuning::for_dae`] with the Jacobian refresh on slow Newton convergence for the
-    /// ESDIRKs ([`JACOBIAN_REFRESH_ITERATIONS`]): what [`integrate`] uses for `method`.
+    /// ESDIRKs ([`JACOBIAN_REFRESH_ITERATIONS`], [`JACOBIAN_REFRESH_MIN_STEPS`]): what
+    /// [`integrate`] uses for `method`.
     pub fn for_method(dae: &TetherDae, method: IntegratorKind) -> ImplicitTuning {
         let esdirk = matches!(
             method,
@@ -180,6 +192,7 @@ impl ImplicitTuning {
         );
         ImplicitTuning {
             jacobian_refresh_iterations: esdirk.then_some(JACOBIAN_REFRESH_ITERATIONS),
+            jacobian_refresh_min_steps: JACOBIAN_REFRESH_MIN_STEPS,
             ..ImplicitTuning::for_dae(dae)
         }
     }
@@ -194,6 +207,7 @@ impl Default for ImplicitTuning {
             update_rhs_jacobian_after_steps: 100,
             threshold_to_update_jacobian: 0.3,
             jacobian_refresh_iterations: None,
+            jacobian_refresh_min_steps: 0,
             reduced_lu: true,
         }
     }
@@ -451,6 +465,7 @@ fn build_problem<'d>(
         threshold_to_update_jacobian: tuning.threshold_to_update_jacobian,
         bdf_max_order: options.max_order,
         sdirk_jacobian_refresh_iterations: tuning.jacobian_refresh_iterations,
+        sdirk_jacobian_refresh_min_steps: tuning.jacobian_refresh_min_steps,
         ..OdeSolverOptions::default()
     };
     Ok(problem)

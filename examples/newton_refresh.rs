@@ -1,0 +1,101 @@
+//! The ESDIRKs' Jacobian refresh on slow Newton convergence, on and off, on one scenario: the
+//! measurements behind `integrate::implicit::JACOBIAN_REFRESH_ITERATIONS` and
+//! `JACOBIAN_REFRESH_MIN_STEPS`.
+//!
+//! ```sh
+//! cargo run --release --example newton_refresh -- models/kevlar-taut-rotating.toml 2 1e-6 esdirk547
+//! ```
+//!
+//! Arguments: scenario file, end time (s), rtol, method, and optionally the iteration limit
+//! (`none` for off) and the minimum steps; without them it runs off, then the defaults. The
+//! model is ANCF. Prints, per run, the work (steps, rejected steps, residual and Jacobian
+//! evaluations, factorisations), the wall time and the target's |ω| and position at the end.
+
+use std::ops::ControlFlow;
+use std::path::Path;
+use std::time::Instant;
+
+use tether_dae::config::IntegratorKind;
+use tether_dae::dae::TetherDae;
+use tether_dae::integrate::implicit::{self, ImplicitTuning};
+use tether_dae::integrate::SolveOptions;
+use tether_dae::scenario::{load_with, Overrides};
+use tether_dae::system::System;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.len() < 4 {
+        return Err("usage: newton_refresh FILE T_END RTOL METHOD [LIMIT|none] [MIN_STEPS]".into());
+    }
+    let (t_end, rtol): (f64, f64) = (args[1].parse()?, args[2].parse()?);
+    let method: IntegratorKind = args[3].parse().map_err(|e| format!("{e:?}"))?;
+    let overrides = Overrides {
+        model: Some("ancf".into()),
+        rtol: Some(rtol),
+        t_end: Some(t_end),
+        ..Overrides::default()
+    };
+    let config = load_with(Path::new(&args[0]), &overrides)?;
+    let options = SolveOptions::from_config(&config);
+    let dae = TetherDae::new(System::new(&config)?);
+    let defaults = ImplicitTuning::for_method(&dae, method);
+    let runs: Vec<(Option<f64>, usize)> = match args.get(4) {
+        None => vec![
+            (None, 0),
+            (
+                defaults.jacobian_refresh_iterations,
+                defaults.jacobian_refresh_min_steps,
+            ),
+        ],
+        Some(limit) => {
+            let limit = if limit == "none" {
+                None
+            } else {
+                Some(limit.parse()?)
+            };
+            let min_steps = args
+                .get(5)
+                .map_or(Ok(defaults.jacobian_refresh_min_steps), |s| s.parse())?;
+            vec![(limit, min_steps)]
+        }
+    };
+    let times = options.output_times();
+    let (nq, nv) = (dae.layout.nq, dae.layout.nv);
+    for (limit, min_steps) in runs {
+        let tuning = ImplicitTuning {
+            jacobian_refresh_iterations: limit,
+            jacobian_refresh_min_steps: min_steps,
+            ..defaults
+        };
+        let mut last = None;
+        let start = Instant::now();
+        let result = implicit::integrate_tuned(
+            &dae,
+            method,
+            &options,
+            &tuning,
+            &times,
+            &mut |t, y| {
+                last = Some(tether_dae::solve::record(
+                    &dae.system,
+                    t,
+                    &y[..nq],
+                    &y[nq..nq + nv],
+                ))
+            },
+            &mut |_| ControlFlow::Continue(()),
+        );
+        let wall = start.elapsed().as_secs_f64();
+        let (c, status) = match result {
+            Ok(c) => (c, "completed".to_string()),
+            Err((c, f)) => (c, format!("failed at {} s: {}", f.time, f.reason)),
+        };
+        let r = last.ok_or("no sample")?;
+        println!(
+            "{} rtol {rtol:e}, refresh {limit:?} min {min_steps}: {} steps ({} rejected), {} residuals, {} Jacobians, {} factorisations, {wall:.2} s; t {} |ω| {:.10} x {:.9} y {:.9}; {status}",
+            method.name(), c.steps, c.rejected_steps, c.residual_evaluations, c.jacobian_evaluations,
+            c.factorisations, r.t, r.target_omega_norm, r.target_position[0], r.target_position[1]
+        );
+    }
+    Ok(())
+}
