@@ -21,7 +21,7 @@ use rayon::prelude::*;
 use super::simulations::{
     load, record_at, simulate_config, Layout, Run, RunSettings, Variation, KEVLAR,
 };
-use tether_dae::config::{IntegratorKind, ModelKind};
+use tether_dae::config::{Config, IntegratorKind, ModelKind};
 use tether_dae::scenario;
 
 /// Sweep settings.
@@ -76,10 +76,15 @@ pub fn snap_step(root: &Path, lumped_points: usize, ancf_elements: usize) -> Opt
         Some(ancf_elements),
     )
     .ok()?;
+    Some(snap_step_of(&config, lumped_points, ancf_elements))
+}
+
+/// [`snap_step`] for the main tether of a loaded configuration.
+fn snap_step_of(config: &Config, lumped_points: usize, ancf_elements: usize) -> f64 {
     let m = &config.tether.material;
     let c = (m.ea() / (m.density * m.area)).sqrt();
     let segments = ancf_elements.max(lumped_points + 1) as f64;
-    Some(config.tether.length / segments / c / SNAP_STEPS_PER_TRANSIT)
+    config.tether.length / segments / c / SNAP_STEPS_PER_TRANSIT
 }
 
 impl SweepSettings {
@@ -144,7 +149,7 @@ fn model_name<S: serde::Serializer>(m: &ModelKind, s: S) -> Result<S::Ok, S::Err
 pub fn sweep_case(root: &Path, settings: &SweepSettings, model: ModelKind, rate: f64) -> SweepCase {
     let start = Instant::now();
     let mut run = Run::empty(Layout::Single, model, Variation::Scenario);
-    let step = settings.rk4_step(root);
+    let mut step = None;
     let case = load(
         root,
         KEVLAR,
@@ -153,6 +158,16 @@ pub fn sweep_case(root: &Path, settings: &SweepSettings, model: ModelKind, rate:
         Some(settings.ancf_elements),
     )
     .and_then(|config| {
+        // The snap-resolving step from the file just loaded (the tether is the same for
+        // every model), the others from the settings.
+        step = match settings.step {
+            SweepStep::Snap => Some(snap_step_of(
+                &config,
+                settings.lumped_points,
+                settings.ancf_elements,
+            )),
+            _ => settings.rk4_step(root),
+        };
         // Room for the whole horizon at this step.
         let max_steps = step.map(|h| {
             config

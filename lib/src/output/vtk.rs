@@ -27,6 +27,7 @@ use nalgebra::Vector3;
 use super::run::io;
 use crate::model::ancf::ElementVector;
 use crate::solve::Record;
+use crate::system::point::BodyFrame;
 use crate::system::System;
 use crate::Error;
 
@@ -44,11 +45,10 @@ pub struct TetherLine {
     pub strain: Vec<f64>,
 }
 
-/// The tether polylines of `system` at (q, v) (see the module docs).
-pub fn tether_lines(system: &System, q: &[f64], v: &[f64]) -> Vec<TetherLine> {
-    let frames = system.frames(q, v);
-    let mut lines = Vec::new();
-    // How many springs touch each end point: a chain runs on only through a point of two.
+/// For each spring of `system`, whether it continues the polyline of the spring before it: a
+/// chain runs on only through a point that exactly those two springs touch. Topology only, the
+/// same at every sample.
+pub fn chain_links(system: &System) -> Vec<bool> {
     let degree = |p| {
         system
             .springs
@@ -56,14 +56,29 @@ pub fn tether_lines(system: &System, q: &[f64], v: &[f64]) -> Vec<TetherLine> {
             .filter(|s| s.a == p || s.b == p)
             .count()
     };
+    let springs = &system.springs;
+    (0..springs.len())
+        .map(|i| i > 0 && springs[i - 1].b == springs[i].a && degree(springs[i].a) == 2)
+        .collect()
+}
+
+/// The tether polylines of `system` at (q, v) with the bodies' `frames` at (q, v) and the
+/// springs' [`chain_links`] (see the module docs).
+pub fn tether_lines(
+    system: &System,
+    links: &[bool],
+    frames: &[BodyFrame],
+    q: &[f64],
+    v: &[f64],
+) -> Vec<TetherLine> {
+    let mut lines = Vec::new();
     let mut line = TetherLine::default();
     for (i, s) in system.springs.iter().enumerate() {
-        let d = s.b.position(&frames, q) - s.a.position(&frames, q);
-        let w = s.b.velocity(&frames, v) - s.a.velocity(&frames, v);
+        let d = s.b.position(frames, q) - s.a.position(frames, q);
+        let w = s.b.velocity(frames, v) - s.a.velocity(frames, v);
         let state = s.element.evaluate(&d, &w);
         let strain = (state.length - s.element.rest_length) / s.element.rest_length;
-        let continues = i > 0 && system.springs[i - 1].b == s.a && degree(s.a) == 2;
-        if continues {
+        if links[i] {
             let last = line.points.len() - 1;
             line.axial_force[last] = 0.5 * (line.axial_force[last] + state.tension);
             line.strain[last] = 0.5 * (line.strain[last] + strain);
@@ -71,11 +86,11 @@ pub fn tether_lines(system: &System, q: &[f64], v: &[f64]) -> Vec<TetherLine> {
             if !line.points.is_empty() {
                 lines.push(std::mem::take(&mut line));
             }
-            line.points.push(s.a.position(&frames, q));
+            line.points.push(s.a.position(frames, q));
             line.axial_force.push(state.tension);
             line.strain.push(strain);
         }
-        line.points.push(s.b.position(&frames, q));
+        line.points.push(s.b.position(frames, q));
         line.axial_force.push(state.tension);
         line.strain.push(strain);
     }
@@ -101,11 +116,6 @@ pub fn tether_lines(system: &System, q: &[f64], v: &[f64]) -> Vec<TetherLine> {
         lines.push(line);
     }
     lines
-}
-
-/// The bodies' boxes at (q, v) ([`super::snapshot::box_corners`]), inertial frame, m.
-pub fn body_corners(system: &System, q: &[f64], v: &[f64]) -> Vec<[Vector3<f64>; 8]> {
-    super::snapshot::box_corners(system, &system.frames(q, v))
 }
 
 /// The six faces of a box as corner indices, each counter-clockwise seen from outside.
@@ -271,6 +281,8 @@ const PVD_TAIL: &str = "  </Collection>\n</VTKFile>\n";
 pub struct VtkWriter {
     dir: PathBuf,
     system: System,
+    /// The springs' [`chain_links`].
+    links: Vec<bool>,
     pvd_path: PathBuf,
     pvd: File,
     /// Where the collection's closing tags start.
@@ -289,6 +301,7 @@ impl VtkWriter {
         Ok(VtkWriter {
             dir: dir.to_path_buf(),
             system: system.clone(),
+            links: chain_links(system),
             pvd_path,
             pvd,
             tail_at: PVD_HEAD.len() as u64,
@@ -299,15 +312,12 @@ impl VtkWriter {
     /// Writes one sample's files and lists them in `run.pvd`.
     pub fn sample(&mut self, record: &Record, q: &[f64], v: &[f64]) -> Result<(), Error> {
         let stem = format!("sample_{:06}", self.samples);
+        let frames = self.system.frames(q, v);
+        let lines = tether_lines(&self.system, &self.links, &frames, q, v);
+        let corners = super::snapshot::box_corners(&self.system, &frames);
         let files = [
-            (
-                format!("{stem}_tether.vtp"),
-                tether_polydata(&tether_lines(&self.system, q, v)),
-            ),
-            (
-                format!("{stem}_bodies.vtp"),
-                bodies_polydata(&body_corners(&self.system, q, v)),
-            ),
+            (format!("{stem}_tether.vtp"), tether_polydata(&lines)),
+            (format!("{stem}_bodies.vtp"), bodies_polydata(&corners)),
         ];
         let mut entries = String::new();
         for (part, (name, text)) in files.iter().enumerate() {
