@@ -154,13 +154,31 @@ fn check_summary_against_trajectory(dir: &Path) -> Value {
         summary["min_distance"]
     );
 
-    // Tumble rate: the samples' range, the first and the last sample.
+    // Tumble rate: its range is located on the solution, so it encloses the samples' range
+    // (1e-12 relative: the samples are written with 13 digits) and lies within the largest
+    // change between neighbouring samples of it; the first and the last sample.
     let w = column(&csv, "target_w");
     let close = |a: f64, b: f64| (a - b).abs() <= 1e-10 * b.abs().max(1e-300);
     let w_min = w.iter().copied().fold(f64::INFINITY, f64::min);
     let w_max = w.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    assert!(close(get("target_omega_min"), w_min), "{w_min}");
-    assert!(close(get("target_omega_max"), w_max), "{w_max}");
+    let w_step = w
+        .windows(2)
+        .map(|p| (p[1] - p[0]).abs())
+        .fold(0.0, f64::max);
+    let (located_min, located_max) = (get("target_omega_min"), get("target_omega_max"));
+    eprintln!("|ω| located [{located_min:.12}, {located_max:.12}], samples [{w_min:.12}, {w_max:.12}], largest change {w_step:.3e}");
+    assert!(
+        located_min <= w_min * (1.0 + 1e-12) && located_min >= w_min - w_step,
+        "{located_min} vs {w_min}"
+    );
+    assert!(
+        located_max >= w_max * (1.0 - 1e-12) && located_max <= w_max + w_step,
+        "{located_max} vs {w_max}"
+    );
+    assert_eq!(
+        summary["statistics"]["target_omega_max"]["value"],
+        summary["target_omega_max"]
+    );
     assert!(close(get("target_omega_start"), w[0]));
     assert!(close(get("target_omega_end"), *w.last().unwrap()));
 

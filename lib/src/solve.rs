@@ -100,9 +100,10 @@ pub struct Statistics {
     /// Smallest chaser–target centre-of-mass distance on the solution (located on each step's
     /// dense output exactly as [`Statistics::min_tension`] is), m, and when, s.
     pub min_distance: Extremum,
-    /// Smallest target |ω| over the output samples, rad/s, and its sample's time, s.
+    /// Smallest target |ω| on the solution (located on each step's dense output exactly as
+    /// [`Statistics::min_tension`] is), rad/s, and when, s.
     pub target_omega_min: Extremum,
-    /// Largest target |ω| over the output samples, rad/s, and its sample's time, s.
+    /// Largest target |ω| on the solution, located the same way, rad/s, and when, s.
     pub target_omega_max: Extremum,
     /// The slack episodes of the chaser-end segment, from `tether_events` and the segment's
     /// state at the start ([`SlackEpisodes`]).
@@ -141,6 +142,8 @@ enum Tracked {
     Probe(TensionProbe),
     /// The chaser–target centre-of-mass distance ([`body_distance`]).
     Distance,
+    /// The target's angular speed |ω| ([`target_omega_norm`]).
+    TargetOmega,
 }
 
 /// Interior samples per step at which [`Extrema`] evaluates the tension.
@@ -195,7 +198,13 @@ pub fn body_distance(system: &System, q: &[f64]) -> f64 {
     d.norm()
 }
 
-/// The tracked value at t on a step's dense output: the probe's, or the body distance.
+/// The target's angular speed |ω| in (q, v), rad/s.
+pub fn target_omega_norm(system: &System, q: &[f64], v: &[f64]) -> f64 {
+    system.frames(q, v)[1].omega.norm()
+}
+
+/// The tracked value at t on a step's dense output: the probe's, the body distance or the
+/// target's |ω|.
 fn tracked_value(
     system: &System,
     tracked: Tracked,
@@ -209,6 +218,11 @@ fn tracked_value(
         Tracked::Distance => {
             dense.state_at(t, qv);
             body_distance(system, &qv[..system.nq])
+        }
+        Tracked::TargetOmega => {
+            dense.state_at(t, qv);
+            let (q, v) = qv.split_at(system.nq);
+            target_omega_norm(system, q, v)
         }
     }
 }
@@ -264,6 +278,13 @@ impl Extrema {
     /// a tension, located the same way, started at t = 0 in q.
     pub fn body_distance(system: &System, q: &[f64]) -> Extrema {
         Extrema::tracking(system, Tracked::Distance, 0.0, body_distance(system, q))
+    }
+
+    /// A tracker of the target's |ω| ([`target_omega_norm`]), located the same way, started at
+    /// t = 0 in (q, v).
+    pub fn target_omega(system: &System, q: &[f64], v: &[f64]) -> Extrema {
+        let value = target_omega_norm(system, q, v);
+        Extrema::tracking(system, Tracked::TargetOmega, 0.0, value)
     }
 
     /// Largest value and its time.
@@ -617,23 +638,10 @@ struct SampleStatistics {
     max_constraint_residual: f64,
     max_energy_change: f64,
     max_quaternion_norm_error: f64,
-    /// Smallest and largest target |ω| and their samples' times.
-    omega_min: Option<Extremum>,
-    omega_max: Option<Extremum>,
 }
 
 impl SampleStatistics {
     fn add(&mut self, r: &Record) {
-        let w = Extremum {
-            value: r.target_omega_norm,
-            time: r.t,
-        };
-        if self.omega_min.is_none_or(|m| w.value < m.value) {
-            self.omega_min = Some(w);
-        }
-        if self.omega_max.is_none_or(|m| w.value > m.value) {
-            self.omega_max = Some(w);
-        }
         let e0 = *self.e0.get_or_insert(r.energy);
         self.max_constraint_residual = self.max_constraint_residual.max(r.constraint_residual);
         self.max_energy_change = self.max_energy_change.max((r.energy - e0).abs());
@@ -680,6 +688,7 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
     let (q0, v0) = dae.system.initial_state();
     let mut extrema = Extrema::new(&dae.system, dae.system.chaser_tension, &q0, &v0);
     let mut distance = Extrema::body_distance(&dae.system, &q0);
+    let mut omega = Extrema::target_omega(&dae.system, &q0, &v0);
     let mut events = EventLocator::new(&dae.system, &q0, &v0);
     let chaser_end = events.chaser_end();
     let mut sample_statistics = SampleStatistics::default();
@@ -717,6 +726,7 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
         integrate(&dae, options, times, &mut observe, &mut |dense| {
             extrema.step(system, dense);
             distance.step(system, dense);
+            omega.step(system, dense);
             events.step(system, dense);
             t_step = dense.interval().1;
             dense.state_at(t_step, &mut step_state);
@@ -797,8 +807,8 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
         }
         .to_string(),
         min_distance: distance.min().later(t_start),
-        target_omega_min: sample_statistics.omega_min.unwrap_or(Extremum::NONE),
-        target_omega_max: sample_statistics.omega_max.unwrap_or(Extremum::NONE),
+        target_omega_min: omega.min().later(t_start),
+        target_omega_max: omega.max().later(t_start),
         chaser_end_slack,
     };
     Outcome {

@@ -90,9 +90,9 @@ pub struct Summary<'a> {
     pub min_distance: f64,
     /// Its time, s.
     pub min_distance_time: f64,
-    /// Smallest target |ω| over the output samples, rad/s.
+    /// Smallest target |ω| on the solution, rad/s ([`Statistics::target_omega_min`]).
     pub target_omega_min: f64,
-    /// Largest target |ω| over the output samples, rad/s.
+    /// Largest target |ω| on the solution, rad/s ([`Statistics::target_omega_max`]).
     pub target_omega_max: f64,
     /// Slack episodes of the chaser-end segment: count, total time, the first intervals.
     pub chaser_end_slack: &'a SlackEpisodes,
