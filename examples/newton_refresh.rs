@@ -7,8 +7,10 @@
 //! ```
 //!
 //! Arguments: scenario file, end time (s), rtol, method, and optionally the iteration limit
-//! (`none` for off) and the minimum steps; without them it runs off, then the defaults. The
-//! model is ANCF. Prints, per run, the work (steps, rejected steps, residual and Jacobian
+//! (`none` for off), the minimum steps and `stage` (also refresh J within a step when a stage
+//! fails, `ImplicitTuning::stage_jacobian_refresh`); without them it runs off, then the
+//! defaults. The model is ANCF; the environment variable `NORM` (`state` or `motion`)
+//! overrides the scenario's error norm. Prints, per run, the work (steps, rejected steps, residual and Jacobian
 //! evaluations, factorisations), the wall time and the target's |ω| and position at the end.
 
 use std::ops::ControlFlow;
@@ -25,7 +27,9 @@ use tether_dae::system::System;
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.len() < 4 {
-        return Err("usage: newton_refresh FILE T_END RTOL METHOD [LIMIT|none] [MIN_STEPS]".into());
+        return Err(
+            "usage: newton_refresh FILE T_END RTOL METHOD [LIMIT|none] [MIN_STEPS] [stage]".into(),
+        );
     }
     let (t_end, rtol): (f64, f64) = (args[1].parse()?, args[2].parse()?);
     let method: IntegratorKind = args[3].parse().map_err(|e| format!("{e:?}"))?;
@@ -33,6 +37,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         model: Some("ancf".into()),
         rtol: Some(rtol),
         t_end: Some(t_end),
+        norm: std::env::var("NORM").ok(),
         ..Overrides::default()
     };
     let config = load_with(Path::new(&args[0]), &overrides)?;
@@ -59,12 +64,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             vec![(limit, min_steps)]
         }
     };
+    let stage = args.get(6).is_some_and(|a| a == "stage");
     let times = options.output_times();
     let (nq, nv) = (dae.layout.nq, dae.layout.nv);
     for (limit, min_steps) in runs {
         let tuning = ImplicitTuning {
             jacobian_refresh_iterations: limit,
             jacobian_refresh_min_steps: min_steps,
+            stage_jacobian_refresh: stage,
             ..defaults
         };
         let mut last = None;
@@ -92,7 +99,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         };
         let r = last.ok_or("no sample")?;
         println!(
-            "{} rtol {rtol:e}, refresh {limit:?} min {min_steps}: {} steps ({} rejected), {} residuals, {} Jacobians, {} factorisations, {wall:.2} s; t {} |ω| {:.10} x {:.9} y {:.9}; {status}",
+            "{} rtol {rtol:e}, refresh {limit:?} min {min_steps} stage {stage}: {} steps ({} rejected), {} residuals, {} Jacobians, {} factorisations, {wall:.2} s; t {} |ω| {:.10} x {:.9} y {:.9}; {status}",
             method.name(), c.steps, c.rejected_steps, c.residual_evaluations, c.jacobian_evaluations,
             c.factorisations, r.t, r.target_omega_norm, r.target_position[0], r.target_position[1]
         );

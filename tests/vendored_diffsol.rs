@@ -346,6 +346,15 @@ fn error_atol_takes_a_component_out_of_the_error_test_only() {
 /// ESDIRK34 on the DAE chain with `sdirk_jacobian_refresh_iterations = limit`: (accepted steps,
 /// Newton iterations, Newton-matrix set-ups after accepted steps, final y).
 fn esdirk_refresh_run(limit: Option<f64>, min_steps: usize) -> (usize, usize, usize, Vec<f64>) {
+    esdirk_refresh_run_staged(limit, min_steps, false)
+}
+
+/// [`esdirk_refresh_run`] with `sdirk_stage_jacobian_refresh = stage`.
+fn esdirk_refresh_run_staged(
+    limit: Option<f64>,
+    min_steps: usize,
+    stage: bool,
+) -> (usize, usize, usize, Vec<f64>) {
     let mut problem = chain_dae!(DAE_RTOL, DAE_ATOL);
     assert_eq!(
         problem.ode_options.sdirk_jacobian_refresh_iterations, None,
@@ -354,6 +363,11 @@ fn esdirk_refresh_run(limit: Option<f64>, min_steps: usize) -> (usize, usize, us
     assert_eq!(problem.ode_options.sdirk_jacobian_refresh_min_steps, 0);
     problem.ode_options.sdirk_jacobian_refresh_iterations = limit;
     problem.ode_options.sdirk_jacobian_refresh_min_steps = min_steps;
+    assert!(
+        !problem.ode_options.sdirk_stage_jacobian_refresh,
+        "default must be off"
+    );
+    problem.ode_options.sdirk_stage_jacobian_refresh = stage;
     problem.ode_options.max_number_timesteps = 100_000;
     let tableau = Tableau::<f64>::esdirk34();
     let mut state = problem.rk_state_and_consistent::<LS>(&tableau).unwrap();
@@ -394,4 +408,14 @@ fn sdirk_jacobian_refresh_iterations_refreshes_after_slow_steps_only() {
         setups_4 <= steps_4 / 4 + setups && setups_4 > setups,
         "{setups_4} set-ups in {steps_4} steps"
     );
+}
+
+#[test]
+fn sdirk_stage_jacobian_refresh_changes_nothing_where_no_stage_fails() {
+    // On the linear chain no stage's Newton iteration fails (its Jacobian is exact), so the
+    // retry never runs: the option on gives the run without it bit for bit. (Its effect, where
+    // stages do fail, is measured by examples/newton_refresh.rs.)
+    let off = esdirk_refresh_run_staged(None, 0, false);
+    let on = esdirk_refresh_run_staged(None, 0, true);
+    assert_eq!(on, off);
 }

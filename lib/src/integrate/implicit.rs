@@ -141,6 +141,16 @@ pub struct ImplicitTuning {
     /// With `jacobian_refresh_iterations`: the least number of steps since J was last
     /// evaluated before a slow step evaluates it again (default 0).
     pub jacobian_refresh_min_steps: usize,
+    /// ESDIRKs and TR-BDF2: when a stage after the first implicit one fails to converge,
+    /// evaluate J at the state of the stage before it and solve the stage again, once (the
+    /// vendored diffsol's `sdirk_stage_jacobian_refresh`): a Jacobian that follows the rotation
+    /// within a step. Off by default (also in [`ImplicitTuning::for_method`]). Measured on the
+    /// taut Kevlar case with the `motion` norm over 20 s (`examples/newton_refresh.rs`):
+    /// ESDIRK547 at rtol 1e-6 2,330 → 1,081 steps (2,942 → 699 rejected), 3.81 → 1.40 s, the
+    /// target's |ω| at 20 s 7.6e-5 rad/s from the reference instead of 1.1e-5 (the motion norm
+    /// lets the longer steps err more); ESDIRK436 at 1e-8 3.25 → 2.60 s. With the `state` norm,
+    /// where stages rarely fail, it changes almost nothing (33,901 → 33,895 residuals over 2 s).
+    pub stage_jacobian_refresh: bool,
     /// Solve the Newton systems with the position and velocity rows eliminated
     /// ([`super::reduced_lu`]; default true). Off: diffsol's `FaerSparseLU` on the full matrix.
     /// Both solve the same systems to round-off; the reduced solve is the faster (measured on
@@ -208,6 +218,7 @@ impl Default for ImplicitTuning {
             threshold_to_update_jacobian: 0.3,
             jacobian_refresh_iterations: None,
             jacobian_refresh_min_steps: 0,
+            stage_jacobian_refresh: false,
             reduced_lu: true,
         }
     }
@@ -466,6 +477,7 @@ fn build_problem<'d>(
         bdf_max_order: options.max_order,
         sdirk_jacobian_refresh_iterations: tuning.jacobian_refresh_iterations,
         sdirk_jacobian_refresh_min_steps: tuning.jacobian_refresh_min_steps,
+        sdirk_stage_jacobian_refresh: tuning.stage_jacobian_refresh,
         ..OdeSolverOptions::default()
     };
     Ok(problem)
