@@ -343,14 +343,10 @@ fn error_atol_takes_a_component_out_of_the_error_test_only() {
     }
 }
 
-/// ESDIRK34 on the DAE chain with `sdirk_jacobian_refresh_iterations = limit`: (accepted steps,
-/// Newton iterations, Newton-matrix set-ups after accepted steps, final y).
-fn esdirk_refresh_run(limit: Option<f64>, min_steps: usize) -> (usize, usize, usize, Vec<f64>) {
-    esdirk_refresh_run_staged(limit, min_steps, false)
-}
-
-/// [`esdirk_refresh_run`] with `sdirk_stage_jacobian_refresh = stage`.
-fn esdirk_refresh_run_staged(
+/// ESDIRK34 on the DAE chain with `sdirk_jacobian_refresh_iterations = limit`,
+/// `sdirk_jacobian_refresh_min_steps = min_steps` and `sdirk_stage_jacobian_refresh = stage`:
+/// (accepted steps, Newton iterations, Newton-matrix set-ups after accepted steps, final y).
+fn esdirk_refresh_run(
     limit: Option<f64>,
     min_steps: usize,
     stage: bool,
@@ -392,12 +388,12 @@ fn sdirk_jacobian_refresh_iterations_refreshes_after_slow_steps_only() {
     // without the patch the field does not exist.
     // With a minimum of 4 steps since the last evaluation, the refreshes after slow steps come
     // at most every 4 steps.
-    let (steps, iterations, setups, y) = esdirk_refresh_run(None, 0);
-    let (steps_1, _, setups_1, _) = esdirk_refresh_run(Some(1.0), 0);
-    let (steps_4, _, setups_4, _) = esdirk_refresh_run(Some(1.0), 4);
+    let (steps, iterations, setups, y) = esdirk_refresh_run(None, 0, false);
+    let (steps_1, _, setups_1, _) = esdirk_refresh_run(Some(1.0), 0, false);
+    let (steps_4, _, setups_4, _) = esdirk_refresh_run(Some(1.0), 4, false);
     let none = (steps, iterations, setups, y);
-    assert_eq!(esdirk_refresh_run(Some(1e9), 0), none);
-    assert_eq!(esdirk_refresh_run(Some(1.0), usize::MAX), none);
+    assert_eq!(esdirk_refresh_run(Some(1e9), 0, false), none);
+    assert_eq!(esdirk_refresh_run(Some(1.0), usize::MAX, false), none);
     eprintln!(
         "none: {steps} steps, {iterations} iterations, {setups} set-ups; limit 1: {steps_1} \
          steps, {setups_1} set-ups; limit 1 every 4 steps: {steps_4} steps, {setups_4} set-ups"
@@ -415,7 +411,7 @@ fn sdirk_stage_jacobian_refresh_changes_nothing_where_no_stage_fails() {
     // On the linear chain no stage's Newton iteration fails (its Jacobian is exact), so the
     // retry never runs: the option on gives the run without it bit for bit. (Its effect, where
     // stages do fail, is measured by examples/newton_refresh.rs.)
-    let off = esdirk_refresh_run_staged(None, 0, false);
-    let on = esdirk_refresh_run_staged(None, 0, true);
+    let off = esdirk_refresh_run(None, 0, false);
+    let on = esdirk_refresh_run(None, 0, true);
     assert_eq!(on, off);
 }

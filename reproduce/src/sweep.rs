@@ -149,7 +149,6 @@ fn model_name<S: serde::Serializer>(m: &ModelKind, s: S) -> Result<S::Ok, S::Err
 pub fn sweep_case(root: &Path, settings: &SweepSettings, model: ModelKind, rate: f64) -> SweepCase {
     let start = Instant::now();
     let mut run = Run::empty(Layout::Single, model, Variation::Scenario);
-    let mut step = None;
     let case = load(
         root,
         KEVLAR,
@@ -160,7 +159,7 @@ pub fn sweep_case(root: &Path, settings: &SweepSettings, model: ModelKind, rate:
     .and_then(|config| {
         // The snap-resolving step from the file just loaded (the tether is the same for
         // every model), the others from the settings.
-        step = match settings.step {
+        let step = match settings.step {
             SweepStep::Snap => Some(snap_step_of(
                 &config,
                 settings.lumped_points,
@@ -188,9 +187,10 @@ pub fn sweep_case(root: &Path, settings: &SweepSettings, model: ModelKind, rate:
                 s.solver.max_steps = Some(m as i64);
             }
         })
+        .map(|config| (config, step))
     });
     match case {
-        Ok(config) => {
+        Ok((config, step)) => {
             let run_settings = RunSettings {
                 t_end: settings.t_end,
                 integrator: settings.integrator,

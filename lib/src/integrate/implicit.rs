@@ -163,14 +163,19 @@ pub struct ImplicitTuning {
 ///
 /// With a fresh J a stage converges in about 2 iterations; diffsol's modified Newton keeps J
 /// for up to `update_rhs_jacobian_after_steps` steps, and on a rotating stiff tether J then
-/// lags the rotation and a stage takes 2.5–4. Measured with ESDIRK547 at rtol 1e-6 over 2 s
-/// (residual evaluations, Jacobians, wall time; none → 2.5): taut Kevlar case 42,643 → 33,901,
-/// 41 → 65, 1.63 → 1.34 s (ESDIRK436 23,678 → 15,217 residuals, 0.93 → 0.62 s; ESDIRK34
-/// 15,704 → 11,883, 0.66 → 0.55 s); the paper's sub-tether ANCF case 93,880 → 87,163, 1.93 →
-/// 1.72 s; the tumbling Kevlar case over 1 s 133,033 → 102,760, 2.26 → 2.02 s; the paper's
-/// single tether over 5 s unchanged within timing noise (0.32–0.39 s against 0.34–0.42 s).
-/// Not for TR-BDF2: on the tumbling case it took 3,893 Jacobians instead of 502 and 2.36 s
-/// instead of 1.64 s (at 3: unchanged), and on the taut case it gained nothing (1.13 → 1.11 s).
+/// lags the rotation and a stage takes 2.5–4. Measured with the final settings (this limit and
+/// [`JACOBIAN_REFRESH_MIN_STEPS`]) against the refresh off, in one process each (`cargo run
+/// --release --example newton_refresh -- FILE T RTOL METHOD`; residual evaluations, Jacobians,
+/// wall time): taut Kevlar case over 2 s at rtol 1e-6, ESDIRK547 42,643 → 33,901, 41 → 65,
+/// 1.96 → 1.56 s; ESDIRK436 23,678 → 15,427, 1.31 → 0.71 s; ESDIRK34 15,704 → 12,065, 0.73 →
+/// 0.57 s. Tumbling Kevlar case over 1 s, ESDIRK547: at rtol 1e-6 133,033 → 117,522, 2.50 →
+/// 2.23 s; at 1e-7 216,250 → 194,320, 4.06 → 3.63 s. The paper's single tether over 5 s,
+/// ESDIRK547: 29,004 → 21,796, 0.37 → 0.28 s. The paper's sub-tether case over 2 s, ESDIRK547,
+/// is the one that loses: 93,880 → 98,149 residuals, 1.93 → 2.03 s (its steps are set by
+/// ~600 slack/taut switches per second, not by the rotation).
+/// Not for TR-BDF2 (same command, with `2.5 10` against `none 10`): on the tumbling case over
+/// 1 s it took 806 Jacobians instead of 502 and 2.74 s instead of 1.91 s, on the taut case over
+/// 2 s 1.12 s instead of 1.29 s; a loss where the snaps are, so it stays off there.
 pub const JACOBIAN_REFRESH_ITERATIONS: f64 = 2.5;
 
 /// Least number of steps since J was evaluated before a slow step evaluates it again
