@@ -280,24 +280,41 @@ impl Csr {
             *v = a[p];
         }
     }
-    /// Σ_c row(r)_c x_c (four partial sums, so that the additions do not form one chain).
-    #[inline]
-    fn row_dot(&self, r: usize, x: &[f64]) -> f64 {
-        let k = self.ptr[r]..self.ptr[r + 1];
-        let (col, val) = (&self.col[k.clone()], &self.val[k]);
-        let mut acc = [0.0; 4];
-        let mut cc = col.chunks_exact(4);
-        let mut vc = val.chunks_exact(4);
-        for (c, v) in (&mut cc).zip(&mut vc) {
-            for l in 0..4 {
-                acc[l] += v[l] * x[c[l]];
+    /// out[r] −= Σ_c row(r)_c x_c for every row, in one pass (one call per block instead of one
+    /// per row: the q and v rows have one to three entries, and a call per row cost 7 % of an
+    /// ESDIRK547 run on the taut Kevlar case). Rows of up to [`Csr::SHORT_ROW`] entries are
+    /// summed in a plain loop; longer rows with four partial sums, so that the additions do not
+    /// form one chain. Both sum in the same order as before the one-pass form, so the results
+    /// are the same to the bit.
+    fn sub_products(&self, out: &mut [f64], x: &[f64]) {
+        debug_assert_eq!(out.len() + 1, self.ptr.len());
+        for (o, w) in out.iter_mut().zip(self.ptr.windows(2)) {
+            let (col, val) = (&self.col[w[0]..w[1]], &self.val[w[0]..w[1]]);
+            if col.len() <= Self::SHORT_ROW {
+                let mut acc = 0.0;
+                for (&c, &v) in col.iter().zip(val) {
+                    acc += v * x[c];
+                }
+                *o -= acc;
+                continue;
             }
+            let mut acc = [0.0; 4];
+            let mut cc = col.chunks_exact(4);
+            let mut vc = val.chunks_exact(4);
+            for (c, v) in (&mut cc).zip(&mut vc) {
+                for l in 0..4 {
+                    acc[l] += v[l] * x[c[l]];
+                }
+            }
+            for (&c, &v) in cc.remainder().iter().zip(vc.remainder()) {
+                acc[0] += v * x[c];
+            }
+            *o -= (acc[0] + acc[1]) + (acc[2] + acc[3]);
         }
-        for (&c, &v) in cc.remainder().iter().zip(vc.remainder()) {
-            acc[0] += v * x[c];
-        }
-        (acc[0] + acc[1]) + (acc[2] + acc[3])
     }
+
+    /// Rows summed without partial sums by [`Csr::sub_products`].
+    const SHORT_ROW: usize = 3;
 }
 
 /// A connected block of A_qq with more than one unknown, factored densely.
@@ -865,15 +882,12 @@ impl Reduced {
             for ((tk, &rv), &d) in t.iter_mut().zip(yv.iter()).zip(&self.vdiag_inv) {
                 *tk = rv * d;
             }
-            for (i, zi) in z.iter_mut().enumerate() {
-                *zi = yq[i] - self.qv_rows.row_dot(i, t);
-            }
+            z.copy_from_slice(yq);
+            self.qv_rows.sub_products(z, t);
             self.qsolve(z);
         }
         // r̃_R = r_R − [A_Rq A_Rv] [z; t]
-        for (r, yr) in yr.iter_mut().enumerate() {
-            *yr -= self.rqv_rows.row_dot(r, &zt);
-        }
+        self.rqv_rows.sub_products(yr, &zt);
         // S x_R = r̃_R
         {
             let lu = LuRef::new_unchecked(&self.symbolic, &self.numeric);
@@ -883,13 +897,10 @@ impl Reduced {
         }
         // δv = t − P δa
         let t = &zt[nq..];
-        for (k, yk) in yv.iter_mut().enumerate() {
-            *yk = t[k] - self.p_rows.row_dot(k, yr);
-        }
+        yv.copy_from_slice(t);
+        self.p_rows.sub_products(yv, yr);
         // δq = A_qq⁻¹ (r_q − A_qv δv)
-        for (i, yi) in yq.iter_mut().enumerate() {
-            *yi -= self.qv_rows.row_dot(i, yv);
-        }
+        self.qv_rows.sub_products(yq, yv);
         self.qsolve(yq);
     }
 
