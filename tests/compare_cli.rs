@@ -46,11 +46,18 @@ fn json_output_parses_and_reports_every_run() {
             "peak_tension_error",
             "max_constraint_residual",
             "energy_drift",
+            "within_criteria",
             "status",
         ] {
             assert!(r.get(key).is_some(), "missing {key} in {r}");
         }
         assert_eq!(r["status"], "ok");
+        // The default criteria: 1e-4 in position and ω, 1 % in the true peak.
+        let e = |k: &str| r[k].as_f64().unwrap();
+        let within = e("position_error") <= 1e-4
+            && e("omega_error") <= 1e-4
+            && e("peak_tension_error") <= 1e-2;
+        assert_eq!(r["within_criteria"].as_bool(), Some(within), "{r}");
     }
     // Before the first slack (0.129 s) every run converges: at rtol 1e-7 the implicit methods'
     // position and ω errors are below 1e-4 of the motion (measured ~1e-6..1e-5).
@@ -109,6 +116,75 @@ fn scaling_study_reports_its_rows_and_their_fitted_exponent() {
 }
 
 #[test]
+fn the_table_names_the_fastest_run_within_the_criteria_or_none() {
+    let args = [
+        "models/paper-single-tether.toml",
+        "--t-end",
+        "0.05",
+        "--elements",
+        "3",
+        "--rtol",
+        "1e-6",
+        "--methods",
+        "bdf",
+    ];
+    let (code, stdout, stderr) = compare(&args);
+    assert_eq!(code, 0, "{stderr}");
+    // Before the first slack every run here is well inside the defaults (position and ω errors
+    // below 1e-4, measured 1e-9..1e-5): the line names one of them.
+    assert!(stdout.contains("fastest within them"), "{stdout}");
+    // No run has an error of 1e-30 (RK4 against its own halving differs by ~1e-10 at least).
+    let (code, stdout, stderr) =
+        compare(&[&args[..], &["--criteria", "1e-30,1e-30,1e-30"]].concat());
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("no run within them"), "{stdout}");
+    assert!(!stdout.contains(" yes "), "{stdout}");
+}
+
+#[test]
+fn fastest_within_picks_the_least_wall_time_among_the_rows_within() {
+    use tether_dae::compare::{fastest_within, Criteria, Row};
+    let row = |case: &str, wall: f64, err: f64, status: &str| {
+        let mut r = Row {
+            case: case.into(),
+            method: "bdf".into(),
+            rtol: Some(1e-6),
+            step: None,
+            wall_time: wall,
+            steps: 1,
+            residual_evaluations: 1,
+            jacobian_evaluations: 1,
+            factorisations: 1,
+            position_error: err,
+            omega_error: err,
+            peak_tension_error: err,
+            peak_tension: 1.0,
+            max_constraint_residual: 0.0,
+            energy_drift: 0.0,
+            speedup_vs_rk4: 1.0,
+            within_criteria: false,
+            status: status.into(),
+        };
+        r.within_criteria = Criteria::default().holds(&r);
+        r
+    };
+    let rows = vec![
+        row("a", 3.0, 1e-6, "ok"),
+        row("a", 1.0, 1e-3, "ok"), // faster, outside (position 1e-3 > 1e-4)
+        row("a", 2.0, 1e-6, "ok"), // the fastest within
+        row("a", 0.5, 1e-9, "failed"), // a failed run never counts
+        row("a", 0.1, f64::NAN, "ok"), // nor a NaN error
+        row("b", 1.0, 1e-2, "ok"), // outside in position and ω
+    ];
+    let best = fastest_within(&rows);
+    assert_eq!(best.len(), 2);
+    assert_eq!(best[0].0, "a");
+    assert_eq!(best[0].1.map(|r| r.wall_time), Some(2.0));
+    assert_eq!(best[1].0, "b");
+    assert!(best[1].1.is_none());
+}
+
+#[test]
 fn fitted_exponent_recovers_a_known_power_law() {
     // Rows of wall = 3·n^0.81 s/s (the README's measured ESDIRK547 law) at 10..1000 elements
     // give 0.81 to round-off (1e-12); a failed row, whatever its time, is left out.
@@ -148,6 +224,9 @@ fn out_of_range_settings_are_one_line_errors_before_any_run() {
         ["--rk4-runs=60"],
         ["--scaling=0"],
         ["--scaling=1000000"],
+        ["--criteria=1e-4,1e-4"],
+        ["--criteria=1e-4,0,1e-2"],
+        ["--criteria=1e-4,inf,1e-2"],
     ] {
         let mut all = vec!["models/paper-single-tether.toml"];
         all.extend(args);

@@ -3,11 +3,16 @@
 //! For each method and setting — BDF, ESDIRK34 and TR-BDF2 at several relative tolerances,
 //! RK4 at its largest stable step and its halvings — one run is made and compared with a
 //! reference run: RK4 at one more halving than the finest RK4 run of the table (RK4 resolves
-//! every axial mode, and the table's RK4 rows show how far the reference is converged). Errors, all from the output samples:
+//! every axial mode, and the table's RK4 rows show how far the reference is converged).
+//! Errors (position and ω from the output samples, the peak from the solutions):
 //! - position: max_t |r_T − r_T,ref| / max_t |r_T,ref(t) − r_T,ref(0)| (relative to the target's
 //!   displacement, not to its distance from the origin);
 //! - angular velocity: max_t |ω_T − ω_T,ref| / max_t |ω_T,ref|;
-//! - peak tension: |max_t T − max_t T_ref| / max_t T_ref (chaser end).
+//! - peak tension: |max_t T − max_t T_ref| / max_t T_ref (chaser end), each peak located on
+//!   its run's dense output ([`crate::solve::Extrema`]), not on the samples.
+//!
+//! Each row is marked within [`Criteria`] or not, and [`fastest_within`] picks, per case, the
+//! fastest run that is: the figure the README's performance tables quote.
 
 use std::path::{Path, PathBuf};
 
@@ -54,8 +59,60 @@ pub struct Row {
     pub energy_drift: f64,
     /// Wall time of the RK4 run at the largest stable step divided by this run's.
     pub speedup_vs_rk4: f64,
+    /// Whether the run finished and its three errors are within the comparison's [`Criteria`].
+    pub within_criteria: bool,
     /// "ok", or the failure.
     pub status: String,
+}
+
+/// Largest errors (relative, as in [`Row`]) a run may have to count as accurate.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Criteria {
+    /// Target position error.
+    pub position: f64,
+    /// Target angular-velocity error.
+    pub omega: f64,
+    /// True-peak tension error.
+    pub peak: f64,
+}
+
+impl Default for Criteria {
+    /// 1e-4 in position and ω, 1 % in the true peak: the criteria of the README's performance
+    /// tables (issue 8).
+    fn default() -> Criteria {
+        Criteria {
+            position: 1e-4,
+            omega: 1e-4,
+            peak: 1e-2,
+        }
+    }
+}
+
+impl Criteria {
+    /// Whether a row finished and meets all three bounds (a NaN error never does).
+    pub fn holds(&self, r: &Row) -> bool {
+        r.status == "ok"
+            && r.position_error <= self.position
+            && r.omega_error <= self.omega
+            && r.peak_tension_error <= self.peak
+    }
+}
+
+/// Per case (in the rows' order), the fastest row within the criteria, or `None` if no row of
+/// that case is.
+pub fn fastest_within(rows: &[Row]) -> Vec<(&str, Option<&Row>)> {
+    let mut cases: Vec<&str> = rows.iter().map(|r| r.case.as_str()).collect();
+    cases.dedup();
+    cases
+        .into_iter()
+        .map(|case| {
+            let best = rows
+                .iter()
+                .filter(|r| r.case == case && r.within_criteria)
+                .min_by(|a, b| a.wall_time.total_cmp(&b.wall_time));
+            (case, best)
+        })
+        .collect()
 }
 
 /// A case to compare.
@@ -80,6 +137,8 @@ pub struct Settings {
     pub output_interval: f64,
     /// Implicit methods to run (RK4 always runs: it is the reference and the baseline).
     pub methods: Vec<IntegratorKind>,
+    /// Errors within which a run counts as accurate.
+    pub criteria: Criteria,
 }
 
 /// Errors of `run` against `reference` (see the module documentation): position and ω from
@@ -286,6 +345,7 @@ pub fn compare_case(
             max_constraint_residual: st.max_constraint_residual,
             energy_drift: st.energy_drift,
             speedup_vs_rk4: f64::NAN,
+            within_criteria: false,
             status,
         });
     };
@@ -325,12 +385,14 @@ pub fn compare_case(
     let rk4_time = rows.first().map(|r| r.wall_time).unwrap_or(f64::NAN);
     for r in &mut rows {
         r.speedup_vs_rk4 = rk4_time / r.wall_time;
+        r.within_criteria = settings.criteria.holds(r);
     }
     Ok(rows)
 }
 
-/// A readable table of the rows.
-pub fn table(rows: &[Row]) -> String {
+/// A readable table of the rows ("within" marks the rows within the criteria), with, per case,
+/// the fastest run within `criteria`.
+pub fn table(rows: &[Row], criteria: &Criteria) -> String {
     let mut s = String::new();
     let mut case = "";
     for r in rows {
@@ -338,8 +400,8 @@ pub fn table(rows: &[Row]) -> String {
             case = &r.case;
             s += &format!("\n{case}\n");
             s += &format!(
-                "{:<9} {:>9} {:>10} {:>9} {:>8} {:>8} {:>7} {:>7} {:>9} {:>9} {:>9} {:>10} {:>9} {:>9}  {}\n",
-                "method", "rtol", "step (s)", "wall (s)", "steps", "f evals", "J evals", "LU", "pos err", "ω err", "peak err", "peak T (N)", "max |Φ|", "vs RK4", "status"
+                "{:<9} {:>9} {:>10} {:>9} {:>8} {:>8} {:>7} {:>7} {:>9} {:>9} {:>9} {:>10} {:>9} {:>9} {:>6}  {}\n",
+                "method", "rtol", "step (s)", "wall (s)", "steps", "f evals", "J evals", "LU", "pos err", "ω err", "peak err", "peak T (N)", "max |Φ|", "vs RK4", "within", "status"
             );
         }
         let opt = |x: Option<f64>, w: usize| {
@@ -347,7 +409,7 @@ pub fn table(rows: &[Row]) -> String {
                 .unwrap_or_else(|| format!("{:>w$}", "-"))
         };
         s += &format!(
-            "{:<9} {} {} {:>9.3} {:>8} {:>8} {:>7} {:>7} {:>9.2e} {:>9.2e} {:>9.2e} {:>10.4} {:>9.1e} {:>8.1}x  {}\n",
+            "{:<9} {} {} {:>9.3} {:>8} {:>8} {:>7} {:>7} {:>9.2e} {:>9.2e} {:>9.2e} {:>10.4} {:>9.1e} {:>8.1}x {:>6}  {}\n",
             r.method,
             opt(r.rtol, 9),
             opt(r.step, 10),
@@ -362,8 +424,30 @@ pub fn table(rows: &[Row]) -> String {
             r.peak_tension,
             r.max_constraint_residual,
             r.speedup_vs_rk4,
+            if r.within_criteria { "yes" } else { "no" },
             r.status
         );
+    }
+    s += &format!(
+        "\nwithin the criteria: relative errors in position <= {:e}, in ω <= {:e}, in the true peak <= {:e}\n",
+        criteria.position, criteria.omega, criteria.peak
+    );
+    for (case, best) in fastest_within(rows) {
+        s += &match best {
+            Some(r) => format!(
+                "{case}: fastest within them {}{}, {:.3} s, {:.1}x RK4\n",
+                r.method,
+                r.rtol
+                    .map(|t| format!(" at rtol {t:e}"))
+                    .unwrap_or_else(|| r
+                        .step
+                        .map(|h| format!(" at h = {h:.3e} s"))
+                        .unwrap_or_default()),
+                r.wall_time,
+                r.speedup_vs_rk4
+            ),
+            None => format!("{case}: no run within them\n"),
+        };
     }
     s
 }
@@ -481,6 +565,7 @@ pub fn scaling(
                 rk4_runs: 0,
                 output_interval: t_end / 20.0,
                 methods: vec![],
+                criteria: Criteria::default(),
             };
             let mut o = options(&c, &settings, method);
             with_rtol(&mut o, &c, rtol);

@@ -15,7 +15,9 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use tether_dae::cli::SolverFlags;
-use tether_dae::compare::{compare_case, fitted_exponent, scaling, table, write, Case, Settings};
+use tether_dae::compare::{
+    compare_case, fitted_exponent, scaling, table, write, Case, Criteria, Settings,
+};
 use tether_dae::config::IntegratorKind;
 use tether_dae::scenario::{load_with, output_samples, Overrides, MAX_OUTPUT_SAMPLES};
 
@@ -48,6 +50,10 @@ struct Cli {
     /// Number of RK4 runs (largest stable step, then halvings).
     #[arg(long, default_value_t = 2)]
     rk4_runs: usize,
+    /// Largest relative errors in target position, target ω and true peak tension for a run to
+    /// count as within the criteria (the table marks those runs and names the fastest).
+    #[arg(long, value_delimiter = ',', num_args = 1, value_name = "POS,OMEGA,PEAK", default_values_t = vec![1e-4, 1e-4, 1e-2])]
+    criteria: Vec<f64>,
     /// Implicit methods to compare (RK4 always runs: reference and baseline).
     #[arg(long, value_delimiter = ',', default_values_t = ["bdf", "esdirk34", "tr-bdf2", "esdirk436", "esdirk547"].map(String::from).to_vec())]
     methods: Vec<String>,
@@ -95,6 +101,21 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
     {
         return Err(usage(&format!("--rtol: {bad} must be in (0, 1)")));
     }
+    let criteria = match cli.criteria[..] {
+        [position, omega, peak] if cli.criteria.iter().all(|c| c.is_finite() && *c > 0.0) => {
+            Criteria {
+                position,
+                omega,
+                peak,
+            }
+        }
+        _ => {
+            return Err(usage(&format!(
+                "--criteria: {:?} must be three positive finite numbers POS,OMEGA,PEAK",
+                cli.criteria
+            )))
+        }
+    };
     if !(1..=MAX_RK4_RUNS).contains(&cli.rk4_runs) {
         return Err(usage(&format!(
             "--rk4-runs: {} must be in 1..={MAX_RK4_RUNS} (the reference step is h / 2^runs)",
@@ -222,6 +243,7 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
             rk4_runs: cli.rk4_runs,
             output_interval,
             methods: methods.clone(),
+            criteria,
         };
         rows.extend(compare_case(case, &settings, &mut |what| {
             eprintln!("  running {what}")
@@ -233,7 +255,7 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
             serde_json::to_string_pretty(&rows).expect("rows serialise")
         );
     } else {
-        println!("{}", table(&rows));
+        println!("{}", table(&rows, &criteria));
     }
     if let Some(dir) = &cli.out {
         for f in write(dir, &rows)? {
