@@ -331,8 +331,7 @@ fn the_tow_files_implicit_method_tracks_the_rk4_peak_over_300_s_with_pinned_work
     // (README, Towing). The file's BDF (order 2, motion norm, rtol 1e-8) gave 50.0450 N and
     // 0.0124519 rad/s in 8,233 steps; ESDIRK547 at 1e-6, 50.0499 N. Tolerances: the peak 0.05 %
     // (5× the spread of the three), ω_z 1e-5 rad/s (1e-4 of the initial 0.1 rad/s, 4× BDF's
-    // error), the
-    // steps ±25 % (the work pin of tests/solution.rs).
+    // error), the steps ±25 % (the work pin of tests/solution.rs).
     let dir = temp_dir("300s");
     let (code, stdout, stderr) = tether(&[
         "simulate",

@@ -437,12 +437,11 @@ pub fn table(rows: &[Row], criteria: &Criteria) -> String {
             Some(r) => format!(
                 "{case}: fastest within them {}{}, {:.3} s, {:.1}x RK4\n",
                 r.method,
-                r.rtol
-                    .map(|t| format!(" at rtol {t:e}"))
-                    .unwrap_or_else(|| r
-                        .step
-                        .map(|h| format!(" at h = {h:.3e} s"))
-                        .unwrap_or_default()),
+                match (r.rtol, r.step) {
+                    (Some(t), _) => format!(" at rtol {t:e}"),
+                    (None, Some(h)) => format!(" at h = {h:.3e} s"),
+                    (None, None) => String::new(),
+                },
                 r.wall_time,
                 r.speedup_vs_rk4
             ),
