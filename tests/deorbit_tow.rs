@@ -328,8 +328,9 @@ fn the_tow_files_implicit_method_tracks_the_rk4_peak_over_300_s_with_pinned_work
     // Reference: RK4 at its proposed step (1.96e-5 s, 15.3 million steps, about 18 min here;
     // at h/2 over 0–100 s its peak and |ω| agree to 1e-8 and 2e-11): the peak chaser tension
     // over 0–300 s is 50.0453 N at 255.155 s and the target's ω_z at 300 s 0.0124493 rad/s
-    // (README, Towing). The file's BDF (order 2, motion norm, rtol 1e-8) gave 50.0450 N and
-    // 0.0124519 rad/s in 8,233 steps; ESDIRK547 at 1e-6, 50.0499 N. Tolerances: the peak 0.05 %
+    // (README, Towing). The file's BDF (order 2, motion norm, rtol 1e-8) gives 50.0455 N in
+    // 5,469 steps (8,233 before its steps landed on the thrust ramp's end at 10 s, where the
+    // ramp's third derivative jumps); ESDIRK547 at 1e-6, 50.0499 N. Tolerances: the peak 0.05 %
     // (5× the spread of the three), ω_z 1e-5 rad/s (1e-4 of the initial 0.1 rad/s, 4× BDF's
     // error), the steps ±25 % (the work pin of tests/solution.rs).
     let dir = temp_dir("300s");
@@ -356,5 +357,5 @@ fn the_tow_files_implicit_method_tracks_the_rk4_peak_over_300_s_with_pinned_work
     let wz = *column(&csv, "target_wz").last().unwrap();
     assert!((wz - 0.0124493).abs() < 1e-4 * 0.1, "{wz}");
     let steps = st["steps"].as_u64().unwrap() as usize;
-    assert!(common::within_work_band(steps, 8233), "{steps}");
+    assert!(common::within_work_band(steps, 5469), "{steps}");
 }

@@ -279,3 +279,91 @@ fn a_collapsing_ancf_element_stops_the_run_and_says_why_whatever_the_step() {
     assert!((9.3..9.5).contains(&times[0]), "{times:?}");
     assert!((times[0] - times[1]).abs() < 0.01, "{times:?}");
 }
+
+/// Total linear momentum change over a run with one chaser burn of −10 N along the inertial x
+/// axis (no other external force acts on the paper's single tether, so the change is the
+/// burn's impulse, whatever the tether does), relative to the closed form: the schedule's two
+/// quintic ramps each deliver half a ramp's worth, so the impulse is F·(duration − ramp).
+/// The implicit methods run at `rtol` (atol rtol × 1e-2 m and rtol × 1 m/s); RK4 at its
+/// proposed step, or at most `rk4_step`.
+fn burn_impulse_error(
+    config: &tether_dae::Config,
+    integrator: IntegratorKind,
+    (start, ramp, duration): (f64, f64, f64),
+    t_end: f64,
+    rtol: f64,
+    rk4_step: f64,
+) -> f64 {
+    let config = common::vary(config, |s| {
+        s.chaser.thrust = vec![tether_dae::scenario::ThrustTable {
+            force: Some([-10.0, 0.0, 0.0]),
+            frame: Some("inertial".into()),
+            start: Some(start),
+            ramp: Some(ramp),
+            duration: Some(duration),
+            ..Default::default()
+        }];
+    });
+    let dae = TetherDae::new(System::new(&config).unwrap());
+    let mut options = SolveOptions::from_config(&config);
+    options.integrator = integrator;
+    options.t_end = t_end;
+    options.rtol = rtol;
+    options.atol_position = rtol * 1e-2;
+    options.atol_velocity = rtol;
+    options.step = Some(rk4::proposed_step(&dae).min(rk4_step));
+    options.output_interval = t_end;
+    let s = solve_system(dae.system, &options).unwrap_or_else(|e| panic!("{integrator:?}: {e}"));
+    let r = &s.trajectory.records;
+    let impulse = r[r.len() - 1].linear_momentum[0] - r[0].linear_momentum[0];
+    impulse / (-10.0 * (duration - ramp)) - 1.0
+}
+
+#[test]
+fn a_short_burn_delivers_its_impulse_with_every_integrator_and_model() {
+    // Every integrator steps to the ramps' ends, so no step passes over a burn. Before that, BDF
+    // at the file's rtol 1e-6 stepped over the 0.2 s burn at 2 s (the dumbbell's tether slack,
+    // the steps long): final momentum −2.8e-16 N·s, a relative error of 1.
+    let rk4_step = f64::INFINITY;
+    let dumbbell = common::scenario("paper-single-tether.toml", "dumbbell", 4, 3);
+    let burn = (2.0, 0.05, 0.2);
+    let pulse = (0.0213, 5e-4, 2e-3);
+    let mut worst = Vec::new();
+    for integrator in IntegratorKind::ALL {
+        let e = burn_impulse_error(&dumbbell, integrator, burn, 5.0, 1e-6, rk4_step);
+        worst.push((
+            format!("dumbbell 0.2 s burn {integrator:?} rtol 1e-6"),
+            e,
+            5e-4,
+        ));
+    }
+    // A 2 ms pulse with 0.5 ms ramps, every model. At the file's rtol 1e-6 the error is the
+    // methods' quadrature of the ramps within the velocity tolerance (atol 1e-6 m/s against the
+    // chaser's 1.5e-3 m/s kick; measured at most 3.8e-3); RK4's 1 ms dumbbell step takes each
+    // ramp in one or two steps (1.04e-3). At rtol 1e-12, and RK4 at ramp / 20, RK4 delivers it
+    // to 1e-9 and the implicit methods to 5e-8 (measured at most 2.4e-8: TR-BDF2 and ESDIRK34
+    // are second and third order, and the velocity atol, not the momentum, sets their steps).
+    for model in ["dumbbell", "lumped-mass", "ancf"] {
+        let config = common::scenario("paper-single-tether.toml", model, 4, 3);
+        for integrator in IntegratorKind::ALL {
+            let e = burn_impulse_error(&config, integrator, pulse, 0.03, 1e-6, rk4_step);
+            worst.push((format!("{model} pulse {integrator:?} rtol 1e-6"), e, 5e-3));
+            let e = burn_impulse_error(&config, integrator, pulse, 0.03, 1e-12, 5e-4 / 20.0);
+            let bound = if integrator == IntegratorKind::Rk4 {
+                1e-9
+            } else {
+                5e-8
+            };
+            worst.push((format!("{model} pulse {integrator:?} rtol 1e-12"), e, bound));
+        }
+    }
+    for (case, e, bound) in &worst {
+        eprintln!("{case}: impulse error {e:.2e} (bound {bound:.0e})");
+    }
+    for (case, e, bound) in worst {
+        assert!(
+            e.abs() < bound,
+            "{case}: impulse error {e:.3e} > {bound:.0e}"
+        );
+    }
+}

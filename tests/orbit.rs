@@ -254,7 +254,7 @@ fn towed_tension(integrator: &str) -> (f64, f64) {
         20.0,
         0.01,
         &format!(
-            "[[chaser.thrust]]\nforce = [{:e}, 0.0, 0.0]\nframe = \"orbit\"\nstart = 1.0\nramp = 1.0",
+            "[[chaser.thrust]]\nforce = [{:e}, 0.0, 0.0]\nframe = \"inertial\"\nstart = 1.0\nramp = 1.0",
             -f
         ),
     );
@@ -421,6 +421,14 @@ fn bad_orbit_and_thrust_values_give_one_line_errors() {
             "models/x.toml: field `chaser.thrust[0].force`",
         ),
         (
+            "[[chaser.thrust]]\nforce = [1.0, 0.0, 0.0]\nframe = \"orbit\"",
+            "models/x.toml: field `chaser.thrust[0].frame` = \"orbit\": the Hill frame needs an [orbit] table",
+        ),
+        (
+            "[[chaser.thrust]]\nforce = [1.0, 0.0, 0.0]\n[[chaser.thrust]]\nstart = 1e9",
+            "models/x.toml: field `chaser.thrust[1].start` = 1e9: must be before solver.t_end",
+        ),
+        (
             "drag_area = 1.0",
             "models/x.toml: field `chaser.drag_area` = 1: drag needs an [orbit] table",
         ),
@@ -464,6 +472,13 @@ fn bad_orbit_and_thrust_values_give_one_line_errors() {
         assert!(e.contains(expected), "{e}");
         assert_eq!(e.lines().count(), 1, "{e}");
     }
+    let e = error_of(
+        "[[chaser.thrust]]\nforce = [1.0, 0.0, 0.0]\nframe = \"inertial\"\n[orbit]\nradius = 7e6",
+    );
+    assert!(
+        e.contains("field `chaser.thrust[0].frame` = \"inertial\": with an [orbit] the system frame is the rotating Hill frame"),
+        "{e}"
+    );
 }
 
 #[test]

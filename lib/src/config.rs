@@ -149,18 +149,22 @@ pub struct DragConfig {
 pub enum LoadFrame {
     /// The body's own frame (turns with the body).
     Body,
-    /// The orbit's Hill frame; without an `[orbit]` table, the scenario's inertial frame.
+    /// The orbit's Hill frame (only with an `[orbit]` table).
     Orbit,
+    /// The scenario's inertial frame (only without an `[orbit]` table: there the system frame
+    /// is inertial; in orbit it is the rotating Hill frame).
+    Inertial,
 }
 
 impl LoadFrame {
     /// All frames.
-    pub const ALL: [LoadFrame; 2] = [LoadFrame::Body, LoadFrame::Orbit];
+    pub const ALL: [LoadFrame; 3] = [LoadFrame::Body, LoadFrame::Orbit, LoadFrame::Inertial];
     /// The scenario name.
     pub fn name(self) -> &'static str {
         match self {
             LoadFrame::Body => "body",
             LoadFrame::Orbit => "orbit",
+            LoadFrame::Inertial => "inertial",
         }
     }
 }

@@ -154,6 +154,20 @@ impl TetherDae {
         &self.mass
     }
 
+    /// The loads' breakpoints ([`System::breakpoints`]) on the integrator's time τ inside
+    /// (0, τ_end), ascending: the times every integrator steps to.
+    pub fn breakpoints(&self, tau_end: f64) -> Vec<f64> {
+        let mut tau: Vec<f64> = self
+            .system
+            .breakpoints()
+            .into_iter()
+            .map(|t| t - self.time_origin)
+            .filter(|&tau| tau > 0.0 && tau < tau_end)
+            .collect();
+        tau.dedup();
+        tau
+    }
+
     /// Whether unknown i is algebraic (zero row of the mass matrix).
     pub fn is_algebraic(&self, i: usize) -> bool {
         self.layout.constrained && i >= self.layout.n_differential()

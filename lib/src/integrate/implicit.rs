@@ -635,7 +635,14 @@ where
         return Ok(());
     }
     let mut y = Vec64::zeros(y0.len(), FaerContext::default());
-    solver.set_stop_time(t_end).map_err(|e| e.to_string())?;
+    // The loads' breakpoints, then t_end: each a stop the solver lands on, so that no step
+    // passes over a burn between two of its evaluations.
+    let mut stops = dae
+        .breakpoints(t_end)
+        .into_iter()
+        .chain(std::iter::once(t_end));
+    let mut stop = stops.next().unwrap_or(t_end);
+    solver.set_stop_time(stop).map_err(|e| e.to_string())?;
     let mut dense_buffer = Vec64::zeros(y0.len(), FaerContext::default());
     let nqv = dae.layout.n_differential();
     loop {
@@ -676,11 +683,13 @@ where
             progress.observe(observe, times.at(next), slice(&y));
             next += 1;
         }
-        if flow.is_break()
-            || matches!(reason, OdeSolverStopReason::TstopReached)
-            || next == times.len()
-        {
+        let at_stop = matches!(reason, OdeSolverStopReason::TstopReached);
+        if flow.is_break() || (at_stop && stop >= t_end) || next == times.len() {
             return Ok(());
+        }
+        if at_stop {
+            stop = stops.next().unwrap_or(t_end);
+            solver.set_stop_time(stop).map_err(|e| e.to_string())?;
         }
     }
 }

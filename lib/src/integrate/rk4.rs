@@ -4,7 +4,8 @@
 //! is the same equations the implicit methods solve, integrated by the simplest method whose
 //! error is easy to reason about.
 //!
-//! The step is never shortened: the last stage of one step, f(x_{n+1}), is the first stage of
+//! The step is shortened only to land on a load's breakpoint ([`TetherDae::breakpoints`]): a
+//! grid interval [k h, (k + 1) h] that holds one is stepped in two. The last stage of one step, f(x_{n+1}), is the first stage of
 //! the next (four evaluations per step), and output samples between steps come from the cubic
 //! Hermite interpolant through (x_n, f_n) and (x_{n+1}, f_{n+1}), whose error O(h⁴) is of the
 //! method's order. The same interpolant is each step's [`DenseOutput`].
@@ -208,6 +209,8 @@ pub fn integrate<'t>(
     };
 
     let t_end = output_times.last().unwrap_or(0.0);
+    let stops = dae.breakpoints(t_end);
+    let (mut grid, mut next_stop) = (0usize, 0);
     let mut t = 0.0;
     let mut next_out = 0;
     derivative(t, &x, &mut k[0], &mut acc, &mut lambda, &mut counters)
@@ -229,18 +232,33 @@ pub fn integrate<'t>(
                 ),
             ));
         }
-        // t_{n+1} = (n + 1) h, not a running sum, so that no rounding accumulates; the last step
-        // may pass t_end (the samples up to t_end are interpolated).
-        let t_new = (counters.steps + 1) as f64 * h;
+        // The steps end on the grid t = k h (k h, not a running sum, so that no rounding
+        // accumulates; the last step may pass t_end: the samples up to t_end are interpolated),
+        // and at each load breakpoint inside a grid interval, which splits that interval in two.
+        let grid_next = (grid + 1) as f64 * h;
+        let t_new = match stops.get(next_stop) {
+            Some(&b) if b < grid_next - 1e-9 * h => {
+                next_stop += 1;
+                b
+            }
+            other => {
+                if other.is_some_and(|&b| b <= grid_next) {
+                    next_stop += 1;
+                }
+                grid += 1;
+                grid_next
+            }
+        };
+        let hs = t_new - t;
         lambda0.copy_from_slice(&lambda);
         for s in 1..4 {
             let c = [0.0, 0.5, 0.5, 1.0][s];
             let (done, rest) = k.split_at_mut(s);
             for i in 0..n {
-                stage[i] = x[i] + c * h * done[s - 1][i];
+                stage[i] = x[i] + c * hs * done[s - 1][i];
             }
             derivative(
-                t + c * h,
+                t + c * hs,
                 &stage,
                 &mut rest[0],
                 &mut acc,
@@ -250,7 +268,7 @@ pub fn integrate<'t>(
             .map_err(|e| (counters, fail(t, e)))?;
         }
         for i in 0..n {
-            x_new[i] = x[i] + h / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);
+            x_new[i] = x[i] + hs / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);
         }
         counters.steps += 1;
         if x_new.iter().any(|v| !v.is_finite()) {
@@ -286,7 +304,7 @@ pub fn integrate<'t>(
         let flow = on_step(&mut dense);
         while next_out < output_times.len() && output_times.at(next_out) <= t_new * (1.0 + 1e-14) {
             let target = output_times.at(next_out);
-            if (target - t_new).abs() <= 1e-12 * h.max(t_new) {
+            if (target - t_new).abs() <= 1e-12 * hs.max(t_new) {
                 write_sample(&x_new, &acc, &lambda, &mut y);
             } else {
                 // a and λ at the interpolated state (into their own buffers: `acc` and

@@ -135,10 +135,12 @@
 //!                                    #   through the body's centre of mass and a torque
 //! force = [-10.0, 0.0, 0.0]          # N, each component within ±1e9; default 0
 //! torque = [0.0, 0.0, 0.0]           # N·m, each component within ±1e9; default 0
-//! frame = "orbit"                    # "body" | "orbit"; default "body": the frame of force and
-//!                                    #   torque. "orbit" is the Hill frame of [orbit]; without
-//!                                    #   an [orbit] table it is the scenario's inertial frame
-//! start = 0.0                        # s, in [0, 1e10]; default 0: the ramp up begins
+//! frame = "orbit"                    # "body" | "orbit" | "inertial"; default "body": the frame
+//!                                    #   of force and torque. "orbit" is the Hill frame of
+//!                                    #   [orbit] (only with an [orbit] table), "inertial" the
+//!                                    #   scenario's inertial frame (only without one)
+//! start = 0.0                        # s, in [0, 1e10], before solver.t_end; default 0: the
+//!                                    #   ramp up begins
 //! duration = 100.0                   # s, in [2·ramp, 1e10]; default: never ends. From the start
 //!                                    #   of the ramp up to the end of the ramp down
 //! ramp = 1.0                         # s, in (0, 1e10]; default 1 (0 is not allowed): each ramp

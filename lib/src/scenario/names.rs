@@ -114,7 +114,7 @@ impl FromStr for crate::config::GravityModel {
 
 impl FromStr for crate::config::LoadFrame {
     type Err = UnknownName;
-    /// `"body"` or `"orbit"` (exact, case-sensitive).
+    /// `"body"`, `"orbit"` or `"inertial"` (exact, case-sensitive).
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         use crate::config::LoadFrame;
         by_name("load frame", &LoadFrame::ALL, LoadFrame::name, s)

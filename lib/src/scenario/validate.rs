@@ -273,13 +273,46 @@ pub(crate) fn validate(
         }
     }
     let tether = check.tether(&scenario.tether)?;
+    let solver = check.solver(&scenario.solver)?;
+    for (name, body) in [("chaser", &chaser), ("target", &target)] {
+        for (i, thrust) in body.thrust.iter().enumerate() {
+            let key = |k: &str| format!("{name}.thrust[{i}].{k}");
+            let frame = thrust.frame.name();
+            match (thrust.frame, orbit.is_some()) {
+                (LoadFrame::Orbit, false) => {
+                    return Err(check.invalid(
+                        &key("frame"),
+                        format!("{frame:?}"),
+                        "the Hill frame needs an [orbit] table; without one give \"inertial\" or \"body\"",
+                    ))
+                }
+                (LoadFrame::Inertial, true) => {
+                    return Err(check.invalid(
+                        &key("frame"),
+                        format!("{frame:?}"),
+                        "with an [orbit] the system frame is the rotating Hill frame; give \"orbit\" or \"body\"",
+                    ))
+                }
+                _ => {}
+            }
+            if thrust.start >= solver.t_end {
+                return Err(check.invalid(
+                    &key("start"),
+                    thrust.start,
+                    format!(
+                        "must be before solver.t_end = {} s (a thrust that starts later never acts)",
+                        short(solver.t_end)
+                    ),
+                ));
+            }
+        }
+    }
     let configuration = check.configuration(&scenario.configuration, &target)?;
     let sub_length = match &configuration {
         Configuration::Single => None,
         Configuration::SubTether(geometry) => Some(geometry.length),
     };
     let model = check.model(&scenario.model, tether.length, sub_length)?;
-    let solver = check.solver(&scenario.solver)?;
     let output = check.output(&scenario.output, solver.t_end)?;
     let initial = check.initial(&scenario.initial, extent(&chaser, &target, &configuration))?;
     let values = ConfigValues {

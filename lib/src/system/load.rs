@@ -39,6 +39,14 @@ pub trait Load: Debug + Send + Sync {
     /// frame.voff`, columns `cols.q + …` and `cols.v + …`. The default writes nothing: a load
     /// independent of the state.
     fn add_jacobian(&self, _t: f64, _frame: &BodyFrame, _sink: &mut Sink, _cols: JacobianColumns) {}
+
+    /// Times (s) where the load is not smooth (a schedule's ramp ends: its third derivative
+    /// jumps there) or where it begins to act at all. Every integrator steps to each of them, so
+    /// that no step passes over a load that is on only between two of its evaluations (a burn
+    /// shorter than a step). The default: none, a load smooth in time.
+    fn breakpoints(&self) -> Vec<f64> {
+        Vec::new()
+    }
 }
 
 /// A smooth on–off switch: 0 before `start`, up to 1 over `ramp` s, 1 until
@@ -62,6 +70,19 @@ fn smoothstep(tau: f64) -> f64 {
 }
 
 impl Schedule {
+    /// The ramps' ends: start, start + ramp, and with a finite duration
+    /// start + duration − ramp and start + duration (the factor is a polynomial between them).
+    pub fn breakpoints(&self) -> Vec<f64> {
+        let mut t = vec![self.start, self.start + self.ramp];
+        if self.duration.is_finite() {
+            t.extend([
+                self.start + self.duration - self.ramp,
+                self.start + self.duration,
+            ]);
+        }
+        t
+    }
+
     /// The factor in [0, 1] at time t.
     pub fn factor(&self, t: f64) -> f64 {
         let up = smoothstep((t - self.start) / self.ramp);
@@ -73,7 +94,8 @@ impl Schedule {
     }
 }
 
-/// A scheduled thrust: constant force and torque in the body frame or the orbit frame.
+/// A scheduled thrust: constant force and torque in the body frame or the system frame (the
+/// orbit's Hill frame, or the inertial frame without an orbit).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Thrust {
     /// Body index.
@@ -117,11 +139,15 @@ impl Load for Thrust {
                 force: frame.rot * self.force * s,
                 torque: self.torque * s,
             },
-            LoadFrame::Orbit => Wrench {
+            LoadFrame::Orbit | LoadFrame::Inertial => Wrench {
                 force: self.force * s,
                 torque: frame.rot.transpose() * self.torque * s,
             },
         }
+    }
+
+    fn breakpoints(&self) -> Vec<f64> {
+        self.schedule.breakpoints()
     }
 
     /// A body-frame force turns with the body (∂(A F)/∂quaternion), an orbit-frame torque is
@@ -135,7 +161,7 @@ impl Load for Thrust {
                 &(d_rotate(&frame.quat, &self.force) * s),
                 4,
             ),
-            LoadFrame::Orbit => sink.add3xw(
+            LoadFrame::Orbit | LoadFrame::Inertial => sink.add3xw(
                 cols.row + frame.voff + 3,
                 cols.q + frame.qoff + 3,
                 &(d_rotate_transpose(&frame.quat, &self.torque) * s),

@@ -430,6 +430,15 @@ impl System {
         self.loads.push(load);
     }
 
+    /// Every load's breakpoints ([`Load::breakpoints`]), s, ascending, each once.
+    pub fn breakpoints(&self) -> Vec<f64> {
+        let mut t: Vec<f64> = self.loads.iter().flat_map(|l| l.breakpoints()).collect();
+        t.retain(|t| t.is_finite());
+        t.sort_by(f64::total_cmp);
+        t.dedup();
+        t
+    }
+
     /// Generalised applied force f(t, q, v) (length nv): tether forces, gyroscopic torques, and
     /// with an orbit its field on every mass point and the gravity-gradient torques, plus the
     /// external loads at time t (s). With `jac`, also adds ∂f/∂q and ∂f/∂v at the given offsets.
