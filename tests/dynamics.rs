@@ -367,3 +367,64 @@ fn a_short_burn_delivers_its_impulse_with_every_integrator_and_model() {
         );
     }
 }
+
+#[test]
+fn a_damping_ratio_gives_the_stretch_mode_the_decay_the_modal_analysis_states() {
+    // The taut Kevlar file with ζ₁ = 2 % (`tether.damping_ratio`) and the dumbbell model, the
+    // target not spinning beyond the assembly's rotation, so that the tension rings in the one
+    // stretch mode about a constant centrifugal level. Reference: the damping ratio
+    // ζ = ηA·ω/(2EA) (modal::damping_ratio_of) of the dynamic dumbbell's own mode, two masses
+    // m_S + m_t/2 and m_T + m_t/2 on k = EA/L (ω/2π = 10.47 Hz: the dynamics carry the tether
+    // mass at the ends, where the paper's Eq. 30 of `tether modes` has the bodies alone, 11.77
+    // Hz), so ζ = 1.924 % for ζ₁ = 2 % at Eq. 26's 10.88 Hz. The decay of the half peak-to-peak
+    // swing over 20 cycles gives
+    // the measured ζ = δ/√(4π² + δ²), δ the logarithmic decrement per cycle. Tolerance 2 %:
+    // the samples are 1 ms apart in an 85 ms period (amplitude error ~1e-3) and the rotation
+    // shifts the mode by Ω²/ω² ~ 1e-5.
+    let base = common::scenario("kevlar-taut-rotating.toml", "dumbbell", 4, 3);
+    let config = common::vary(&base, |s| {
+        s.tether.damping = None;
+        s.tether.damping_ratio = Some(0.02);
+        s.target.angular_velocity = Some([0.0, 0.0, 0.0]);
+        s.solver.t_end = Some(3.0);
+        s.output.interval = Some(1e-3);
+    });
+    let material = &config.tether.material;
+    let half = 0.5 * material.mass_per_length() * config.tether.length;
+    let (m1, m2) = (config.chaser.mass + half, config.target.mass + half);
+    let omega = (material.ea() / config.tether.length * (m1 + m2) / (m1 * m2)).sqrt();
+    let expected = tether_dae::modal::damping_ratio_of(
+        material.damping_ea,
+        material.ea(),
+        omega / (2.0 * std::f64::consts::PI),
+    );
+    let mut options = SolveOptions::from_config(&config);
+    options.integrator = IntegratorKind::Rk4;
+    let s = solve_system(System::new(&config).unwrap(), &options).unwrap();
+    let t: Vec<f64> = s
+        .trajectory
+        .records
+        .iter()
+        .map(|r| r.tension_chaser)
+        .collect();
+    let (mut maxima, mut minima) = (Vec::new(), Vec::new());
+    for w in t.windows(3) {
+        if w[1] > w[0] && w[1] >= w[2] {
+            maxima.push(w[1]);
+        } else if w[1] < w[0] && w[1] <= w[2] {
+            minima.push(w[1]);
+        }
+    }
+    let swing = |k: usize| (maxima[k] - minima[k]) / 2.0;
+    let cycles = 20;
+    assert!(
+        maxima.len() > cycles + 1 && minima.len() > cycles + 1,
+        "{} maxima, {} minima",
+        maxima.len(),
+        minima.len()
+    );
+    let delta = (swing(1) / swing(1 + cycles)).ln() / cycles as f64;
+    let zeta = delta / (4.0 * std::f64::consts::PI.powi(2) + delta * delta).sqrt();
+    eprintln!("measured zeta {zeta:.5}, modal {expected:.5}");
+    assert!((zeta / expected - 1.0).abs() < 0.02, "{zeta} vs {expected}");
+}

@@ -73,6 +73,7 @@ fn paper_material() -> TetherMaterial {
         diameter: d,
         density: 429.3,
         damping_ea: 0.1 * 2.25,
+        damping_ratio: None,
         bending_stiffness: e * PI * d.powi(4) / 64.0,
         strain: StrainMeasure::Green,
         tension_only: false,

@@ -707,6 +707,33 @@ fn diameter_and_area_exactly_one() {
 }
 
 #[test]
+fn damping_and_damping_ratio_exactly_one() {
+    assert_invalid(
+        &edit("damping = 0.1", "damping = 0.1\ndamping_ratio = 0.01"),
+        "tether.damping",
+        "fake/case.toml: field `tether.damping` = 0.1: give exactly one of `tether.damping` (N·s/m) and `tether.damping_ratio`, not both",
+    );
+    assert_invalid(
+        &edit("damping = 0.1\n", ""),
+        "tether.damping",
+        "fake/case.toml: field `tether.damping` = (missing): required: give `tether.damping` (N·s/m, >= 0) or `tether.damping_ratio` (ζ of the lowest stretching mode, in [0, 1])",
+    );
+    assert_invalid(
+        &edit("damping = 0.1", "damping_ratio = 1.5"),
+        "tether.damping_ratio",
+        "fake/case.toml: field `tether.damping_ratio` = 1.5: must be in [0, 1] (of critical): 1 is critical damping of the lowest stretching mode",
+    );
+    // ζ₁ = 1 % of the paper's system: ηA = 2ζ·EA/ω₁ with ω₁ = 2π·1.948162 Hz (the full Eq. 26's
+    // first root as `tether modes` prints it, 7 digits; Table 5 prints 1.947 from Eq. 27).
+    let config = parse(&edit("damping = 0.1", "damping_ratio = 0.01")).unwrap();
+    let ea = config.tether.material.ea();
+    let expected = 2.0 * 0.01 * ea / (2.0 * std::f64::consts::PI * 1.948162);
+    let got = config.tether.material.damping_ea;
+    assert!((got / expected - 1.0).abs() < 1e-6, "{got} vs {expected}");
+    assert_eq!(config.tether.material.damping_ratio, Some(0.01));
+}
+
+#[test]
 fn nan_and_infinity_are_rejected() {
     assert_invalid(
         &edit("mass = 10.0", "mass = nan"),

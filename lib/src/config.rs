@@ -241,6 +241,10 @@ pub struct TetherMaterial {
     /// main tether of natural length L₀) as η·A = c·L₀, so that a segment of natural length l
     /// has damping coefficient η·A/l (c·N for N equal segments, like the stiffness).
     pub damping_ea: f64,
+    /// The damping ratio ζ₁ the scenario gave instead of `damping` (`[tether] damping_ratio`):
+    /// `damping_ea` is then 2ζ₁·EA/ω₁, ω₁ the tethered system's lowest stretching mode by the
+    /// full Eq. (26) ([`crate::modal::kelvin_voigt_for_ratio`]); `None` when `damping` was given.
+    pub damping_ratio: Option<f64>,
     /// Bending stiffness E·I, N·m² (default E·π d⁴/64).
     pub bending_stiffness: f64,
     /// The ANCF cable's axial strain measure (`[tether] strain`, default engineering). The

@@ -177,7 +177,10 @@ pub fn apply(config: &Config, variation: Variation) -> Result<Config, ScenarioEr
         Variation::DampingRatio(zeta) => {
             let k = config.tether.material.ea() / config.tether.length;
             let c = 2.0 * zeta * (k * reduced_mass(config)).sqrt();
-            scenario::variant(config, |s| s.tether.damping = c)
+            scenario::variant(config, |s| {
+                s.tether.damping = Some(c);
+                s.tether.damping_ratio = None;
+            })
         }
         Variation::PaperCable => scenario::variant(config, |s| {
             s.tether.strain = Some(StrainMeasure::Green.name().to_string());

@@ -88,7 +88,10 @@ pub fn spin_assembly(config: &Config, rate: f64) -> Config {
 
 /// Removes all damping (Kelvin–Voigt η·A = 0).
 pub fn undamped(config: &Config) -> Config {
-    vary(config, |s| s.tether.damping = 0.0)
+    vary(config, |s| {
+        s.tether.damping = Some(0.0);
+        s.tether.damping_ratio = None;
+    })
 }
 
 /// Runs the `tether` program built with the tests from the crate root: (exit status, stdout,

@@ -69,6 +69,25 @@ pub struct ModesReport {
     pub lumped_points: usize,
     /// Number of ANCF elements used.
     pub ancf_elements: usize,
+    /// The tether's Kelvin–Voigt coefficient η·A, N·s (`damping_ea`).
+    pub damping_ea: f64,
+    /// The damping ratio ζ_k = ηA·ω_k/(2EA) of each tethered-system mode in `system`, by
+    /// every method ([`damping_ratio_of`]).
+    pub system_damping_ratios: ModalResults,
+}
+
+/// The Kelvin–Voigt coefficient η·A (N·s) that gives a mode of frequency `frequency` (Hz)
+/// the damping ratio `zeta`: the damping force η·A·ε̇ is stiffness-proportional (C = (ηA/EA)·K
+/// in every model), so mode k of angular frequency ω_k has ζ_k = ηA·ω_k / (2EA), and
+/// ηA = 2ζ·EA/ω (`ea` = E·A, N).
+pub fn kelvin_voigt_for_ratio(zeta: f64, ea: f64, frequency: f64) -> f64 {
+    2.0 * zeta * ea / (2.0 * std::f64::consts::PI * frequency)
+}
+
+/// The damping ratio a Kelvin–Voigt coefficient η·A (N·s) gives a mode of frequency
+/// `frequency` (Hz): ζ = ηA·ω/(2EA) (the inverse of [`kelvin_voigt_for_ratio`]).
+pub fn damping_ratio_of(damping_ea: f64, ea: f64, frequency: f64) -> f64 {
+    damping_ea * 2.0 * std::f64::consts::PI * frequency / (2.0 * ea)
 }
 
 /// The tip masses of the tethered system: chaser at x = 0, target at x = L.
@@ -135,6 +154,14 @@ pub fn case_frequencies(
 /// root search fails.
 pub fn modes(config: &Config, count: usize) -> Result<ModesReport, Error> {
     let m = &config.model;
+    let system = case_frequencies(
+        config,
+        Some(tip_masses(config)),
+        m.lumped_points,
+        m.lumping,
+        m.ancf_elements,
+        count,
+    )?;
     Ok(ModesReport {
         tether: case_frequencies(
             config,
@@ -144,17 +171,29 @@ pub fn modes(config: &Config, count: usize) -> Result<ModesReport, Error> {
             m.ancf_elements,
             count,
         )?,
-        system: case_frequencies(
-            config,
-            Some(tip_masses(config)),
-            m.lumped_points,
-            m.lumping,
-            m.ancf_elements,
-            count,
-        )?,
+        system: system.clone(),
         lumped_points: m.lumped_points,
         ancf_elements: m.ancf_elements,
+        damping_ea: config.tether.material.damping_ea,
+        system_damping_ratios: system.map(|f| {
+            let material = &config.tether.material;
+            damping_ratio_of(material.damping_ea, material.ea(), f)
+        }),
     })
+}
+
+impl ModalResults {
+    /// Every value through `f`, keeping the methods apart.
+    pub fn map(&self, f: impl Fn(f64) -> f64) -> ModalResults {
+        let all = |v: &[f64]| v.iter().map(|&x| f(x)).collect();
+        ModalResults {
+            analytical_exact: all(&self.analytical_exact),
+            analytical_simplified: all(&self.analytical_simplified),
+            dumbbell: all(&self.dumbbell),
+            lumped_mass: all(&self.lumped_mass),
+            ancf: all(&self.ancf),
+        }
+    }
 }
 
 impl ModesReport {
@@ -167,6 +206,10 @@ impl ModesReport {
              (lumped mass: N = {} interior points; ANCF: {} elements)\n",
             self.lumped_points, self.ancf_elements
         );
+        let damping_title = format!(
+            "Damping ratio of each tethered-system mode (Kelvin-Voigt eta*A = {} N s: zeta_k = eta*A*omega_k/(2EA))",
+            significant(self.damping_ea, 4)
+        );
         let blocks = [
             (
                 "Main tether alone (free-free), cf. Table 4",
@@ -177,6 +220,11 @@ impl ModesReport {
                 "Tethered system (chaser and target as tip masses), cf. Table 5",
                 ["Eq. 26", "Eq. 27"],
                 &self.system,
+            ),
+            (
+                damping_title.as_str(),
+                ["Eq. 26", "Eq. 27"],
+                &self.system_damping_ratios,
             ),
         ];
         for (title, analytical, r) in blocks {

@@ -68,6 +68,10 @@
 //!                                    #   main tether. Stored as the Kelvin–Voigt coefficient
 //!                                    #   η·A = c·L0 (N·s), so a segment of natural length l has
 //!                                    #   damping η·A/l (c·N for N equal segments, like EA/l)
+//! # damping_ratio = 0.01             # in [0, 1]; exactly one of damping and damping_ratio: ζ₁,
+//!                                    #   the ratio of critical damping of the tethered system's
+//!                                    #   lowest stretching mode (Eq. 26, ω₁): η·A = 2ζ₁·EA/ω₁.
+//!                                    #   Mode k then has ζ_k = ζ₁·ω_k/ω₁ (`tether modes`)
 //! # bending_stiffness = 1.367e-3     # N·m², in [0, EA·(1e9 m)²]; default E·π d⁴/64
 //!
 //! [configuration]

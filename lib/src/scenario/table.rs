@@ -198,8 +198,14 @@ pub struct TetherTable {
     pub area: Option<f64>,
     /// Density ρ, kg/m³.
     pub density: f64,
-    /// Damping c of the whole main tether (paper Eq. 1), N·s/m.
-    pub damping: f64,
+    /// Damping c of the whole main tether (paper Eq. 1), N·s/m (exactly one of `damping` and
+    /// `damping_ratio`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub damping: Option<f64>,
+    /// Damping as the ratio ζ₁ of critical damping in the tethered system's lowest stretching
+    /// mode; the Kelvin–Voigt coefficient follows from the mode's frequency.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub damping_ratio: Option<f64>,
     /// Bending stiffness E·I, N·m²; default E·π d⁴/64.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bending_stiffness: Option<f64>,

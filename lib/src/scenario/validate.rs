@@ -16,6 +16,7 @@ use crate::config::{
     OrbitConfig, OutputConfig, SolverConfig, StrainMeasure, SubTetherGeometry, TetherConfig,
     TetherMaterial, ThrustConfig,
 };
+use crate::modal::{kelvin_voigt_for_ratio, CharacteristicEquation, ElasticRod};
 
 /// Largest accepted count of lumped points or ANCF elements (per tether). Far beyond what can
 /// be integrated; it keeps a typo from exhausting memory.
@@ -93,6 +94,13 @@ pub const DENSITY: Bounds = Bounds::new(
 );
 /// Tether damping c of Eq. 1, N·s/m.
 pub const DAMPING: Bounds = Bounds::new(0.0, 1e12, "N·s/m", "up to 1e13 times the paper's 0.1");
+/// Damping ratio of the lowest stretching mode (`tether.damping_ratio`).
+pub const DAMPING_RATIO: Bounds = Bounds::new(
+    0.0,
+    1.0,
+    "of critical",
+    "1 is critical damping of the lowest stretching mode",
+);
 /// Baumgarte natural frequency, 1/s.
 pub const BAUMGARTE: Bounds = Bounds::new(
     0.0,
@@ -272,7 +280,7 @@ pub(crate) fn validate(
             }
         }
     }
-    let tether = check.tether(&scenario.tether)?;
+    let tether = check.tether(&scenario.tether, chaser.mass, target.mass)?;
     let solver = check.solver(&scenario.solver)?;
     for (name, body) in [("chaser", &chaser), ("target", &target)] {
         for (i, thrust) in body.thrust.iter().enumerate() {
@@ -1006,7 +1014,14 @@ impl Checker<'_> {
         )))
     }
 
-    fn tether(&self, table: &TetherTable) -> Result<TetherConfig, ScenarioError> {
+    /// `[tether]`; the bodies' masses (kg) set the lowest stretching mode a `damping_ratio` is
+    /// given for.
+    fn tether(
+        &self,
+        table: &TetherTable,
+        chaser_mass: f64,
+        target_mass: f64,
+    ) -> Result<TetherConfig, ScenarioError> {
         let length = self.length("tether.length", table.length)?;
         let youngs_modulus = self.bounded(
             "tether.youngs_modulus",
@@ -1049,7 +1064,45 @@ impl Checker<'_> {
                 }
             };
         let density = self.bounded("tether.density", table.density, DENSITY)?;
-        let damping = self.bounded("tether.damping", table.damping, DAMPING)?;
+        let damping_ea = match (table.damping, table.damping_ratio) {
+            (Some(c), None) => self.bounded("tether.damping", c, DAMPING)? * length,
+            (None, Some(zeta)) => {
+                let zeta = self.bounded("tether.damping_ratio", zeta, DAMPING_RATIO)?;
+                let rod = ElasticRod {
+                    length,
+                    youngs_modulus,
+                    density,
+                    area,
+                };
+                let f1 = rod
+                    .tethered(chaser_mass, target_mass, CharacteristicEquation::Exact, 1)
+                    .ok()
+                    .and_then(|f| f.first().copied())
+                    .filter(|f| f.is_finite() && *f > 0.0)
+                    .ok_or_else(|| {
+                        self.invalid(
+                            "tether.damping_ratio",
+                            zeta,
+                            "the tethered system's lowest stretching mode (Eq. 26) was not found for these masses and this tether",
+                        )
+                    })?;
+                kelvin_voigt_for_ratio(zeta, youngs_modulus * area, f1)
+            }
+            (Some(c), Some(_)) => {
+                return Err(self.invalid(
+                    "tether.damping",
+                    c,
+                    "give exactly one of `tether.damping` (N·s/m) and `tether.damping_ratio`, not both",
+                ))
+            }
+            (None, None) => {
+                return Err(self.invalid(
+                    "tether.damping",
+                    "(missing)",
+                    "required: give `tether.damping` (N·s/m, >= 0) or `tether.damping_ratio` (ζ of the lowest stretching mode, in [0, 1])",
+                ))
+            }
+        };
         let bending_stiffness = match table.bending_stiffness {
             None => youngs_modulus * std::f64::consts::PI * diameter.powi(4) / 64.0,
             Some(ei) => {
@@ -1083,7 +1136,8 @@ impl Checker<'_> {
                 area,
                 diameter,
                 density,
-                damping_ea: damping * length,
+                damping_ea,
+                damping_ratio: table.damping_ratio,
                 bending_stiffness,
                 strain,
                 tension_only: table.tension_only.unwrap_or(true),
