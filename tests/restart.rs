@@ -122,6 +122,26 @@ fn rk4_restart_after_one_second_reproduces_the_two_second_run_to_round_off() {
     assert!(samples <= 1e-14, "samples differ by {samples:e}");
 }
 
+/// A settled start (`[initial] settle = "relative-equilibrium"`, the assembly spinning at
+/// 1 rad/s): the restarted run builds the settled system again, and the file's state replaces
+/// its start, so the restart reproduces the through run to round-off as above (RK4 at 2⁻¹⁴ s).
+/// Tolerance 1e-14 as above.
+#[test]
+fn a_settled_runs_final_state_restarts_to_the_same_trajectory() {
+    let config = tether_dae::scenario::variant(&config("ancf", Overrides::default()), |s| {
+        s.initial.assembly_angular_velocity = Some([0.0, 0.0, 1.0]);
+        s.initial.settle = Some("relative-equilibrium".into());
+    })
+    .unwrap();
+    assert!(System::new(&config).unwrap().settled.is_some());
+    let mut options = SolveOptions::from_config(&config);
+    options.integrator = IntegratorKind::Rk4;
+    options.step = Some(2f64.powi(-14));
+    let (end, samples) = restart_difference(&config, &options, "settled.json");
+    assert!(end <= 1e-14, "state at 2 s differs by {end:e}");
+    assert!(samples <= 1e-14, "samples differ by {samples:e}");
+}
+
 /// BDF (rtol 1e-6, atol 1e-8 m, 1e-6 m/s) on the ANCF cable: the restart starts afresh at
 /// order 1 with a new initial step, so it differs from the through run by the integrator's
 /// error over the second second. Reference: the largest state difference at 2 s between the

@@ -196,6 +196,33 @@ pub struct InitialConfig {
     /// Ω × (r − r_c) added to its velocity, and each body Ω (in its body frame) added to its
     /// angular velocity.
     pub assembly_angular_velocity: Vector3<f64>,
+    /// How the start is settled before the run ([`crate::system::settle`]).
+    pub settle: Settle,
+}
+
+/// How the initial state is settled (`[initial] settle`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Settle {
+    /// The state as the scenario places it (tethers straight, uniformly stretched).
+    #[default]
+    None,
+    /// The relative equilibrium of the assembly rotating rigidly at
+    /// `assembly_angular_velocity` about its centre of mass: tether shape and target position
+    /// by Newton on the static residual in the rotating frame, the chaser's position and every
+    /// orientation kept; then the bodies' own spin as the scenario gives it.
+    RelativeEquilibrium,
+}
+
+impl Settle {
+    /// All choices.
+    pub const ALL: [Settle; 2] = [Settle::None, Settle::RelativeEquilibrium];
+    /// The scenario name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Settle::None => "none",
+            Settle::RelativeEquilibrium => "relative-equilibrium",
+        }
+    }
 }
 
 /// A rigid body: a cube or a body with a given inertia tensor.

@@ -108,6 +108,9 @@ pub struct Statistics {
     /// The slack episodes of the chaser-end segment, from `tether_events` and the segment's
     /// state at the start ([`SlackEpisodes`]).
     pub chaser_end_slack: SlackEpisodes,
+    /// What settling the start found (`[initial] settle`): Newton iterations, the static
+    /// residual and the strain range before and after; `None` for a start as placed.
+    pub settle: Option<crate::system::settle::Settled>,
 }
 
 /// A located extreme value.
@@ -816,6 +819,7 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
         target_omega_min: omega.min().later(t_start),
         target_omega_max: omega.max().later(t_start),
         chaser_end_slack,
+        settle: dae.system.settled.clone(),
     };
     Outcome {
         end,

@@ -120,3 +120,12 @@ impl FromStr for crate::config::LoadFrame {
         by_name("load frame", &LoadFrame::ALL, LoadFrame::name, s)
     }
 }
+
+impl FromStr for crate::config::Settle {
+    type Err = UnknownName;
+    /// `"none"` or `"relative-equilibrium"` (exact, case-sensitive).
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        use crate::config::Settle;
+        by_name("settle", &Settle::ALL, Settle::name, s)
+    }
+}

@@ -119,6 +119,9 @@ pub struct InitialTable {
         deserialize_with = "exact_option"
     )]
     pub assembly_angular_velocity: Option<[f64; 3]>,
+    /// How the start is settled: `"none"` (default) or `"relative-equilibrium"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub settle: Option<String>,
 }
 
 /// `[chaser]` / `[target]`: a rigid body and its initial state.

@@ -13,8 +13,8 @@ use super::{Overrides, ScenarioError};
 use crate::config::{
     AtmosphereConfig, BodyConfig, Config, ConfigValues, Configuration, DragConfig, ErrorNorm,
     GravityModel, InitialConfig, IntegratorKind, LoadFrame, Lumping, ModelConfig, ModelKind,
-    OrbitConfig, OutputConfig, SolverConfig, StrainMeasure, SubTetherGeometry, TetherConfig,
-    TetherMaterial, ThrustConfig,
+    OrbitConfig, OutputConfig, Settle, SolverConfig, StrainMeasure, SubTetherGeometry,
+    TetherConfig, TetherMaterial, ThrustConfig,
 };
 use crate::modal::{kelvin_voigt_for_ratio, CharacteristicEquation, ElasticRod};
 
@@ -1580,6 +1580,16 @@ impl Checker<'_> {
                         short(extent)
                     ),
                 )?,
+            },
+            settle: match table.settle.as_deref() {
+                None => Settle::None,
+                Some(name) => name.parse().map_err(|e: UnknownName| {
+                    self.invalid(
+                        "initial.settle",
+                        format!("{name:?}"),
+                        allowed_sentence(&e.allowed),
+                    )
+                })?,
             },
         })
     }

@@ -227,6 +227,7 @@ impl Assembly {
             joint_force_work: JointForceCache::default(),
             orbit: config.orbit.as_ref().map(OrbitField::new),
             loads: Vec::new(),
+            settled: None,
         }
     }
 }

@@ -46,13 +46,14 @@
 mod assembly;
 pub mod load;
 pub mod point;
+pub mod settle;
 mod tethers;
 
 use std::sync::Arc;
 
 use nalgebra::{DMatrix, Matrix3, Vector3, Vector4};
 
-use crate::config::{Config, ModelKind};
+use crate::config::{Config, ModelKind, Settle};
 use crate::math::banded::BandedCholesky;
 use crate::math::dense::solve_in_place;
 use crate::math::gauss::{gauss_legendre, GaussRule};
@@ -262,6 +263,9 @@ pub struct System {
     /// External loads on the bodies (the scenario's thrusts, and any a library user adds with
     /// [`System::add_load`] before building the DAE).
     pub loads: Vec<Arc<dyn Load>>,
+    /// What settling the start found (`[initial] settle = "relative-equilibrium"`), `None`
+    /// for a start as placed.
+    pub settled: Option<settle::Settled>,
 }
 
 /// Gauss points per ANCF element for the orbit field: 4 integrate the mass matrix's degree-6
@@ -317,6 +321,12 @@ impl System {
         system.mass_entries = system.assemble_mass();
         system.translational = system.find_translational_blocks();
         system.mass_solver = MassSolver::new(&system).map_err(|e| assembly::fail(config, e))?;
+        if config.initial.settle == Settle::RelativeEquilibrium {
+            let settled = system
+                .settle(config.initial.assembly_angular_velocity)
+                .map_err(|e| assembly::fail(config, e))?;
+            system.settled = Some(settled);
+        }
         Ok(system)
     }
 
