@@ -128,15 +128,15 @@
 //!                                    #   the whole assembly about the system centre of mass r_c
 //!                                    #   (bodies and tether mass, the tethers straight as
 //!                                    #   placed), added to what the bodies give: every point
-//!                                    #   gets Ω × (r − r_c), each body Ω in its angular velocity
+//!                                    #   gets Ω × (r − r_c), each body Ω in its angular velocity;
+//!                                    #   |Ω| times a bound on the assembly's extent below light speed
 //! settle = "none"                    # "none" | "relative-equilibrium"; default "none". The
 //!                                    #   latter solves, by Newton on the static residual in the
 //!                                    #   frame rotating at assembly_angular_velocity, for the
 //!                                    #   tether's shape and the target's position (the chaser's
 //!                                    #   position and every orientation kept), then gives the
 //!                                    #   bodies their own spin; summary.json `statistics.settle`
-//!                                    #   has the residual and the strain range it found;
-//!                                    #   |Ω| times a bound on the assembly's extent below light speed
+//!                                    #   has the residual and the strain range it found
 //!
 //! [output]
 //! interval = 0.01                    # s, 0 < interval <= t_end; default min(0.01, t_end);
