@@ -1,7 +1,7 @@
 //! Work–precision comparison of the integrators on one scenario (`compare-integrators`).
 //!
-//! For each method and setting — BDF, ESDIRK34 and TR-BDF2 at several relative tolerances,
-//! RK4 at its largest stable step and its halvings — one run is made and compared with a
+//! For each method and setting — the implicit methods and DOPRI5 at several relative
+//! tolerances, RK4 at its largest stable step and its halvings — one run is made and compared with a
 //! reference run: RK4 at one more halving than the finest RK4 run of the table (RK4 resolves
 //! every axial mode, and the table's RK4 rows show how far the reference is converged).
 //! Errors (position and ω from the output samples, the peak from the solutions):
@@ -31,9 +31,9 @@ pub struct Row {
     pub case: String,
     /// Method name.
     pub method: String,
-    /// Relative tolerance (implicit) — None for RK4.
+    /// Relative tolerance (implicit methods, DOPRI5) — None for RK4.
     pub rtol: Option<f64>,
-    /// Step (RK4) — None for the implicit methods.
+    /// Step (RK4) — None for the adaptive methods.
     pub step: Option<f64>,
     /// Wall time, s.
     pub wall_time: f64,
@@ -129,13 +129,13 @@ pub struct Case {
 pub struct Settings {
     /// Simulated time, s.
     pub t_end: f64,
-    /// Relative tolerances tried for each implicit method.
+    /// Relative tolerances tried for each adaptive method (implicit, DOPRI5).
     pub tolerances: Vec<f64>,
     /// Number of RK4 runs: the largest stable step and `rk4_halvings − 1` halvings.
     pub rk4_runs: usize,
     /// Output interval, s.
     pub output_interval: f64,
-    /// Implicit methods to run (RK4 always runs: it is the reference and the baseline).
+    /// Adaptive methods to run (implicit, DOPRI5) (RK4 always runs: it is the reference and the baseline).
     pub methods: Vec<IntegratorKind>,
     /// Errors within which a run counts as accurate.
     pub criteria: Criteria,

@@ -390,17 +390,21 @@ pub enum IntegratorKind {
     Esdirk436,
     /// Kennedy & Carpenter's ESDIRK5(4)7L\[2\]SA (order 5, L-stable, stiffly accurate).
     Esdirk547,
+    /// Dormand & Prince's explicit 5(4) pair with error control, dense output and Hairer's
+    /// stiffness detection ([`crate::integrate::dopri5`]), on RK4's equations.
+    Dopri5,
 }
 
 impl IntegratorKind {
     /// All integrators.
-    pub const ALL: [IntegratorKind; 6] = [
+    pub const ALL: [IntegratorKind; 7] = [
         IntegratorKind::Rk4,
         IntegratorKind::Bdf,
         IntegratorKind::Esdirk34,
         IntegratorKind::TrBdf2,
         IntegratorKind::Esdirk436,
         IntegratorKind::Esdirk547,
+        IntegratorKind::Dopri5,
     ];
     /// The implicit integrators.
     pub const IMPLICIT: [IntegratorKind; 5] = [
@@ -419,6 +423,7 @@ impl IntegratorKind {
             IntegratorKind::TrBdf2 => "tr-bdf2",
             IntegratorKind::Esdirk436 => "esdirk436",
             IntegratorKind::Esdirk547 => "esdirk547",
+            IntegratorKind::Dopri5 => "dopri5",
         }
     }
 }
@@ -461,17 +466,17 @@ pub struct SolverConfig {
     pub t_end: f64,
     /// RK4: fixed step, s. `None`: proposed from the stiffest element.
     pub step: Option<f64>,
-    /// Implicit methods: relative tolerance.
+    /// Implicit methods and DOPRI5: relative tolerance.
     pub rtol: f64,
-    /// Implicit methods: absolute tolerance on positions, m (slopes use it per metre of length).
+    /// Implicit methods and DOPRI5: absolute tolerance on positions, m (slopes use it per metre of length).
     pub atol_position: f64,
-    /// Implicit methods: absolute tolerance on velocities, m/s (and rad/s).
+    /// Implicit methods and DOPRI5: absolute tolerance on velocities, m/s (and rad/s).
     pub atol_velocity: f64,
     /// Largest number of steps (every integrator).
     pub max_steps: usize,
     /// BDF: largest order (1–5). `None`: diffsol's 5. Orders 3–5 are not A-stable.
     pub max_order: Option<usize>,
-    /// Implicit methods: what the error test weighs.
+    /// Implicit methods and DOPRI5: what the error test weighs.
     pub norm: ErrorNorm,
     /// Baumgarte stabilisation natural frequency ω_b, 1/s: Φ̈ + 2ω_b Φ̇ + ω_b² Φ = 0.
     pub baumgarte: f64,

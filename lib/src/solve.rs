@@ -753,10 +753,11 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
         })
     };
     let wall_time = start.elapsed().as_secs_f64();
-    let (counters, failure) = match result {
+    let (mut counters, failure) = match result {
         Ok(c) => (c, None),
         Err((c, f)) => (c, Some(f)),
     };
+    counters.stiffness_detected_at = counters.stiffness_detected_at.map(|t| t_start + t);
     // A collapsed node stops the run from the step observer: it is the reason, not the
     // integrator's report of the stop.
     let end = match collapse.or(failure) {

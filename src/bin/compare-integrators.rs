@@ -29,7 +29,7 @@ const DEFAULT_ELEMENTS: usize = 20;
 #[command(
     name = "compare-integrators",
     version,
-    about = "Work–precision comparison of the integrators (RK4 reference and baseline; BDF, ESDIRK34, TR-BDF2, ESDIRK436, ESDIRK547)"
+    about = "Work–precision comparison of the integrators (RK4 reference and baseline; BDF, ESDIRK34, TR-BDF2, ESDIRK436, ESDIRK547; DOPRI5 on request)"
 )]
 struct Cli {
     /// Scenario file (default: the built-in taut Kevlar and paper single-tether ANCF cases).
@@ -41,7 +41,7 @@ struct Cli {
     /// Number of ANCF elements (default: 20 for the Kevlar case, the file's for others).
     #[arg(long, value_name = "N")]
     elements: Option<usize>,
-    /// Relative tolerances of the implicit methods. At each, the absolute tolerances are the
+    /// Relative tolerances of the implicit methods and DOPRI5. At each, the absolute tolerances are the
     /// scenario's (or --atol-position / --atol-velocity) scaled by rtol / the scenario's rtol.
     #[arg(long, alias = "tolerances", value_delimiter = ',', default_values_t = vec![1e-4, 1e-5, 1e-6, 1e-7, 1e-8])]
     rtol: Vec<f64>,
@@ -54,7 +54,8 @@ struct Cli {
     /// count as within the criteria (the table marks those runs and names the fastest).
     #[arg(long, value_delimiter = ',', num_args = 1, value_name = "POS,OMEGA,PEAK", default_values_t = vec![1e-4, 1e-4, 1e-2])]
     criteria: Vec<f64>,
-    /// Implicit methods to compare (RK4 always runs: reference and baseline).
+    /// Methods to compare at each --rtol: the implicit ones and dopri5, the error-controlled
+    /// explicit method (RK4 always runs: reference and baseline).
     #[arg(long, value_delimiter = ',', default_values_t = ["bdf", "esdirk34", "tr-bdf2", "esdirk436", "esdirk547"].map(String::from).to_vec())]
     methods: Vec<String>,
     /// Instead of the comparison: cost per simulated second of --scaling-method at the first

@@ -391,8 +391,12 @@ fn check_inputs(
     tuning: &ImplicitTuning,
     times: &OutputTimes,
 ) -> Result<(), String> {
-    if method == IntegratorKind::Rk4 {
-        return Err("rk4 is not an implicit method (use integrate::rk4)".into());
+    if let IntegratorKind::Rk4 | IntegratorKind::Dopri5 = method {
+        return Err(format!(
+            "{} is not an implicit method (use integrate::{})",
+            method.name(),
+            method.name()
+        ));
     }
     let positive = |x: f64| x > 0.0 && x.is_finite();
     if !positive(options.rtol) {
@@ -584,7 +588,9 @@ fn run_method<'d>(
                 .map_err(|e| e.to_string())?;
             drive(solver, dae, times, observe, on_step, progress)
         }
-        IntegratorKind::Rk4 => Err("rk4 is not an implicit method".into()),
+        IntegratorKind::Rk4 | IntegratorKind::Dopri5 => {
+            Err(format!("{} is not an implicit method", method.name()))
+        }
     }
 }
 

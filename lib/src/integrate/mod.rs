@@ -1,11 +1,13 @@
 //! Integrators over the [`TetherDae`] interface: the explicit fixed-step RK4 reference
-//! ([`rk4`]) and diffsol's implicit BDF, ESDIRK34 and TR-BDF2 ([`implicit`]).
+//! ([`rk4`]), the error-controlled explicit Dormand–Prince 5(4) ([`dopri5`]) and diffsol's
+//! implicit BDF, ESDIRK34 and TR-BDF2 and the tableaus of [`tableaus`] ([`implicit`]).
 //!
-//! Both report each output sample through an observer as soon as it is computed, so a run that
-//! fails part-way still hands over everything up to the failure, and both return the same
+//! All report each output sample through an observer as soon as it is computed, so a run that
+//! fails part-way still hands over everything up to the failure, and all return the same
 //! [`Counters`] and, on failure, a [`StepFailure`] saying when and why. The step observer can
-//! end a run early ([`StepObserver`]): both then return `Ok` with the counters so far.
+//! end a run early ([`StepObserver`]): all then return `Ok` with the counters so far.
 
+pub mod dopri5;
 pub mod implicit;
 pub mod reduced_lu;
 pub mod rk4;
@@ -30,19 +32,19 @@ pub struct SolveOptions {
     pub t_end: f64,
     /// RK4 fixed step, s (`None`: proposed from the stiffest element, see [`rk4::proposed_step`]).
     pub step: Option<f64>,
-    /// Implicit methods: relative tolerance.
+    /// Implicit methods and DOPRI5: relative tolerance.
     pub rtol: f64,
-    /// Implicit methods: absolute tolerance on positions, m (slopes, quaternions and angular
+    /// Implicit methods and DOPRI5: absolute tolerance on positions, m (slopes, quaternions and angular
     /// quantities are scaled by the element length or body size, see
     /// [`TetherDae::absolute_tolerances`]).
     pub atol_position: f64,
-    /// Implicit methods: absolute tolerance on velocities, m/s.
+    /// Implicit methods and DOPRI5: absolute tolerance on velocities, m/s.
     pub atol_velocity: f64,
     /// Largest number of steps.
     pub max_steps: usize,
     /// BDF: largest order (`None`: 5).
     pub max_order: Option<usize>,
-    /// Implicit methods: what the error test weighs.
+    /// Implicit methods and DOPRI5: what the error test weighs.
     pub norm: ErrorNorm,
     /// Interval between output samples, s.
     pub output_interval: f64,
@@ -209,6 +211,14 @@ pub struct Counters {
     pub factorisations: usize,
     /// Newton iterations (implicit methods).
     pub newton_iterations: usize,
+    /// DOPRI5: accepted steps whose h·ρ (Hairer's estimate of the step times the dominant
+    /// eigenvalue, see [`dopri5`]) exceeded 3.25, i.e. steps held at the boundary of the
+    /// method's stability region; 0 for the other methods.
+    pub stiff_steps: usize,
+    /// DOPRI5: time (s) at which Hairer's stiffness detection first found the problem stiff
+    /// (15 stability-limited steps in a row, see [`dopri5`]); `None` if it never did, and for
+    /// the other methods.
+    pub stiffness_detected_at: Option<f64>,
 }
 
 /// Why and when an integration stopped early.
@@ -266,6 +276,7 @@ pub fn integrate<'t>(
             let step = options.step.unwrap_or_else(|| rk4::proposed_step(dae));
             rk4::integrate(dae, step, options.max_steps, output_times, observe, on_step)
         }
+        IntegratorKind::Dopri5 => dopri5::integrate(dae, options, output_times, observe, on_step),
         method => implicit::integrate(dae, method, options, output_times, observe, on_step),
     }
 }

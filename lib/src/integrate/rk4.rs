@@ -36,7 +36,7 @@ pub const ENERGY_GROWTH_LIMIT: f64 = 2.0;
 
 /// How the energy-growth stop reads the energy.
 #[derive(Debug, Clone, Copy)]
-enum EnergyCheck {
+pub(super) enum EnergyCheck {
     /// The passive system: |E| beyond [`ENERGY_GROWTH_LIMIT`]·|E₀|.
     Passive,
     /// In orbit, E is the Jacobi integral, which may be negative or near zero: |E − E₀| beyond
@@ -48,7 +48,7 @@ enum EnergyCheck {
     Off,
 }
 
-fn energy_check(dae: &TetherDae, x: &[f64]) -> EnergyCheck {
+pub(super) fn energy_check(dae: &TetherDae, x: &[f64]) -> EnergyCheck {
     let sys = &dae.system;
     if !sys.loads.is_empty() {
         return EnergyCheck::Off;

@@ -62,8 +62,8 @@ impl FromStr for ModelKind {
 
 impl FromStr for IntegratorKind {
     type Err = UnknownName;
-    /// `"rk4"`, `"bdf"`, `"esdirk34"`, `"tr-bdf2"`, `"esdirk436"` or `"esdirk547"` (exact,
-    /// case-sensitive).
+    /// `"rk4"`, `"bdf"`, `"esdirk34"`, `"tr-bdf2"`, `"esdirk436"`, `"esdirk547"` or `"dopri5"`
+    /// (exact, case-sensitive).
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         by_name("integrator", &IntegratorKind::ALL, IntegratorKind::name, s)
     }
