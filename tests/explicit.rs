@@ -330,3 +330,32 @@ fn dopri5_failures_are_errors_with_the_samples_before_them() {
         assert!(samples.is_empty(), "{f}");
     }
 }
+
+/// `tether simulate --integrator dopri5` runs and its summary.json reports the method and the
+/// stiffness detection's counts (the paper's start as shipped, 0.1 s: detected at 0.021 s).
+#[test]
+fn simulate_with_dopri5_reports_the_stiffness_detection_in_the_summary() {
+    let dir = common::temp_path("explicit", "simulate");
+    let (code, stdout, stderr) = common::tether(&[
+        "simulate",
+        "models/paper-single-tether.toml",
+        "--integrator",
+        "dopri5",
+        "--t-end",
+        "0.1",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    assert!(stdout.contains("dopri5"), "{stdout}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let st = &summary["statistics"];
+    assert_eq!(summary["status"], "completed");
+    assert_eq!(st["integrator"], "dopri5");
+    assert!(st["steps"].as_u64().unwrap() > 0, "{st}");
+    assert!(st["stiff_steps"].as_u64().unwrap() >= 15, "{st}");
+    let t = st["stiffness_detected_at"].as_f64().expect("detected");
+    assert!(t > 0.0 && t < 0.1, "{st}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

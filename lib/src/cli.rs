@@ -18,7 +18,7 @@ pub struct SolverFlags {
     /// BDF: largest order, 1–5 (overrides solver.max_order).
     #[arg(long, value_name = "K")]
     pub max_order: Option<usize>,
-    /// Error norm of the implicit methods: state or motion (overrides solver.norm).
+    /// Error norm of the implicit methods and dopri5: state or motion (overrides solver.norm).
     #[arg(long, value_name = "NORM")]
     pub norm: Option<String>,
 }

@@ -61,6 +61,15 @@
 //! first such verdict is [`Counters::stiffness_detected_at`], and every step with h·ρ > 3.25 is
 //! counted in [`Counters::stiff_steps`]. The run goes on (an explicit method on a stiff
 //! problem is slow, not wrong).
+//!
+//! The threshold is calibrated on the negative real axis. Near the imaginary axis DOPRI5's
+//! stability region is much smaller (|R(z)| = 1 at |z| ≈ 1.0 on the axis, 2.0 at 91°, 2.6 at
+//! 95°), so steps held there by almost undamped oscillations are stability-limited without
+//! reaching h·ρ = 3.25, and the test does not fire: on the taut Kevlar tether (axial modes with
+//! damping ratios ~1e-3, 20 ANCF elements, 0.02 s) a tenfold tighter rtol (1e-4 → 1e-5) took 137
+//! → 143 steps, with h·ρ at a median 1.6 and a 95th percentile 2.8, and no detection
+//! (`tests/explicit.rs`). It does fire where the limiting modes are damped (the paper's soft
+//! tether with 3 ANCF elements at rtol 1e-6, from 0.021 s).
 
 use super::rk4::{energy_check, EnergyCheck, ENERGY_GROWTH_LIMIT};
 use super::{
