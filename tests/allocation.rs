@@ -98,3 +98,49 @@ fn rk4_stage_work_allocates_nothing() {
         );
     }
 }
+
+/// A whole DOPRI5 run allocates only its buffers, made once before the first step: the
+/// allocations of a run over 0.3 s equal those of a run over 0.05 s (the paper's start as
+/// shipped, 3 ANCF elements at rtol 1e-6: 102 and 277 steps, 5 and 12 rejected, measured), with
+/// an observer and a step observer that allocate nothing themselves.
+#[test]
+fn dopri5_steps_allocate_nothing() {
+    use std::ops::ControlFlow;
+    use tether_dae::config::IntegratorKind;
+    use tether_dae::integrate::{dopri5, SolveOptions};
+    let config = tether_dae::scenario::load(&common::model_path("paper-single-tether.toml"))
+        .expect("shipped scenario loads");
+    let dae = TetherDae::new(System::new(&config).unwrap());
+    let count = |t_end: f64| {
+        let options = SolveOptions {
+            integrator: IntegratorKind::Dopri5,
+            t_end,
+            ..SolveOptions::from_config(&config)
+        };
+        let times = [0.0, t_end / 2.0, t_end];
+        let mut sum = 0.0;
+        let before = allocations();
+        let counters = dopri5::integrate(
+            &dae,
+            &options,
+            &times,
+            &mut |_, y| sum += y[0],
+            &mut |dense| {
+                let (t0, t1) = dense.interval();
+                let mut lambda = [0.0; 16];
+                let nc = dae.layout.nc.min(16);
+                dense.joint_forces_at(0.5 * (t0 + t1), &mut lambda[..nc]);
+                ControlFlow::Continue(())
+            },
+        )
+        .expect("runs");
+        let after = allocations();
+        assert!(sum.is_finite());
+        (after - before, counters)
+    };
+    let (short, c_short) = count(0.05);
+    let (long, c_long) = count(0.3);
+    eprintln!("0.05 s: {short} allocations, {c_short:?}; 0.3 s: {long} allocations, {c_long:?}");
+    assert!(c_long.steps > 2 * c_short.steps && c_long.rejected_steps > c_short.rejected_steps);
+    assert_eq!(short, long, "allocations grew with the steps");
+}

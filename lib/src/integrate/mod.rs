@@ -217,7 +217,8 @@ pub struct Counters {
     pub stiff_steps: usize,
     /// DOPRI5: time (s) at which Hairer's stiffness detection first found the problem stiff
     /// (15 stability-limited steps in a row, see [`dopri5`]); `None` if it never did, and for
-    /// the other methods.
+    /// the other methods. [`dopri5::integrate`] gives it on its own time τ,
+    /// [`crate::solve_system_into`] (and so the statistics) at t_start + τ.
     pub stiffness_detected_at: Option<f64>,
 }
 
