@@ -4,6 +4,8 @@
 
 use std::process::Command;
 
+mod common;
+
 fn compare(args: &[&str]) -> (i32, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_compare-integrators"))
         .args(args)
@@ -264,5 +266,64 @@ fn output_sample_limit_holds_at_the_comparisons_own_interval() {
     assert!(
         stderr.contains("gives 100000001 output samples: at most 1e7 (shorten --t-end)"),
         "{stderr}"
+    );
+}
+
+#[test]
+fn the_rk4_step_search_ignores_the_energy_that_thrust_adds() {
+    // A 10 N chaser burn (inertial −x, 0.01 s ramp) does work on the paper's single tether, so
+    // its energy rises whatever the step; the search's energy test (growth beyond 1e-3 |E0|)
+    // is off there, by the rule of RK4's own energy stop (System::loads_do_work). Before the
+    // fix the probe shrank the step to 1.1e-5 s for the thrust case, and compare-integrators
+    // --t-end 0.2 then shrank it by 0.8x without end (seen: below 2e-7 s after 2 min).
+    // Measured with the fix: the probe (0.01 s, compare-integrators' own for --t-end 0.2)
+    // gives 4.93e-4 s with thrust, one 1.25x growth above the passive 3.94e-4 s (the energy
+    // test, on there, stops it); the run over 0.2 s confirms on the true peak against h/2
+    // (within 1 %) and keeps 3.94e-4 s, the passive case's pick.
+    use tether_dae::compare::largest_stable_rk4_step;
+    let config = common::scenario("paper-single-tether.toml", "ancf", 10, 7);
+    let thrust = common::vary(&config, |s| {
+        s.chaser.thrust = vec![tether_dae::scenario::ThrustTable {
+            force: Some([-10.0, 0.0, 0.0]),
+            frame: Some("inertial".into()),
+            ramp: Some(0.01),
+            ..Default::default()
+        }];
+    });
+    let passive = largest_stable_rk4_step(&config, 0.01);
+    let with_thrust = largest_stable_rk4_step(&thrust, 0.01);
+    assert!((passive / 3.94e-4 - 1.0).abs() < 1e-2, "{passive:e} s");
+    assert!(
+        with_thrust >= passive && with_thrust <= 1.25 * passive * (1.0 + 1e-12),
+        "{with_thrust:e} s against {passive:e} s"
+    );
+
+    let dir = common::temp_path("compare", "thrust");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("thrust.toml");
+    let text = std::fs::read_to_string(common::model_path("paper-single-tether.toml")).unwrap();
+    let text = text.replacen(
+        "[target]",
+        "[[chaser.thrust]]\nforce = [-10.0, 0.0, 0.0]\nframe = \"inertial\"\nramp = 0.01\n\n[target]",
+        1,
+    );
+    std::fs::write(&file, text).unwrap();
+    let (code, stdout, stderr) = compare(&[
+        file.to_str().unwrap(),
+        "--t-end",
+        "0.2",
+        "--methods",
+        "bdf",
+        "--json",
+    ]);
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(code, 0, "{stderr}");
+    let rows: Vec<serde_json::Value> = serde_json::from_str(&stdout).expect("JSON array");
+    let first = &rows[0];
+    assert_eq!(first["method"], "rk4", "{first}");
+    let h = first["step"].as_f64().unwrap();
+    assert!(
+        (h / passive - 1.0).abs() < 1e-12,
+        "{h:e} s against {passive:e} s"
     );
 }

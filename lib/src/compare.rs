@@ -228,8 +228,14 @@ pub const PROBE_STEPS: f64 = 1000.0;
 pub const PROBE_ENERGY_GROWTH: f64 = 1e-3;
 
 /// Whether a run's sampled energy ever grew by more than [`PROBE_ENERGY_GROWTH`] of its
-/// initial value (for a passive system: the integrator's instability).
-fn gains_energy(solution: &Solution) -> bool {
+/// initial value (for a passive system: the integrator's instability). Never where loads do
+/// work ([`System::loads_do_work`], the rule of RK4's own energy stop): thrust raises the
+/// energy whatever the step, and the test would shrink the step without end (the paper's
+/// single tether with a 10 N chaser thrust did, by 0.8× from 1.1e-5 s down past 2e-7 s).
+fn gains_energy(loads_do_work: bool, solution: &Solution) -> bool {
+    if loads_do_work {
+        return false;
+    }
     let records = &solution.trajectory.records;
     let e0 = records.first().map_or(0.0, |r| r.energy);
     records
@@ -240,17 +246,20 @@ fn gains_energy(solution: &Solution) -> bool {
 /// The largest RK4 step (from the proposed one, growing by 1.25× while stable, shrinking by
 /// 0.8× while not) that stays stable over max(`probe`, [`PROBE_STEPS`] steps) seconds: the run
 /// finishes and its energy, sampled 100 times, never grows by more than
-/// [`PROBE_ENERGY_GROWTH`] of its initial value.
+/// [`PROBE_ENERGY_GROWTH`] of its initial value (that test off where loads do work, see
+/// `gains_energy`).
 pub fn largest_stable_rk4_step(config: &Config, probe: f64) -> f64 {
     let dae = crate::dae::TetherDae::new(System::new(config).expect("case assembles"));
     let mut h = rk4::proposed_step(&dae);
+    let loads_do_work = dae.system.loads_do_work();
     let stable = |h: f64| {
         let mut o = SolveOptions::from_config(config);
         o.integrator = IntegratorKind::Rk4;
         o.step = Some(h);
         o.t_end = probe.max(PROBE_STEPS * h);
         o.output_interval = o.t_end / 100.0;
-        solve_system(System::new(config).unwrap(), &o).is_ok_and(|s| !gains_energy(&s))
+        solve_system(System::new(config).unwrap(), &o)
+            .is_ok_and(|s| !gains_energy(loads_do_work, &s))
     };
     if stable(h) {
         while h < 1e-3 && stable(h * 1.25) {
@@ -270,7 +279,9 @@ pub fn compare_case(
     settings: &Settings,
     progress: &mut dyn FnMut(&str),
 ) -> Result<Vec<Row>, Error> {
-    System::new(&case.config).map_err(SolveError::from)?;
+    let loads_do_work = System::new(&case.config)
+        .map_err(SolveError::from)?
+        .loads_do_work();
     progress(&format!("{}: largest stable RK4 step", case.label));
     let mut h = largest_stable_rk4_step(&case.config, (settings.t_end / 20.0).min(0.2));
     // The probe is shorter than the run: confirm over the whole horizon (finished, no energy
@@ -287,7 +298,7 @@ pub fn compare_case(
         if h < 1e-9 {
             break ((sol, status), None);
         }
-        if status == "ok" && !gains_energy(&sol) {
+        if status == "ok" && !gains_energy(loads_do_work, &sol) {
             o.step = Some(h / 2.0);
             let (half, half_status) = run(&case.config, &o);
             let (p, p_half) = (

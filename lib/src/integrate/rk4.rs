@@ -50,7 +50,7 @@ enum EnergyCheck {
 
 fn energy_check(dae: &TetherDae, x: &[f64]) -> EnergyCheck {
     let sys = &dae.system;
-    if !sys.loads.is_empty() {
+    if sys.loads_do_work() {
         return EnergyCheck::Off;
     }
     let Some(field) = &sys.orbit else {

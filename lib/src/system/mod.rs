@@ -430,6 +430,14 @@ impl System {
         self.loads.push(load);
     }
 
+    /// Whether external loads (thrust) can do work on the system, so its energy is not
+    /// conserved and an energy rise says nothing of the integrator's stability: true with any
+    /// load. The one rule behind RK4's energy stop and the RK4 step search of
+    /// [`crate::compare::largest_stable_rk4_step`].
+    pub fn loads_do_work(&self) -> bool {
+        !self.loads.is_empty()
+    }
+
     /// Every load's breakpoints ([`Load::breakpoints`]), s, ascending, each once.
     pub fn breakpoints(&self) -> Vec<f64> {
         let mut t: Vec<f64> = self.loads.iter().flat_map(|l| l.breakpoints()).collect();
