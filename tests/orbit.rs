@@ -295,13 +295,16 @@ fn under_constant_thrust_the_tension_is_the_towed_share_of_the_force() {
     }
 }
 
-/// Largest |E − E₀| of the Jacobi integral over an undamped, unpowered orbit run with RK4 step
-/// h, and the run's largest |E − E₀| scale (kinetic energy).
-fn jacobi_drift(h: f64) -> (f64, f64) {
-    // Bodies of unequal principal moments spinning (gravity-gradient torque and the frame's
-    // rotation act), the dumbbell along the vertical kept taut by a rigid rotation of
-    // 0.01 rad/s about ẑ (centrifugal stretch 2 cm on k = 8.3 N/m), drifting radially at
-    // 0.1 m/s: over 600 s the field's potential changes as much as the kinetic energy.
+/// The dumbbell of the Jacobi-integral tests: 100 kg and 50 kg boxes (extra body keys in
+/// `spins`), 50 m along the vertical on k = 8.333 N/m, undamped, the assembly rotating at
+/// 0.01 rad/s about ẑ and stretched to the centrifugal balance s = m_red ω² l / (k − m_red ω²)
+/// (2 cm), both drifting radially at `drift` m/s; RK4 at `(step, t_end, interval)`, 500 km
+/// orbit. Returns the scenario, k (N/m) and s (m).
+fn spinning_vertical_dumbbell(
+    spins: (&str, &str),
+    drift: f64,
+    (step, t_end, interval): (f64, f64, f64),
+) -> (Config, f64, f64) {
     let l: f64 = 50.0;
     let (mc, mt) = (100.0, 50.0);
     let omega: f64 = 0.01;
@@ -312,24 +315,42 @@ fn jacobi_drift(h: f64) -> (f64, f64) {
     let xc = -span * mt / (mc + mt);
     let config = dumbbell(
         (
-            "mass = 100.0\nsize = [1.0, 0.8, 0.6]\nangular_velocity = [0.05, -0.03, 0.08]",
+            &format!("mass = 100.0\nsize = [1.0, 0.8, 0.6]\n{}", spins.0),
             [xc, 0.0, 0.0],
-            [0.1, 0.0, 0.0],
+            [drift, 0.0, 0.0],
         ),
         (
-            "mass = 50.0\nsize = [0.5, 0.9, 0.7]\nangular_velocity = [-0.04, 0.1, 0.02]",
+            &format!("mass = 50.0\nsize = [0.5, 0.9, 0.7]\n{}", spins.1),
             [xc + span, 0.0, 0.0],
-            [0.1, 0.0, 0.0],
+            [drift, 0.0, 0.0],
         ),
         &format!(
             "length = {l}\nyoungs_modulus = {:e}\ndiameter = 0.005\ndensity = 100.0\ndamping = 0.0",
             k * l / (std::f64::consts::PI * 0.005f64.powi(2) / 4.0)
         ),
         "rk4",
-        h,
-        600.0,
-        1.0,
+        step,
+        t_end,
+        interval,
         &format!("[initial]\nassembly_angular_velocity = [0.0, 0.0, {omega}]\n\n[orbit]\naltitude = 500e3"),
+    );
+    (config, k, stretch)
+}
+
+/// Largest |E − E₀| of the Jacobi integral over an undamped, unpowered orbit run with RK4 step
+/// h, and the run's largest |E − E₀| scale (kinetic energy).
+fn jacobi_drift(h: f64) -> (f64, f64) {
+    // Bodies of unequal principal moments spinning (gravity-gradient torque and the frame's
+    // rotation act), the dumbbell along the vertical kept taut by a rigid rotation of
+    // 0.01 rad/s about ẑ (centrifugal stretch 2 cm on k = 8.3 N/m), drifting radially at
+    // 0.1 m/s: over 600 s the field's potential changes as much as the kinetic energy.
+    let (config, _, _) = spinning_vertical_dumbbell(
+        (
+            "angular_velocity = [0.05, -0.03, 0.08]",
+            "angular_velocity = [-0.04, 0.1, 0.02]",
+        ),
+        0.1,
+        (h, 600.0, 1.0),
     );
     let s = run(&config);
     let r = &s.trajectory.records;
@@ -514,4 +535,36 @@ fn drag_on_a_body_at_the_orbit_point_opposes_the_orbital_velocity() {
     );
     assert!((f[o + 1] / expected - 1.0).abs() < 1e-12);
     assert!(f[o].abs() < 1e-12 * expected.abs() && f[o + 2].abs() < 1e-12 * expected.abs());
+}
+
+#[test]
+fn in_orbit_the_elastic_energy_column_is_the_tethers_alone() {
+    // The dumbbell of `jacobi_drift` (no spin, no drift) at t = 0, stretched by s (2 cm on
+    // k = 8.333 N/m): the tether's elastic energy is ½ k s² (reference, to 1e-9 relative: the
+    // same arithmetic in another order). Before the split, `elastic_energy` also held the orbit
+    // field's potential (the column was System::energy's potential); now that is
+    // `orbit_potential_energy`, and kinetic + elastic + orbital potential is `energy`, the
+    // Jacobi integral (to 1e-12 of its terms' size).
+    let (config, k, stretch) = spinning_vertical_dumbbell(("", ""), 0.0, (0.1, 1.0, 1.0));
+    let s = run(&config);
+    let r = &s.trajectory.records[0];
+    let elastic = 0.5 * k * stretch * stretch;
+    let system = System::new(&config).unwrap();
+    let (q, v) = &s.trajectory.states[0];
+    let (_, potential) = system.energy(q, v);
+    eprintln!(
+        "elastic {:.9e} J (½ks² {elastic:.9e} J), orbital potential {:.9e} J, System::energy's potential {potential:.9e} J",
+        r.elastic_energy, r.orbit_potential_energy
+    );
+    assert!(
+        (r.elastic_energy - elastic).abs() <= 1e-9 * elastic,
+        "{} J against {elastic} J",
+        r.elastic_energy
+    );
+    let size = r.kinetic_energy.abs() + r.elastic_energy.abs() + r.orbit_potential_energy.abs();
+    assert!(
+        (r.kinetic_energy + r.elastic_energy + r.orbit_potential_energy - r.energy).abs()
+            <= 1e-12 * size
+    );
+    assert!((potential - r.elastic_energy - r.orbit_potential_energy).abs() <= 1e-12 * size);
 }

@@ -36,15 +36,19 @@ pub struct Record {
     pub sub_tensions: Vec<f64>,
     /// Kinetic energy, J.
     pub kinetic_energy: f64,
-    /// Elastic energy, J.
+    /// Elastic energy of the tether alone, J ([`System::elastic_energy`]).
     pub elastic_energy: f64,
-    /// Kinetic + elastic, J.
+    /// Potential energy of the orbit field, J ([`System::orbit_potential`]; 0 without an
+    /// orbit).
+    pub orbit_potential_energy: f64,
+    /// Kinetic + elastic + orbital potential, J (with an orbit the Jacobi integral).
     pub energy: f64,
     /// Largest joint position residual |Φ|∞, m (0 without joints).
     pub constraint_residual: f64,
-    /// Linear momentum, N·s.
+    /// Linear momentum, N·s: inertial without an orbit, with `[orbit]` the Hill-frame
+    /// (relative) momentum ([`System::momentum`]).
     pub linear_momentum: [f64; 3],
-    /// Angular momentum about the origin, N·m·s.
+    /// Angular momentum about the origin, N·m·s, in the same frame as `linear_momentum`.
     pub angular_momentum: [f64; 3],
     /// Largest | |q| − 1 | over the bodies' quaternions.
     pub quaternion_norm_error: f64,
@@ -503,7 +507,9 @@ pub fn record_with(
     let frames = system.frames(q, v);
     let target = &frames[1];
     let chaser = &frames[0];
-    let (ke, pe) = system.energy(q, v);
+    let ke = system.kinetic_energy(v);
+    let elastic = system.elastic_energy(q, v);
+    let orbital = system.orbit_potential(q, v);
     let (p, h) = system.momentum(q, v);
     let arr = |x: Vector3<f64>| [x.x, x.y, x.z];
     let mut probes = vec![system.chaser_tension, system.chaser_axial_force];
@@ -520,8 +526,9 @@ pub fn record_with(
         axial_force_chaser: tensions[1],
         sub_tensions: tensions[2..].to_vec(),
         kinetic_energy: ke,
-        elastic_energy: pe,
-        energy: ke + pe,
+        elastic_energy: elastic,
+        orbit_potential_energy: orbital,
+        energy: ke + elastic + orbital,
         constraint_residual: system.constraint_violation(q, v).0,
         linear_momentum: arr(p),
         angular_momentum: arr(h),

@@ -44,7 +44,7 @@ pub const CSV_COLUMNS: [&str; 14] = [
 ];
 
 /// Extra columns after the sub-tether tensions.
-pub const CSV_EXTRA_COLUMNS: [&str; 10] = [
+pub const CSV_EXTRA_COLUMNS: [&str; 11] = [
     "kinetic_energy",
     "elastic_energy",
     "momentum_x",
@@ -55,6 +55,7 @@ pub const CSV_EXTRA_COLUMNS: [&str; 10] = [
     "angular_momentum_z",
     "quaternion_norm_error",
     "axial_force_chaser",
+    "orbit_potential_energy",
 ];
 
 /// Rows are handed to the file at least this often (wall time) ...
@@ -129,7 +130,11 @@ pub fn row_values(r: &Record, row: &mut Vec<f64>) {
     row.extend([r.kinetic_energy, r.elastic_energy]);
     row.extend_from_slice(&r.linear_momentum);
     row.extend_from_slice(&r.angular_momentum);
-    row.extend([r.quaternion_norm_error, r.axial_force_chaser]);
+    row.extend([
+        r.quaternion_norm_error,
+        r.axial_force_chaser,
+        r.orbit_potential_energy,
+    ]);
 }
 
 /// `trajectory.csv` written one sample at a time: the header at creation, then the rows,

@@ -178,7 +178,9 @@
 //! and every body the gravity-gradient torque and the terms of the frame's rotation
 //! ([`crate::model::orbit`], [`crate::system::System::forces`]). The energy written out is then
 //! the Jacobi integral (relative kinetic energy + elastic energy + the field's potentials),
-//! conserved by an undamped run without thrust.
+//! conserved by an undamped run without thrust; the output's `elastic_energy` is the tether's
+//! alone and `orbit_potential_energy` the field's. The momentum columns are the Hill-frame
+//! (relative) momentum, not the inertial one ([`crate::system::System::momentum`]).
 //!
 //! ## Sub-tether geometry
 //!

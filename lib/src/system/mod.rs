@@ -40,7 +40,8 @@
 //! Sphere joints (Eq. 16) tie two points: Φ = **p**_a − **p**_b = 0. The ANCF tether's end
 //! nodes are joined to the bodies' attachment points and, in the sub-tether configuration, the
 //! four sub-tethers' first nodes to the main tether's last node (positions only: the junction is
-//! a pin, not the six-coordinate tie Eq. 21 reads as, see FACTS.md). They are enforced at
+//! a pin, not the six-coordinate tie Eq. 21 reads as, see validation/NOTES.md, "The junction as
+//! a pin"). They are enforced at
 //! acceleration level with Baumgarte stabilisation, Φ̈ + 2ω_b Φ̇ + ω_b² Φ = 0 (Eq. 20).
 
 mod assembly;
@@ -934,18 +935,32 @@ impl System {
         }
     }
 
-    /// Kinetic energy ½vᵀMv and potential energy, J: the elastic energy (springs ½k(l − l₀)²
-    /// when taut, ANCF strain energy) and, with an orbit, [`System::orbit_potential`]. In the
+    /// Kinetic energy ½vᵀMv and potential energy, J: the potential is
+    /// [`System::elastic_energy`] plus, with an orbit, [`System::orbit_potential`]. In the
     /// rotating Hill frame v is relative to the frame, and the sum is the Jacobi integral,
     /// conserved by an undamped run without loads; it can be negative. Loads do work that is
     /// not counted.
     pub fn energy(&self, q: &[f64], v: &[f64]) -> (f64, f64) {
-        let kinetic = 0.5
-            * self
-                .mass_entries
-                .iter()
-                .map(|&(i, j, m)| v[i] * m * v[j])
-                .sum::<f64>();
+        let kinetic = self.kinetic_energy(v);
+        let mut potential = self.elastic_energy(q, v);
+        if self.orbit.is_some() {
+            potential += self.orbit_potential(q, v);
+        }
+        (kinetic, potential)
+    }
+
+    /// Kinetic energy ½vᵀMv, J (v relative to the Hill frame with an orbit).
+    pub fn kinetic_energy(&self, v: &[f64]) -> f64 {
+        0.5 * self
+            .mass_entries
+            .iter()
+            .map(|&(i, j, m)| v[i] * m * v[j])
+            .sum::<f64>()
+    }
+
+    /// The tether's elastic energy alone, J: springs ½k(l − l₀)² when taut and the ANCF
+    /// elements' strain energy (no orbital potential).
+    pub fn elastic_energy(&self, q: &[f64], v: &[f64]) -> f64 {
         let frames = self.frames(q, v);
         let mut elastic = 0.0;
         for s in &self.springs {
@@ -959,13 +974,15 @@ impl System {
                 elastic += t.element.strain_energy(&e);
             }
         }
-        if self.orbit.is_some() {
-            elastic += self.orbit_potential(q, v);
-        }
-        (kinetic, elastic)
+        elastic
     }
 
-    /// Linear momentum (N·s) and angular momentum about the origin (N·m·s), inertial frame.
+    /// Linear momentum (N·s) and angular momentum about the origin (N·m·s) from the
+    /// velocities v, in the frame of the coordinates: the inertial momentum without an orbit;
+    /// with `[orbit]` the Hill-frame (relative) momentum, from the velocities relative to the
+    /// rotating frame and positions from the frame's origin — not the inertial momentum (which
+    /// adds the frame's rotation n ẑ × r and the orbital motion of the origin), and not
+    /// conserved even without loads (the field's gradient and the frame's inertial forces act).
     pub fn momentum(&self, q: &[f64], v: &[f64]) -> (Vector3<f64>, Vector3<f64>) {
         let frames = self.frames(q, v);
         let mut p = Vector3::zeros();
