@@ -323,16 +323,36 @@ fn the_paper_scenarios_summary_keeps_its_fields_and_gains_the_new_ones() {
     assert!(!dir.join("orbit_plane_trajectory.png").exists());
 }
 
+/// Golden values of an RK4 reference run outside the suite (about 18 min, too long for it):
+/// the peak chaser tension over 0–300 s of models/deorbit-tow.toml, N, and its time, s, and the
+/// target's ω_z at 300 s, rad/s. Regenerate with
+/// `cargo run --release --bin tether -- simulate models/deorbit-tow.toml --t-end 300
+/// --integrator rk4 --out /tmp/tow-rk4` (RK4 at its proposed step h = 1.96e-5 s, 15.3 million
+/// steps; summary.json `statistics.peak_tension`, the last `target_wz` of trajectory.csv).
+/// Measured 2026-12-17 at commit a420252 (README, Towing; RK4 at h/2 over 0–100 s agrees on
+/// the peak to 1e-8 and on |ω| to 2e-11).
+const TOW_RK4_GOLDEN: TowGolden = TowGolden {
+    peak_tension: 50.0453,
+    peak_time: 255.155,
+    omega_z_300: 0.0124493,
+};
+
+/// See [`TOW_RK4_GOLDEN`].
+struct TowGolden {
+    peak_tension: f64,
+    peak_time: f64,
+    omega_z_300: f64,
+}
+
 #[test]
-fn the_tow_files_implicit_method_tracks_the_rk4_peak_over_300_s_with_pinned_work() {
-    // Reference: RK4 at its proposed step (1.96e-5 s, 15.3 million steps, about 18 min here;
-    // at h/2 over 0–100 s its peak and |ω| agree to 1e-8 and 2e-11): the peak chaser tension
-    // over 0–300 s is 50.0453 N at 255.155 s and the target's ω_z at 300 s 0.0124493 rad/s
-    // (README, Towing). The file's BDF (order 2, motion norm, rtol 1e-8) gives 50.0455 N in
-    // 5,469 steps (8,233 before its steps landed on the thrust ramp's end at 10 s, where the
-    // ramp's third derivative jumps); ESDIRK547 at 1e-6, 50.0499 N. Tolerances: the peak 0.05 %
-    // (5× the spread of the three), ω_z 1e-5 rad/s (1e-4 of the initial 0.1 rad/s, 4× BDF's
-    // error), the steps ±25 % (the work pin of tests/solution.rs).
+fn the_tow_files_implicit_method_matches_the_rk4_golden_peak_over_300_s_with_pinned_work() {
+    // Reference: TOW_RK4_GOLDEN (an RK4 run outside the suite, not run here). The file's BDF
+    // (order 2, motion norm, rtol 1e-8) gives 50.0455 N in 5,469 steps (8,233 before its steps
+    // landed on the thrust ramp's end at 10 s, where the ramp's third derivative jumps);
+    // ESDIRK547 at 1e-6, 50.0499 N. Tolerances: the peak 0.05 % (5× the spread of the three),
+    // its time 0.2 s, ω_z 1e-5 rad/s (1e-4 of the initial 0.1 rad/s, 4× BDF's error), the
+    // steps ±25 % (the work pin of tests/solution.rs).
+    let golden = TOW_RK4_GOLDEN;
     let dir = temp_dir("300s");
     let (code, stdout, stderr) = tether(&[
         "simulate",
@@ -352,10 +372,15 @@ fn the_tow_files_implicit_method_tracks_the_rk4_peak_over_300_s_with_pinned_work
         "peak {peak} N at {} s, {} steps",
         st["peak_tension"]["time"], st["steps"]
     );
-    assert!((peak - 50.0453).abs() < 5e-4 * 50.0453, "{peak}");
+    assert!(
+        (peak - golden.peak_tension).abs() < 5e-4 * golden.peak_tension,
+        "{peak}"
+    );
+    let peak_time = st["peak_tension"]["time"].as_f64().unwrap();
+    assert!((peak_time - golden.peak_time).abs() < 0.2, "{peak_time}");
     let csv = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
     let wz = *column(&csv, "target_wz").last().unwrap();
-    assert!((wz - 0.0124493).abs() < 1e-4 * 0.1, "{wz}");
+    assert!((wz - golden.omega_z_300).abs() < 1e-4 * 0.1, "{wz}");
     let steps = st["steps"].as_u64().unwrap() as usize;
     assert!(common::within_work_band(steps, 5469), "{steps}");
 }
