@@ -1,11 +1,5 @@
-//! Checks the patch on the vendored diffsol 0.19.0 in `vendor/diffsol` (see `vendor/README.md`):
-//!
-//! - `OdeSolverOptions::bdf_max_order` caps the order of the BDF solver;
-//! - `OdeSolverProblem::error_atol` replaces `atol` in the local error test only (BDF and
-//!   SDIRK), not in the Newton convergence test;
-//! - `OdeSolverOptions::sdirk_jacobian_refresh_iterations` refreshes the SDIRK Newton matrix
-//!   after an accepted step whose stages took more Newton iterations than it on average (and
-//!   `sdirk_jacobian_refresh_min_steps` spaces those refreshes).
+//! Checks the patch on the vendored diffsol 0.19.0 in `vendor/diffsol` (`vendor/README.md`
+//! describes it): every option it adds is used here, and each test says which one it checks.
 //!
 //! Against the crates.io diffsol 0.19.0 this file does not compile (no field exists there);
 //! if the fields exist but do nothing, the assertions fail.
@@ -414,4 +408,77 @@ fn sdirk_stage_jacobian_refresh_changes_nothing_where_no_stage_fails() {
     let off = esdirk_refresh_run(None, 0, false);
     let on = esdirk_refresh_run(None, 0, true);
     assert_eq!(on, off);
+}
+
+/// The taut rotating Kevlar case (ANCF, the file's discretisation) with the `motion` norm,
+/// ESDIRK547 at rtol 1e-6 over `t_end` s, the stage retry on or off (the method's other
+/// defaults): the counters and the target's |ω| and position x at the end.
+fn kevlar_stage_retry_run(t_end: f64, stage: bool) -> (tether_dae::integrate::Counters, f64, f64) {
+    use std::ops::ControlFlow;
+    use tether_dae::config::IntegratorKind;
+    use tether_dae::dae::TetherDae;
+    use tether_dae::integrate::implicit::{self, ImplicitTuning};
+    use tether_dae::integrate::SolveOptions;
+    use tether_dae::scenario::{load_with, Overrides};
+    use tether_dae::system::System;
+    let overrides = Overrides {
+        model: Some("ancf".into()),
+        rtol: Some(1e-6),
+        t_end: Some(t_end),
+        norm: Some("motion".into()),
+        ..Overrides::default()
+    };
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/kevlar-taut-rotating.toml");
+    let config = load_with(&path, &overrides).expect("the shipped file loads");
+    let options = SolveOptions::from_config(&config);
+    let dae = TetherDae::new(System::new(&config).expect("assembles"));
+    let method = IntegratorKind::Esdirk547;
+    let tuning = ImplicitTuning {
+        stage_jacobian_refresh: stage,
+        ..ImplicitTuning::for_method(&dae, method)
+    };
+    let (nq, nv) = (dae.layout.nq, dae.layout.nv);
+    let mut last = vec![0.0; nq + nv];
+    let mut t_last = f64::NAN;
+    let counters = implicit::integrate_tuned(
+        &dae,
+        method,
+        &options,
+        &tuning,
+        &options.output_times(),
+        &mut |t, y| {
+            last.copy_from_slice(&y[..nq + nv]);
+            t_last = t;
+        },
+        &mut |_| ControlFlow::Continue(()),
+    )
+    .unwrap_or_else(|(_, f)| panic!("stage {stage}: {} at {} s", f.reason, f.time));
+    let r = tether_dae::solve::record(&dae.system, t_last, &last[..nq], &last[nq..]);
+    (counters, r.target_omega_norm, r.target_position[0])
+}
+
+#[test]
+fn sdirk_stage_jacobian_refresh_changes_the_run_where_stages_fail() {
+    // Where stages do fail: the taut rotating Kevlar case, motion norm, ESDIRK547 at rtol
+    // 1e-6 over 0.3 s (examples/newton_refresh.rs with NORM=motion ... 0.3 1e-6 esdirk547
+    // 2.5 10 [stage]). Measured: off 19 steps (11 rejected), 403 residuals; on 15 steps (4
+    // rejected), 293 residuals. A no-op retry would give the same counters. Reference: the
+    // state norm at rtol 1e-9 and 1e-10 (both |ω| 0.3980610675 rad/s, x 103.729312321 m at
+    // 0.3 s); off errs by 3.0e-6 rad/s and 9.5e-8 m, on by 1.7e-6 rad/s and 3.8e-7 m.
+    // Tolerances: 1e-5 rad/s (2.5e-5 of |ω|) and 1e-5 m.
+    let (omega_ref, x_ref) = (0.3980610675, 103.729312321);
+    let (off, w_off, x_off) = kevlar_stage_retry_run(0.3, false);
+    let (on, w_on, x_on) = kevlar_stage_retry_run(0.3, true);
+    eprintln!("retry off: {off:?}, |ω| {w_off:.10}, x {x_off:.9}");
+    eprintln!("retry on:  {on:?}, |ω| {w_on:.10}, x {x_on:.9}");
+    assert!(off.newton_failures > 0, "{off:?}");
+    assert!(
+        on.rejected_steps < off.rejected_steps && on.steps != off.steps,
+        "on {on:?}, off {off:?}"
+    );
+    for (w, x) in [(w_off, x_off), (w_on, x_on)] {
+        assert!((w - omega_ref).abs() < 1e-5, "{w}");
+        assert!((x - x_ref).abs() < 1e-5, "{x}");
+    }
 }

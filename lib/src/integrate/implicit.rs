@@ -1,8 +1,8 @@
 //! The implicit integrators: diffsol's variable-order BDF (order capped by
 //! [`SolveOptions::max_order`]), ESDIRK34, TR-BDF2, and Kennedy & Carpenter's ESDIRK4(3)6L\[2\]SA
 //! and ESDIRK5(4)7L\[2\]SA ([`super::tableaus`]) on the DAE M_y ẏ = F(y) of [`TetherDae`], with
-//! its analytic sparse Jacobian and a sparse LU (faer). diffsol is the vendored 0.19.0 with a
-//! small patch (`vendor/README.md`): a BDF maximum order and a separate error-test atol.
+//! its analytic sparse Jacobian and a sparse LU (faer). diffsol is the vendored 0.19.0 with the
+//! patch that `vendor/README.md` describes.
 //!
 //! # The adapter
 //!
