@@ -70,19 +70,27 @@ fn every_model_goes_slack_at_the_same_time_and_carries_no_force_while_slack() {
         // ANCF cable included: below its switch band its axial force is exactly 0).
         assert!(r.zero_force_fraction() > 0.6, "{:?}", r.model);
     }
-    // First slack at 0.130 s in all three (FACTS.md: 0.129 s); sampled every 2 ms.
-    for r in &runs {
+    // First slack: the chaser-end slack event the solver locates (Statistics::chaser_end_slack),
+    // not a 2 ms sample. Measured here (RK4 at its proposed step): 0.12932230 / 0.12924837 /
+    // 0.12923979 s (dumbbell / lumped mass / ANCF). Reference: validation/NOTES.md, "Slack
+    // and taut events" (BDF at rtol 1e-10: 0.129322298843 / 0.129248362854 /
+    // 0.129239787117 s; RK4 within 1.3e-11 to 1.1e-8 s of them). Tolerance 1e-7 s.
+    for (r, reference) in runs
+        .iter()
+        .zip([0.129322298843, 0.129248362854, 0.129239787117])
+    {
         let t = r.first_slack().expect("the tether goes slack");
-        assert!((t - 0.129).abs() <= 0.004, "{:?}: {t}", r.model);
+        assert!((t - reference).abs() <= 1e-7, "{:?}: {t}", r.model);
     }
 }
 
 #[test]
 fn the_three_models_overlap_until_the_tether_first_goes_slack() {
     // Paper 4.1–4.2 / Figs. 10–11, 13–14: "the curves overlap". They do until the first slack
-    // (single tether, t < 0.128 s: measured 3.1e-5 m and 4.1e-5 rad/s between any two models;
-    // sub-tether, t < 0.136 s: 4.6e-5 m and 1.41e-3 rad/s, the dumbbell's junction mass
-    // ringing against the chains). Tolerances: 1e-4 m, and 1e-4 / 3e-3 rad/s.
+    // (up to 2 ms before the dumbbell's located first slack; single tether, t <= 0.127 s:
+    // measured at most 7.2e-6 m and 5.4e-6 rad/s between any two models; sub-tether,
+    // t <= 0.135 s: 1.8e-5 m and 1.49e-3 rad/s, the dumbbell's junction mass ringing against
+    // the chains). Tolerances: 1e-4 m, and 1e-4 / 3e-3 rad/s.
     for (layout, tol_w) in [(Layout::Single, 1e-4), (Layout::SubTether, 3e-3)] {
         let runs = three(layout, Variation::Scenario, 0.2);
         let slack = runs[0].first_slack().expect("slack");
@@ -131,8 +139,8 @@ fn files_start_does_not_give_the_papers_omega_but_a_separating_start_does() {
     // Paper 4.1: "|ω| decreases from 0.3 rad/s to around 0.21 rad/s in 5 s". From the files'
     // start (bodies at rest, 1 cm stretch) the dumbbell ends at 0.2896 rad/s: this code's own
     // value (validation/REPORT.md, Section 4.1 table; README "0.290 rad/s"), pinned as a
-    // regression within 1e-3 rad/s (0.3 % of ω₀, the report's plotting resolution; FACTS.md
-    // has no value for this start). The claim itself: more than 0.05 rad/s above the paper's
+    // regression within 1e-3 rad/s (0.3 % of ω₀, the report's plotting resolution; no
+    // independent value exists for this start). The claim itself: more than 0.05 rad/s above the paper's
     // 0.21.
     let files = run(
         Layout::Single,
@@ -275,12 +283,13 @@ fn sweep_settings() -> SweepSettings {
 #[test]
 fn impact_force_grows_nonlinearly_with_the_initial_angular_velocity() {
     // Paper 4.4 / Fig. 18, reduced: Kevlar system, 0.5 s (the first tension peak comes at
-    // 0.04–0.15 s), 10 lumped points / 10 ANCF elements, four rates. Measured: peaks
-    // 7.62 / 6.79 / 6.77 N at 0.05 rad/s and 274.2 / 245.0 / 243.3 N at 0.3 rad/s
-    // (dumbbell / lumped mass / tension-only engineering-strain ANCF), log–log slopes
-    // 2.0000 / 2.0010 / 1.9995. With the tether's mass on the bodies (System::new, "Tether
-    // mass at the attachments"; before it, the dumbbell carried none and the chain dropped
-    // its end masses): 6.03 / 6.77 N and 217.1 / 243.9 N, slopes 2.0000 / 2.0007.
+    // 0.04–0.15 s), 10 lumped points / 10 ANCF elements, four rates. The peaks are the true
+    // ones the solver locates on each step's dense output (Statistics::peak_tension), not the
+    // largest 0.5 ms sample. Measured (this test, --nocapture): 7.617 / 6.805 / 6.801 N at
+    // 0.05 rad/s and 274.215 / 245.587 / 245.997 N at 0.3 rad/s (dumbbell / lumped mass /
+    // tension-only engineering-strain ANCF), at 0.0478 / 0.1292 / 0.1477 s, log–log slopes
+    // 2.0000 / 2.0013 / 2.0024. (From the samples they were 7.62 / 6.79 / 6.77 N and
+    // 274.2 / 245.0 / 243.3 N, slopes 2.0000 / 2.0010 / 1.9995.)
     let s = sweep_settings();
     let cases: Vec<SweepCase> = s
         .models
@@ -305,15 +314,16 @@ fn impact_force_grows_nonlinearly_with_the_initial_angular_velocity() {
         assert!(f.windows(2).all(|w| w[1] > w[0]), "{m:?}: {f:?}");
         // Non-linear: doubling ω₀ from 0.1 to 0.2 rad/s more than triples the force (measured
         // factor 4.00, quadratic), and the log–log slope is 2 within 0.1 (measured within
-        // 2e-3).
+        // 2.4e-3).
         assert!(f[2] / f[1] > 3.0, "{m:?}: {f:?}");
         let (p, _, _) = power_law_exponent(&cases, m, |c| c.peak_force).unwrap();
         eprintln!("{m:?}: slope {p:.4}");
         assert!((p - 2.0).abs() < 0.1, "{m:?}: {p}");
     }
     // "The three models present the same trend and relatively closer values": at each rate
-    // the three peaks lie within 15 % of the ANCF value (measured here: lumped mass 0.4–0.7 %
-    // above, dumbbell 12.6–12.7 % above — 10.8–10.9 % below while it carried no tether mass:
+    // the three peaks lie within 15 % of the ANCF value (measured here, located peaks: lumped
+    // mass −0.33 to +0.06 %, dumbbell 11.5–12.0 % above — 10.8–10.9 % below while it carried
+    // no tether mass:
     // m_t/2 = 141 kg at the chaser's attachment makes the first snap stiffer than the
     // distributed mass of the cable).
     for &w in &s.rates {

@@ -12,12 +12,40 @@ use tether_dae::config::ModelKind;
 use tether_dae::modal::{Case, DiscreteModel};
 use tether_dae::solve::Record;
 
-/// A number with `d` decimals, "–" when not finite.
+/// Fewest significant digits a number keeps in the report.
+const MIN_SIGNIFICANT: usize = 2;
+
+/// A number with `d` decimals, "–" when not finite; a nonzero number that `d` decimals would
+/// show with fewer than [`MIN_SIGNIFICANT`] significant digits (3e-4 with 3 decimals: "0.000")
+/// goes to [`sig`] with that many instead.
 fn f(x: f64, d: usize) -> String {
-    if x.is_finite() {
-        format!("{x:.d$}")
-    } else {
+    if !x.is_finite() {
         "–".into()
+    } else if x != 0.0 && x.abs() < 10f64.powi(MIN_SIGNIFICANT as i32 - 1 - d as i32) {
+        sig(x, MIN_SIGNIFICANT)
+    } else {
+        format!("{x:.d$}")
+    }
+}
+
+/// A number to `n` (≥ 1) significant digits, "–" when not finite: fixed notation from 1e-3
+/// up to 1e6 (0.00031, 2.5, 41000), scientific outside (3.1e-5); 0 as "0".
+fn sig(x: f64, n: usize) -> String {
+    if !x.is_finite() {
+        return "–".into();
+    }
+    if x == 0.0 {
+        return "0".into();
+    }
+    let n = n.max(1);
+    // The exponent after rounding to n digits (9.99e-4 to 2 digits is 1.0e-3).
+    let rounded: f64 = format!("{x:.prec$e}", prec = n - 1).parse().unwrap_or(x);
+    let exponent = rounded.abs().log10().floor() as i32;
+    if (-3..6).contains(&exponent) {
+        let decimals = (n as i32 - 1 - exponent).max(0) as usize;
+        format!("{rounded:.decimals$}")
+    } else {
+        format!("{x:.prec$e}", prec = n - 1)
     }
 }
 
@@ -309,7 +337,7 @@ fn assumptions(text: &mut String, r: &Results) {
         .fold(0.0, f64::max);
     let _ = writeln!(
         text,
-        "1. **Tether density** (Table 1 omits it): ρ = {} kg/m³, with which Tables 4–5 come out within {} units of their last printed digit (claims 5–6; FACTS.md: the printed f₁ = 71.59 Hz alone brackets ρ to [429.29, 429.41] kg/m³). Kevlar (Table 6): ρ = {} kg/m³ (Kevlar 49), not given either.",
+        "1. **Tether density** (Table 1 omits it): ρ = {} kg/m³, with which Tables 4–5 come out within {} units of their last printed digit (claims 5–6; validation/NOTES.md, \"Tether density of the paper's tether\": the printed f₁ = 71.59 Hz alone brackets ρ to [429.29, 429.41] kg/m³). Kevlar (Table 6): ρ = {} kg/m³ (Kevlar 49), not given either.",
         m.density,
         f(worst_table, 2),
         k.tether.material.density
@@ -927,7 +955,7 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         let (amin, tamin) = an.min_force_at();
         let ancf_text = if amin < 0.0 {
             format!(
-                "**The ANCF cable's compression.** The dumbbell and lumped-mass tethers are tension-only springs (force clamped at 0 N; smallest {} N); the ANCF cable's chaser-end force goes down to {} N at t = {} s, {}× its Euler load ({} N), so the cable admits compression, which the springs cannot. The ANCF run departs from the dumbbell by up to {} rad/s in |ω| ({} rad/s at 5 s against the dumbbell's {} rad/s). FACTS.md reports that, for an independent 8-element ANCF code from this start, the motion after the cable buckles is so sensitive that a 1e-6 rad/s change in the initial spin moves |ω| by 4e-3 rad/s at 2–5 s.{} The paper's remark that the ANCF tether \"can withstand both\" tension and compression holds in this run.",
+                "**The ANCF cable's compression.** The dumbbell and lumped-mass tethers are tension-only springs (force clamped at 0 N; smallest {} N); the ANCF cable's chaser-end force goes down to {} N at t = {} s, {}× its Euler load ({} N), so the cable admits compression, which the springs cannot. The ANCF run departs from the dumbbell by up to {} rad/s in |ω| ({} rad/s at 5 s against the dumbbell's {} rad/s). The motion after the cable buckles is very sensitive: with this cable from this start a 1e-6 rad/s change in the initial spin moves |ω| by 3.0e-3 rad/s at 5 s (validation/NOTES.md, \"Sensitivity of the buckled paper cable\").{} The paper's remark that the ANCF tether \"can withstand both\" tension and compression holds in this run.",
                 f(spring_min, 3),
                 f(amin, 3),
                 f(tamin, 3),
@@ -1612,5 +1640,26 @@ fn sweep_step_section(t: &mut String, r: &Results) {
             half.map_or("–".into(), |c| f(100.0 * (c.reduction / own.reduction - 1.0), 2)),
             proposed.map_or("–".into(), |c| f(100.0 * (c.peak_force / own.peak_force - 1.0), 1)),
             proposed.map_or("–".into(), |c| f(100.0 * (c.reduction / own.reduction - 1.0), 1)));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{f, sig};
+
+    #[test]
+    fn small_numbers_keep_their_significant_digits() {
+        // The report's claim 2 printed "departs by up to 0.000 m" for 3e-4 m.
+        assert_eq!(f(3.04e-4, 3), "3.0e-4");
+        assert_eq!(f(-2.5e-5, 3), "-2.5e-5");
+        assert_eq!(f(0.0, 3), "0.000");
+        assert_eq!(f(0.2897, 4), "0.2897");
+        assert_eq!(f(0.0123, 3), "0.012");
+        assert_eq!(f(f64::NAN, 3), "–");
+        assert_eq!(sig(3.04e-4, 3), "3.04e-4");
+        assert_eq!(sig(9.996e-4, 2), "0.0010");
+        assert_eq!(sig(41234.0, 2), "41000");
+        assert_eq!(sig(2.5e7, 2), "2.5e7");
+        assert_eq!(sig(1.0, 3), "1.00");
     }
 }

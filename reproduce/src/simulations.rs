@@ -70,7 +70,7 @@ pub fn model_label(model: ModelKind) -> &'static str {
 }
 
 /// A change to a scenario file's start (the paper gives no initial conditions beyond the
-/// target's spin, FACTS.md).
+/// target's spin, Section 4.1; validation/NOTES.md, "Initial conditions").
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Variation {
     /// The file as it is: bodies at rest, main tether straight and stretched 1 cm, target
@@ -297,17 +297,37 @@ impl Run {
             )
     }
 
-    /// Largest force of the tether on the chaser, N, and its time, s.
+    /// Largest force of the tether on the chaser, N, and its time, s: the true peak the solver
+    /// located on each step's dense output ([`Statistics::peak_tension`]); from the output
+    /// samples only for a run without statistics (not assembled).
     pub fn peak_force(&self) -> (f64, f64) {
+        if let Some(p) = self.statistics.as_ref().map(|s| s.peak_tension) {
+            if p.value.is_finite() {
+                return (p.value, p.time);
+            }
+        }
         self.records.iter().map(|r| (r.tension_chaser, r.t)).fold(
             (f64::NEG_INFINITY, f64::NAN),
             |a, b| if b.0 > a.0 { b } else { a },
         )
     }
 
-    /// First sample time after t = 0 at which the tether's axial force at the chaser end is
-    /// ≤ 0 (slack, or compression for an ANCF cable that carries it), s.
+    /// First time after t = 0 at which the tether's axial force at the chaser end reaches 0
+    /// (slack, or compression for an ANCF cable that carries it), s: the first slack event the
+    /// solver located on the chaser-end segment ([`Statistics::chaser_end_slack`],
+    /// [`tether_dae::events`]); `None` if it never goes slack after a taut start. From the
+    /// output samples (the first with force ≤ 0) only for a run without statistics.
     pub fn first_slack(&self) -> Option<f64> {
+        if let Some(slack) = self.statistics.as_ref().map(|s| &s.chaser_end_slack) {
+            if slack.segment.is_some() {
+                let mut located = slack.intervals.iter().map(|i| i[0]);
+                return if slack.slack_at_start {
+                    located.nth(1)
+                } else {
+                    located.next()
+                };
+            }
+        }
         self.records
             .iter()
             .skip(1)
