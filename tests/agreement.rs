@@ -55,7 +55,7 @@ fn three_models(file: &str, spin: Option<f64>, t_end: f64) -> Vec<(&'static str,
 #[test]
 fn paper_start_models_agree_over_five_seconds_with_the_tension_only_cable() {
     // Paper-like start (bodies at rest, 1 cm stretch, target spinning at 0.3 rad/s): the
-    // tension reaches zero at t ≈ 0.129 s (FACTS.md), and the tether then goes slack and taut
+    // tension reaches zero at t ≈ 0.129 s (validation/NOTES.md, "Slack and taut events"), and the tether then goes slack and taut
     // again. With the default ANCF cable (engineering strain, tension-only) the three models
     // carry the same axial law. Measured up to 0.12 s: at most 8.4e-6 m and 2.6e-5 rad/s
     // (tolerance 1e-4 for both). Over 5 s: dumbbell vs lumped mass 2.4e-4 m and 3.2e-4 rad/s,
@@ -129,7 +129,7 @@ fn spring_force_is_zero_exactly_where_the_unclamped_law_is_negative() {
     // - the sampled chaser-end force equals max(N_u, 0) (0 where l ≤ l₀) within 1e-9 N + 1e-9
     //   of N_u (the same arithmetic in another order; measured: equal to the last bit);
     // - N_u < 0 at more than 90 % of the samples (measured 97 %: the tether is slack from
-    //   0.13 s on, FACTS.md 0.129 s) and its minimum is below −1 N (measured −161 N dumbbell, −219 N lumped mass): the zeros
+    //   0.13 s on, located at 0.129 s: validation/NOTES.md, "Slack and taut events") and its minimum is below −1 N (measured −161 N dumbbell, −219 N lumped mass): the zeros
     //   are where the unclamped law would push, not a force that happens to be small.
     for model in ["dumbbell", "lumped-mass"] {
         let config = scenario("paper-single-tether.toml", model, 10, 7);
@@ -204,12 +204,17 @@ fn models_agree_over_the_run_when_the_tether_stays_taut() {
             );
         }
     }
+    // Taut throughout: the ANCF cable's own axial force at the chaser end stays positive.
+    // (Not `tension_chaser`: for the ANCF model that is the joint-force magnitude |λ|, which is
+    // never negative, so `min > 0` on it could only fail at an exact zero. The axial force N at
+    // ξ = 0 is what goes to zero, or below, where the cable slackens.)
     let min_ancf = runs[2]
         .1
         .iter()
-        .map(|r| r.tension_chaser)
+        .map(|r| r.axial_force_chaser)
         .fold(f64::INFINITY, f64::min);
-    assert!(min_ancf > 0.0, "{min_ancf}");
+    eprintln!("taut: least ANCF chaser-end axial force over 5 s {min_ancf:.4} N");
+    assert!(min_ancf > 0.0, "{min_ancf} N");
 }
 
 #[test]
