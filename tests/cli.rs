@@ -129,8 +129,9 @@ fn modes_json_reproduces_table5() {
 #[test]
 fn modes_table_is_readable() {
     // Default discretisation of the scenario file (10 points, 7 elements). Expected values:
-    // FACTS.md (Eq. 26 1.9482, ANCF alone 71.5945, lumped N = 10 with tips 1.9481 / 74.5740,
-    // ANCF 7 with tips 1.94816; ±1 unit of FACTS.md's last digit) and Table 5 (Eq. 27 1.947,
+    // validation/NOTES.md, "Modal reference values" (Eq. 26 1.9482, ANCF alone 71.5945, lumped
+    // N = 10 with tips 1.9481 / 74.5740, ANCF 7 with tips 1.94816; ±1 unit of the last digit
+    // given there) and Table 5 (Eq. 27 1.947,
     // dumbbell 1.949; ±2 units of the printed digit).
     let out = tether(&["modes", "models/paper-single-tether.toml"]);
     assert!(out.status.success());
@@ -193,7 +194,7 @@ fn convergence_writes_csv_and_figures() {
     ] {
         assert!(dir.join(f).is_file(), "{f} written");
     }
-    // The CSV holds Table 5's 10-point lumped frequency 74.5740 Hz (FACTS.md, ±1e-4).
+    // The CSV holds Table 5's 10-point lumped frequency 74.5740 Hz (validation/NOTES.md, "Modal reference values", ±1e-4).
     let csv = std::fs::read_to_string(dir.join("convergence.csv")).unwrap();
     let row = csv
         .lines()

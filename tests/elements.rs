@@ -62,7 +62,7 @@ impl Lcg {
     }
 }
 
-/// Table 1 of the paper with ρ = 429.3 kg/m³ (FACTS.md) and c = 0.1 N·s/m for the whole
+/// Table 1 of the paper with ρ = 429.3 kg/m³ (validation/NOTES.md, "Tether density of the paper's tether") and c = 0.1 N·s/m for the whole
 /// L = 2.25 m tether, i.e. ηA = c·L.
 fn paper_material() -> TetherMaterial {
     let d: f64 = 0.005;
@@ -447,7 +447,7 @@ fn frequencies_hz(k: &DMatrix<f64>, m: &DMatrix<f64>) -> Vec<f64> {
 
 #[test]
 fn paper_lumped_chain_reproduces_table_4_and_5() {
-    // FACTS.md: N = 100 interior points, N + 2 equal masses, N + 1 springs (N + 1)EA/L →
+    // validation/NOTES.md, "Modal reference values": N = 100 interior points, N + 2 equal masses, N + 1 springs (N + 1)EA/L →
     // 71.240, 142.463, 213.652, 284.791, 355.861 Hz; N = 10 with tip masses 10 and 3.5 kg
     // added to the end nodes → 1.9481, 74.5740, 147.5549, 217.5493, 283.1197 Hz.
     let mat = paper_material();
@@ -1068,7 +1068,7 @@ fn straight_unstretched_tangent_reduces_to_bar_and_beam_stiffness() {
 
 #[test]
 fn ancf_axial_modes_reproduce_facts() {
-    // FACTS.md: 7 Hermite bar elements, consistent mass, ρ = 429.3: alone 71.5945, 143.1897,
+    // validation/NOTES.md, "Modal reference values": 7 Hermite bar elements, consistent mass, ρ = 429.3: alone 71.5945, 143.1897,
     // 214.7942 Hz; with tip masses 10 and 3.5 kg: 1.94816, 71.64753, 143.21648 Hz. The axial
     // stiffness is taken from the kernel's tangent at the straight unstretched state and the
     // mass from its mass matrix, along the tether direction.

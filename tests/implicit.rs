@@ -165,7 +165,7 @@ fn with_rtol(options: &SolveOptions, rtol: f64) -> SolveOptions {
 }
 
 /// BDF, ESDIRK34 and TR-BDF2 against a small-step RK4 over 0.1 s, before the first slack event
-/// (≈ 0.129 s, FACTS.md), where solutions converge and can be compared component by component.
+/// (≈ 0.129 s, validation/NOTES.md, "Slack and taut events"), where solutions converge and can be compared component by component.
 ///
 /// Tolerance: each accepted step keeps the RMS of the local error estimate over the unknowns
 /// below one tolerance unit (atol_i + rtol·|y_i|). The largest component can exceed the RMS by

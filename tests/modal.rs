@@ -1,4 +1,5 @@
-//! Modal analysis against the paper's Tables 4–5, the numbers of shared/reference/FACTS.md, and
+//! Modal analysis against the paper's Tables 4–5, the numbers of validation/NOTES.md ("Modal reference
+//! values"), and
 //! closed forms for other parameter sets (paper Section 3).
 
 use std::f64::consts::PI;
@@ -203,8 +204,8 @@ fn table5_tethered_system_is_reproduced() {
 }
 
 // ---------------------------------------------------------------------------------------------
-// FACTS.md numbers (computed independently before this code; tolerance: one unit of the last
-// digit FACTS.md prints)
+// validation/NOTES.md, "Modal reference values" (this code's measurement, pinned; Eq. 26 a
+// closed form; tolerance: one unit of the last digit given there)
 // ---------------------------------------------------------------------------------------------
 
 fn assert_close(what: &str, ours: &[f64], expected: &[f64], tolerance: f64) {
@@ -224,12 +225,12 @@ fn facts_numbers_are_reproduced() {
     let c10 = paper(10, 7);
     let r100 = modal::modes(&c100, 5).unwrap();
     let r10 = modal::modes(&c10, 5).unwrap();
-    // Eq. 26 first root 1.9482 Hz; Eq. 27 1.947 (FACTS.md "Analytical, tethered system").
+    // Eq. 26 first root 1.9482 Hz; Eq. 27 1.947 (validation/NOTES.md, "Modal reference values").
     assert_close("Eq. 26", &r10.system.analytical_exact, &[1.9482], 1e-4);
     assert_close("Eq. 27", &r10.system.analytical_simplified, &[1.947], 1e-3);
     // f₁ = (1/2L)√(E/ρ) = 71.59 Hz alone.
     assert_close("Eq. 24", &r10.tether.analytical_exact, &[71.59], 1e-2);
-    // Lumped mass, paper convention (FACTS.md): N = 100 alone, N = 10 with tips.
+    // Lumped mass, paper convention (validation/NOTES.md, "Lumped-mass convention"): N = 100 alone, N = 10 with tips.
     assert_close(
         "lumped N=100 alone",
         &r100.tether.lumped_mass,
@@ -242,7 +243,7 @@ fn facts_numbers_are_reproduced() {
         &[1.9481, 74.5740, 147.5549, 217.5493, 283.1197],
         1e-4,
     );
-    // ANCF, 7 elements (FACTS.md; an independent multibody code agrees).
+    // ANCF, 7 elements (validation/NOTES.md, "Modal reference values").
     assert_close(
         "ANCF 7 alone",
         &r10.tether.ancf,
@@ -559,8 +560,8 @@ fn ancf_axial_and_transverse_coordinates_decouple() {
 fn fine_discretisations_keep_the_tip_mode() {
     // With 600 lumped points the paper system's tip mode (ω² ≈ 150 rad²/s²) is 5e-9 of
     // ω²_max ≈ 2.9e10, so a size threshold such as 1e-8·ω²_max cannot tell it from the rigid
-    // mode; the exact removal keeps it. References: Eq. 26, 1.9482 Hz (FACTS.md; to 1e-4
-    // relative, FACTS.md's digits), and Eq. 24, 71.5945 Hz alone: within the paper lumping's
+    // mode; the exact removal keeps it. References: Eq. 26, 1.9482 Hz (validation/NOTES.md,
+    // "Modal reference values"; to 1e-4 relative, the digits given there), and Eq. 24, 71.5945 Hz alone: within the paper lumping's
     // first-order error 1/(2(N + 2)) ≈ 8.3e-4 (bound 9e-4) for the chain, 1e-6 for 300 ANCF
     // elements.
     let c = paper(600, 300);
@@ -670,7 +671,7 @@ fn convergence_study_rows_and_files() {
             .sum::<usize>();
     assert_eq!(study.rows.len(), expected_rows);
     // The study's N = 100 tether row and N = 10 system row are Table 4 / Table 5's lumped
-    // column (FACTS.md values, ±1 unit of the last digit given there).
+    // column (validation/NOTES.md, "Modal reference values", ±1 unit of the last digit given there).
     let pick = |model, case, count, mode| {
         study
             .rows_of(model, case)

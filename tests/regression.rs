@@ -1,7 +1,8 @@
 //! Implicit integrators against the explicit RK4 reference, on every model × configuration
 //! combination and on the stiff Kevlar case. Horizons include the first taut→slack transition
 //! of the paper-like start (t ≈ 0.129 s) but stop before the ANCF cable's buckled motion makes
-//! every trajectory sensitive to round-off (after ≈ 0.2 s, FACTS.md).
+//! every trajectory sensitive to small changes (validation/NOTES.md, "Sensitivity of the
+//! buckled paper cable").
 
 mod common;
 

@@ -305,8 +305,8 @@ pub enum Configuration {
     SubTether(SubTetherGeometry),
 }
 
-/// Sub-tether geometry (paper Section 2.2.2, FACTS: P is 0.3 m in front of the target face,
-/// sub-tethers to the face's four corners).
+/// Sub-tether geometry (paper Section 2.2.2; validation/NOTES.md, "Sub-tether geometry": P is
+/// 0.3 m in front of the target face, sub-tethers to the face's four corners).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SubTetherGeometry {
     /// Natural length of each sub-tether, m.
@@ -349,7 +349,8 @@ impl ModelKind {
 /// How the mass of a lumped-mass chain is distributed over its nodes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Lumping {
-    /// The convention that reproduces the paper's Tables 4–5 (FACTS.md): N interior points plus
+    /// The convention that reproduces the paper's Tables 4–5 (validation/NOTES.md, "Lumped-mass
+    /// convention"): N interior points plus
     /// two end points, N + 2 equal masses m_t/(N + 2), N + 1 springs of stiffness (N + 1)·EA/L.
     Paper,
     /// The conventional lumping: N + 1 equal segments, each segment's mass split half to each of

@@ -20,10 +20,10 @@
 //!
 //! N interior points, N + 1 equal segments of stiffness k = EA/(L/(N + 1))
 //! ([`SpringDamper::from_material`]), N + 2 nodes with the masses of
-//! [`node_masses`] under the configured [`Lumping`] (FACTS.md: [`Lumping::Paper`], N + 2 equal
+//! [`node_masses`] under the configured [`Lumping`] (validation/NOTES.md, "Lumped-mass convention": [`Lumping::Paper`], N + 2 equal
 //! masses m_t/(N + 2), reproduces Tables 4–5; the paper's own text, m_i = m_t/N with k = NEA/L,
 //! does not). K is the tridiagonal chain matrix of Eq. (31); with the bodies, m_S and m_T are
-//! **added** to the two end nodes (FACTS.md), the masses the dynamics' bodies carry.
+//! **added** to the two end nodes (same section), the masses the dynamics' bodies carry.
 //!
 //! # ANCF cable (Eqs. 32–37)
 //!

@@ -6,7 +6,7 @@
 //! - [`Lumping::Paper`]: every node carries m_t/(n + 1). With the paper's "N mass points" read
 //!   as N interior points plus the two end points (n = N + 1 segments), these are the N + 2
 //!   equal masses m_t/(N + 2) that reproduce the lumped-mass columns of Tables 4–5 to every
-//!   printed digit (FACTS.md).
+//!   printed digit (validation/NOTES.md, "Lumped-mass convention").
 //! - [`Lumping::Uniform`]: each segment's mass m_t/n is split half to each of its nodes: end
 //!   nodes m_t/(2n), interior nodes m_t/n (the consistent-with-kinetic-energy lumping).
 //!

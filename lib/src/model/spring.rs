@@ -23,11 +23,11 @@
 //! agree to first order in the strain (EA(L − L₀)/L = EA(L − L₀)/L₀ · (1 − ε + O(ε²))). Both the
 //! dumbbell and the lumped-mass model here use the engineering strain (l − l₀)/l₀ of Eq. (5),
 //! so that the dumbbell is exactly the one-segment lumped-mass chain and its stiffness is the
-//! EA/L of the modal analysis (Eq. 28–30, FACTS.md).
+//! EA/L of the modal analysis (paper Eqs. 28–30).
 //!
 //! # Choice of damping
 //!
-//! Eq. (5)'s 2ζ√mᵢ ṙ is not dimensionally a force (FACTS.md). All three models share the
+//! Eq. (5)'s 2ζ√mᵢ ṙ is not dimensionally a force (validation/NOTES.md, "Damping of Eq. (5)"). All three models share the
 //! Kelvin–Voigt strain-rate damping ηA (N·s) of [`TetherMaterial::damping_ea`]: a segment of
 //! natural length l₀ has c = ηA/l₀, so N equal segments of one tether have c·N each, like the
 //! stiffness.
