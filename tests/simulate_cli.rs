@@ -595,9 +595,10 @@ fn the_streamed_csv_is_byte_identical_to_the_in_memory_trajectory_written_at_the
     let r = &solution.trajectory.records[1];
     let row = text.lines().nth(2).unwrap();
     assert!(row.starts_with(&format!("{:.12e},{:.12e},", r.t, r.target_position[0])));
+    // The last columns: quaternion_norm_error, axial_force_chaser, orbit_potential_energy.
     assert!(row.ends_with(&format!(
-        ",{:.12e},{:.12e}",
-        r.quaternion_norm_error, r.axial_force_chaser
+        ",{:.12e},{:.12e},{:.12e}",
+        r.quaternion_norm_error, r.axial_force_chaser, r.orbit_potential_energy
     )));
 }
 
