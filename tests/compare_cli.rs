@@ -266,3 +266,39 @@ fn output_sample_limit_holds_at_the_comparisons_own_interval() {
         "{stderr}"
     );
 }
+
+#[test]
+fn work_precision_plots_with_every_error_zero_are_drawn_with_a_note() {
+    // Issue 20 item 3: every peak error exactly 0 left the 'peak tension' panel without
+    // series and `--out` failed with "plot 'peak tension' has no series" (exit 1).
+    use tether_dae::compare::{write, Row};
+    let row = |method: &str, err: f64, status: &str| Row {
+        case: "zero".into(),
+        method: method.into(),
+        rtol: Some(1e-4),
+        step: None,
+        wall_time: 0.5,
+        steps: 1,
+        residual_evaluations: 1,
+        jacobian_evaluations: 1,
+        factorisations: 1,
+        position_error: err,
+        omega_error: err,
+        peak_tension_error: 0.0,
+        peak_tension: 1.0,
+        max_constraint_residual: 0.0,
+        energy_drift: 0.0,
+        speedup_vs_rk4: 1.0,
+        within_criteria: true,
+        status: status.into(),
+    };
+    let dir = std::env::temp_dir().join(format!("tether-compare-zero-{}", std::process::id()));
+    let rows = vec![row("bdf", 1e-6, "ok"), row("rk4", 0.0, "ok")];
+    let files = write(&dir, &rows).expect("a figure with an empty panel is still written");
+    assert_eq!(files.len(), 2, "{files:?}");
+    assert!(files[1].ends_with("work_precision_1.png"), "{files:?}");
+    // No finished run at all: every panel says so.
+    let files = write(&dir, &[row("bdf", 1e-6, "failed")]).expect("drawn with notes");
+    assert_eq!(files.len(), 2, "{files:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -24,6 +24,11 @@ use crate::solve::Solution;
 use crate::system::System;
 use crate::{solve_system, SolveError};
 
+/// What a work–precision panel says when no run has a positive error to plot (every error
+/// exactly 0, as when all runs agree with the reference, or no run finished).
+pub const NO_ERROR_TO_PLOT: &str =
+    "nothing to plot: no finished run has a nonzero error (all exactly 0 or no run finished)";
+
 /// One run of the comparison.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Row {
@@ -505,6 +510,7 @@ pub fn write(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>, Error> {
                 p.log_x = true;
                 p.log_y = true;
                 p.markers = true;
+                p.when_empty = Some(NO_ERROR_TO_PLOT);
                 p
             })
             .collect();

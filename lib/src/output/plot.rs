@@ -11,7 +11,8 @@
 //!
 //! Data handling: non-finite points (and, on a logarithmic axis, non-positive coordinates) are
 //! skipped and break the line there; a plot without series, a series without points, or a
-//! plot with no drawable point at all is an [`Error::Plot`], never a panic.
+//! plot with no drawable point at all is an [`Error::Plot`], never a panic — unless the plot
+//! carries a [`LinePlot::when_empty`] note, which is then written on its panel instead.
 //!
 //! ```no_run
 //! use tether_dae::output::plot::{draw, LinePlot, Series};
@@ -107,6 +108,9 @@ pub struct LinePlot<'a> {
     pub markers: bool,
     /// Legend placement.
     pub legend: Legend,
+    /// What the panel says, in place of a chart, when it has nothing to draw (no series, or no
+    /// drawable point); `None` makes that an error.
+    pub when_empty: Option<&'a str>,
 }
 
 impl<'a> LinePlot<'a> {
@@ -121,6 +125,7 @@ impl<'a> LinePlot<'a> {
             log_y: false,
             markers: false,
             legend: Legend::UpperRight,
+            when_empty: None,
         }
     }
 }
@@ -153,9 +158,13 @@ pub fn draw_panels(path: &Path, panels: &[LinePlot], columns: usize) -> Result<(
     }
     let columns = columns.min(panels.len());
     let rows = panels.len().div_ceil(columns);
-    let prepared: Vec<Prepared> = panels
+    let prepared: Vec<Option<Prepared>> = panels
         .iter()
-        .map(prepare)
+        .map(|p| match (prepare(p), p.when_empty) {
+            (Ok(data), _) => Ok(Some(data)),
+            (Err(_), Some(_)) => Ok(None),
+            (Err(e), None) => Err(e),
+        })
         .collect::<Result<_, String>>()
         .map_err(fail)?;
     register_font().map_err(fail)?;
@@ -165,7 +174,11 @@ pub fn draw_panels(path: &Path, panels: &[LinePlot], columns: usize) -> Result<(
     root.fill(&WHITE).map_err(|e| fail(e.to_string()))?;
     let areas = root.split_evenly((rows, columns));
     for ((area, plot), data) in areas.iter().zip(panels).zip(&prepared) {
-        draw_one(area, plot, data).map_err(fail)?;
+        match data {
+            Some(data) => draw_one(area, plot, data),
+            None => draw_note(area, plot),
+        }
+        .map_err(fail)?;
     }
     root.present().map_err(|e| fail(e.to_string()))?;
     Ok(())
@@ -284,6 +297,31 @@ fn tick_label(v: &f64) -> String {
             None => s,
         }
     }
+}
+
+/// A panel with nothing to draw: its title and its [`LinePlot::when_empty`] note, centred.
+fn draw_note<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    plot: &LinePlot,
+) -> Result<(), String> {
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    let (w, h) = area.dim_in_pixel();
+    let centred = |size| {
+        TextStyle::from((FONT, size).into_font()).pos(plotters::style::text_anchor::Pos::new(
+            plotters::style::text_anchor::HPos::Center,
+            plotters::style::text_anchor::VPos::Center,
+        ))
+    };
+    let (x, y) = (w as i32 / 2, h as i32 / 2);
+    area.draw(&Text::new(plot.title, (x, 30), centred(26)))
+        .map_err(err)?;
+    area.draw(&Text::new(
+        plot.when_empty.unwrap_or("nothing to show"),
+        (x, y),
+        centred(21),
+    ))
+    .map_err(err)?;
+    Ok(())
 }
 
 fn draw_one<DB: DrawingBackend>(
@@ -484,6 +522,15 @@ mod tests {
             ..LinePlot::new("neg", "x", "y", &negative)
         };
         fails(&[log], 1, "logarithmic");
+        let noted = LinePlot {
+            when_empty: Some("no run to show"),
+            ..LinePlot::new("none", "x", "y", &[])
+        };
+        let noted_nan = LinePlot {
+            when_empty: Some("no drawable point"),
+            ..LinePlot::new("all nan", "x", "y", &nan)
+        };
+        draw_panels(&path, &[noted, noted_nan, plot], 3).unwrap();
         let _ = std::fs::remove_dir_all(path.parent().unwrap());
     }
 }
