@@ -4,6 +4,8 @@
 
 use std::process::Command;
 
+use tether_dae::compare::{Criteria, Row};
+
 fn compare(args: &[&str]) -> (i32, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_compare-integrators"))
         .args(args)
@@ -15,6 +17,33 @@ fn compare(args: &[&str]) -> (i32, String, String) {
         String::from_utf8_lossy(&out.stdout).into_owned(),
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
+}
+
+/// A row of `case` by `method` with the given wall time, position and ω error `err`, peak
+/// error `peak` and status, marked within the default criteria or not.
+fn row(case: &str, method: &str, wall: f64, err: f64, peak: f64, status: &str) -> Row {
+    let mut r = Row {
+        case: case.into(),
+        method: method.into(),
+        rtol: Some(1e-6),
+        step: None,
+        wall_time: wall,
+        steps: 1,
+        residual_evaluations: 1,
+        jacobian_evaluations: 1,
+        factorisations: 1,
+        position_error: err,
+        omega_error: err,
+        peak_tension_error: peak,
+        peak_tension: 1.0,
+        max_constraint_residual: 0.0,
+        energy_drift: 0.0,
+        speedup_vs_rk4: 1.0,
+        within_criteria: false,
+        status: status.into(),
+    };
+    r.within_criteria = Criteria::default().holds(&r);
+    r
 }
 
 #[test]
@@ -143,31 +172,9 @@ fn the_table_names_the_fastest_run_within_the_criteria_or_none() {
 
 #[test]
 fn fastest_within_picks_the_least_wall_time_among_the_rows_within() {
-    use tether_dae::compare::{fastest_within, Criteria, Row};
-    let row = |case: &str, wall: f64, err: f64, status: &str| {
-        let mut r = Row {
-            case: case.into(),
-            method: "bdf".into(),
-            rtol: Some(1e-6),
-            step: None,
-            wall_time: wall,
-            steps: 1,
-            residual_evaluations: 1,
-            jacobian_evaluations: 1,
-            factorisations: 1,
-            position_error: err,
-            omega_error: err,
-            peak_tension_error: err,
-            peak_tension: 1.0,
-            max_constraint_residual: 0.0,
-            energy_drift: 0.0,
-            speedup_vs_rk4: 1.0,
-            within_criteria: false,
-            status: status.into(),
-        };
-        r.within_criteria = Criteria::default().holds(&r);
-        r
-    };
+    use tether_dae::compare::fastest_within;
+    let row =
+        |case: &str, wall: f64, err: f64, status: &str| row(case, "bdf", wall, err, err, status);
     let rows = vec![
         row("a", 3.0, 1e-6, "ok"),
         row("a", 1.0, 1e-3, "ok"), // faster, outside (position 1e-3 > 1e-4)
@@ -271,27 +278,8 @@ fn output_sample_limit_holds_at_the_comparisons_own_interval() {
 fn work_precision_plots_with_every_error_zero_are_drawn_with_a_note() {
     // Issue 20 item 3: every peak error exactly 0 left the 'peak tension' panel without
     // series and `--out` failed with "plot 'peak tension' has no series" (exit 1).
-    use tether_dae::compare::{write, Row};
-    let row = |method: &str, err: f64, status: &str| Row {
-        case: "zero".into(),
-        method: method.into(),
-        rtol: Some(1e-4),
-        step: None,
-        wall_time: 0.5,
-        steps: 1,
-        residual_evaluations: 1,
-        jacobian_evaluations: 1,
-        factorisations: 1,
-        position_error: err,
-        omega_error: err,
-        peak_tension_error: 0.0,
-        peak_tension: 1.0,
-        max_constraint_residual: 0.0,
-        energy_drift: 0.0,
-        speedup_vs_rk4: 1.0,
-        within_criteria: true,
-        status: status.into(),
-    };
+    use tether_dae::compare::write;
+    let row = |method: &str, err: f64, status: &str| row("zero", method, 0.5, err, 0.0, status);
     let dir = std::env::temp_dir().join(format!("tether-compare-zero-{}", std::process::id()));
     let rows = vec![row("bdf", 1e-6, "ok"), row("rk4", 0.0, "ok")];
     let files = write(&dir, &rows).expect("a figure with an empty panel is still written");

@@ -650,7 +650,14 @@ impl SampleStatistics {
     fn add(&mut self, r: &Record) {
         let e0 = *self.e0.get_or_insert(r.energy);
         self.max_constraint_residual = self.max_constraint_residual.max(r.constraint_residual);
-        self.max_energy_change = self.max_energy_change.max((r.energy - e0).abs());
+        // A NaN energy is kept (f64::max would drop it): the drift of such a run is NaN,
+        // never 0.
+        let change = (r.energy - e0).abs();
+        self.max_energy_change = if change.is_nan() || self.max_energy_change.is_nan() {
+            f64::NAN
+        } else {
+            self.max_energy_change.max(change)
+        };
         self.max_quaternion_norm_error =
             self.max_quaternion_norm_error.max(r.quaternion_norm_error);
     }
@@ -710,6 +717,9 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
     let sink = RefCell::new(sink);
     let stop = Cell::new(false);
     let mut collapse = None;
+    // The time of the first sample whose energy is not finite (a NaN in the state, or a body
+    // at a singularity of the gravity field): the run fails there.
+    let non_finite = Cell::new(None);
     let result = {
         let layout = dae.layout;
         let mut observe = |t: f64, y: &[f64]| {
@@ -719,6 +729,10 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
             let lambda = layout.constrained.then(|| &y[layout.lambda()..]);
             let r = record_with(&dae.system, t, q, v, lambda);
             sample_statistics.add(&r);
+            if !r.energy.is_finite() && non_finite.get().is_none() {
+                non_finite.set(Some((t - t_start, r.energy)));
+                stop.set(true);
+            }
             if sink.borrow_mut().sample(&r, q, v).is_break() {
                 stop.set(true);
             }
@@ -759,7 +773,14 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
     };
     // A collapsed node stops the run from the step observer: it is the reason, not the
     // integrator's report of the stop.
-    let end = match collapse.or(failure) {
+    let non_finite = non_finite.get().map(|(time, energy)| StepFailure {
+        time,
+        reason: format!(
+            "the energy is {energy} at t = {} s: the state holds a non-finite value or a body sits at a singularity of the gravity field",
+            crate::scenario::short(t_start + time)
+        ),
+    });
+    let end = match non_finite.or(collapse).or(failure) {
         Some(f) => End::Failed(StepFailure {
             time: t_start + f.time,
             ..f

@@ -250,10 +250,111 @@ impl FinalState {
         options: &mut SolveOptions,
     ) -> Result<(), Error> {
         self.check(path, &StateHeader::of(config, system), options.t_end)?;
+        self.check_values(path, system)?;
         system
             .set_initial_state(&self.state.q, &self.state.v)
             .map_err(|e| invalid(path, "q", e.to_string()))?;
         options.t_start = self.state.t;
+        Ok(())
+    }
+}
+
+impl FinalState {
+    /// Whether the state makes sense for `system`, under the bounds a scenario's own values
+    /// obey ([`crate::scenario::LENGTH`], [`crate::scenario::SPEED_OF_LIGHT`], unit
+    /// quaternions within [`crate::scenario::QUATERNION_TOL`]): `status` one of those written,
+    /// `t` >= 0, every coordinate within ±LENGTH.max, every point's speed below light's, each
+    /// body's quaternion of norm 1, and the joints closed within
+    /// [`System::joint_drift_limit`] (a state of another system with the same sizes is not).
+    pub fn check_values(&self, path: &Path, system: &System) -> Result<(), Error> {
+        use crate::scenario::{short, LENGTH, QUATERNION_TOL, SPEED_OF_LIGHT};
+        const STATUSES: [&str; 3] = ["completed", "failed", "interrupted"];
+        if !STATUSES.contains(&self.status.as_str()) {
+            return Err(invalid(
+                path,
+                "status",
+                format!(
+                    "{:?} is none of \"completed\", \"failed\", \"interrupted\"",
+                    self.status
+                ),
+            ));
+        }
+        let EndState { t, q, v } = &self.state;
+        if *t < 0.0 {
+            return Err(invalid(path, "t", format!("{} s: must be >= 0", short(*t))));
+        }
+        let names = ["chaser", "target"];
+        let body_of = |i: usize| {
+            system
+                .bodies
+                .iter()
+                .zip(names)
+                .find(|(b, _)| (b.qoff..b.qoff + 7).contains(&i))
+        };
+        for (i, x) in q.iter().enumerate() {
+            if x.abs() > LENGTH.max {
+                let what = match body_of(i) {
+                    Some((_, name)) => format!(" ({name} position)"),
+                    None => " (a tether node)".into(),
+                };
+                return Err(invalid(
+                    path,
+                    &format!("q[{i}]{what}"),
+                    format!(
+                        "{}: must be within ±{} (m): {}",
+                        short(*x),
+                        short(LENGTH.max),
+                        LENGTH.why
+                    ),
+                ));
+            }
+        }
+        for (body, name) in system.bodies.iter().zip(names) {
+            let o = body.qoff + 3;
+            let norm = q[o..o + 4].iter().map(|x| x * x).sum::<f64>().sqrt();
+            if (norm - 1.0).abs() > QUATERNION_TOL {
+                return Err(invalid(
+                    path,
+                    &format!("q[{o}..{}] ({name} quaternion)", o + 4),
+                    format!(
+                        "has norm {}: must be 1 within {}",
+                        short(norm),
+                        short(QUATERNION_TOL)
+                    ),
+                ));
+            }
+        }
+        for &(_, ov, n) in system.translational_blocks() {
+            for k in (ov..ov + n).step_by(3) {
+                let speed = v[k..k + 3].iter().map(|x| x * x).sum::<f64>().sqrt();
+                if speed >= SPEED_OF_LIGHT {
+                    let what = match system.bodies.iter().zip(names).find(|(b, _)| b.voff == k) {
+                        Some((_, name)) => format!(" ({name} velocity)"),
+                        None => " (a tether node's rate)".into(),
+                    };
+                    return Err(invalid(
+                        path,
+                        &format!("v[{k}..{}]{what}", k + 3),
+                        format!(
+                            "has magnitude {} m/s: must be below the speed of light, {} m/s",
+                            short(speed),
+                            short(SPEED_OF_LIGHT)
+                        ),
+                    ));
+                }
+            }
+        }
+        let (open, _) = system.constraint_violation(q, v);
+        let limit = system.joint_drift_limit();
+        if open > limit {
+            return Err(invalid(
+                path,
+                "q",
+                format!(
+                    "the joints are {open:.3e} m open (largest joint residual): at most {limit:.3e} m (the run's drift limit, 1 % of the larger body's half-diagonal); is the state of another scenario?"
+                ),
+            ));
+        }
         Ok(())
     }
 }

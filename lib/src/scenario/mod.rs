@@ -205,12 +205,13 @@ pub use table::{
     BodyTable, ConfigurationTable, InitialTable, ModelTable, OrbitTable, OutputTable, Scenario,
     SolverTable, TetherTable, ThrustTable,
 };
+pub use validate::short;
 pub use validate::{
     folder_name_problem, output_samples, Bounds, BAUMGARTE, DAMPING, DEFAULT_ANCF_ELEMENTS,
     DEFAULT_ATOL_POSITION, DEFAULT_ATOL_VELOCITY, DEFAULT_BAUMGARTE, DEFAULT_INTERVAL,
     DEFAULT_LUMPED_POINTS, DEFAULT_MAX_STEPS, DEFAULT_RTOL, DEFAULT_T_END, DENSITY, DIAMETER,
-    LENGTH, MASS, MAX_COUNT, MAX_OUTPUT_SAMPLES, MIN_ELEMENT_LENGTH, RADIUS_OF_GYRATION,
-    SPEED_OF_LIGHT, SUB_TETHER_STRETCH, YOUNGS_MODULUS,
+    LENGTH, MASS, MAX_COUNT, MAX_OUTPUT_SAMPLES, MIN_ELEMENT_LENGTH, QUATERNION_TOL,
+    RADIUS_OF_GYRATION, SPEED_OF_LIGHT, SUB_TETHER_STRETCH, YOUNGS_MODULUS,
 };
 
 /// A scenario that cannot be read, parsed or validated. Every message is one line and names

@@ -121,7 +121,7 @@ pub const MIN_ELEMENT_LENGTH: f64 = 1e-6;
 /// Relative tolerance of the geometric checks (symmetry, coplanarity, equidistance, faces).
 const GEOMETRY_TOL: f64 = 1e-9;
 /// Allowed deviation of |q| from 1 for the orientation quaternions.
-const QUATERNION_TOL: f64 = 1e-6;
+pub const QUATERNION_TOL: f64 = 1e-6;
 
 /// Default radius the orbit's `altitude` is measured from (WGS-84 equatorial radius), m.
 pub const DEFAULT_EARTH_RADIUS: f64 = 6_378_137.0;
@@ -261,6 +261,9 @@ pub(crate) fn validate(
         None => None,
         Some(table) => Some(check.orbit(table)?),
     };
+    if let Some(orbit) = &orbit {
+        check.orbit_geometry(orbit, [("chaser", &chaser), ("target", &target)])?;
+    }
     if orbit.is_none() {
         for (name, body) in [("chaser", &chaser), ("target", &target)] {
             if let Some(drag) = &body.drag {
@@ -386,7 +389,7 @@ fn count(n: f64) -> String {
 /// `x` as `0.1`, `100` or `1e15`: plain between 1e-4 and 1e6, else in exponent form; both
 /// are the shortest form that reads back as `x`, so nothing is rounded. NaN and ±inf as Rust
 /// writes them.
-fn short(x: f64) -> String {
+pub fn short(x: f64) -> String {
     if x == 0.0 || !x.is_finite() || (1e-4..1e6).contains(&x.abs()) {
         x.to_string()
     } else {
@@ -868,7 +871,20 @@ impl Checker<'_> {
                 }
                 r
             }
-            (None, Some(r)) => self.bounded("orbit.radius", r, ORBIT_RADIUS)?,
+            (None, Some(r)) => {
+                let r = self.bounded("orbit.radius", r, ORBIT_RADIUS)?;
+                if r < earth_radius {
+                    return Err(self.invalid(
+                        "orbit.radius",
+                        r,
+                        format!(
+                            "must be at least orbit.earth_radius = {} m (the orbit would run inside the Earth)",
+                            short(earth_radius)
+                        ),
+                    ));
+                }
+                r
+            }
             (Some(h), Some(_)) => {
                 return Err(self.invalid(
                     "orbit.altitude",
@@ -919,6 +935,51 @@ impl Checker<'_> {
             gravity,
             atmosphere,
         })
+    }
+
+    /// The bodies against the orbit: each body's centre at least `orbit.earth_radius` from
+    /// the Earth's centre (the Hill frame's origin is R₀ out along x), and, for a body with
+    /// drag, a finite atmospheric density there within [`AIR_DENSITY`].
+    fn orbit_geometry(
+        &self,
+        orbit: &OrbitConfig,
+        bodies: [(&str, &BodyConfig); 2],
+    ) -> Result<(), ScenarioError> {
+        let air = &orbit.atmosphere;
+        for (name, body) in bodies {
+            let centre = Vector3::new(orbit.radius, 0.0, 0.0) + body.position;
+            let distance = centre.norm();
+            if distance < air.earth_radius {
+                return Err(self.invalid(
+                    &format!("{name}.position"),
+                    list(body.position.as_slice()),
+                    format!(
+                        "puts the {name} {} m from the Earth's centre, inside orbit.earth_radius = {} m (the Hill frame's origin is on the orbit, orbit radius {} m out along x)",
+                        short(distance),
+                        short(air.earth_radius),
+                        short(orbit.radius)
+                    ),
+                ));
+            }
+            if body.drag.is_some() {
+                let h = distance - air.earth_radius;
+                let rho = air.density * (-(h - air.density_altitude) / air.scale_height).exp();
+                if rho.is_nan() || rho > AIR_DENSITY.max {
+                    return Err(self.invalid(
+                        "orbit.scale_height",
+                        air.scale_height,
+                        format!(
+                            "gives the {name}'s drag a density ρ0·exp(−(h − h0)/H) = {} kg/m³ at its altitude h = {} m: must be at most {} kg/m³ ({})",
+                            short(rho),
+                            short(h),
+                            short(AIR_DENSITY.max),
+                            AIR_DENSITY.why
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Symmetric (within 1e-9 of the largest entry; then symmetrised), positive definite,
