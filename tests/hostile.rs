@@ -2,10 +2,12 @@
 //! must fail with one line on stderr — never a panic, an abort, a hang or a run that
 //! "completes" from nonsense. A case is
 //! - `NAME.toml` with `NAME.expected`: `tether simulate tests/hostile/NAME.toml`, or
-//! - `NAME.args` (one command line after `#` comment lines, paths relative to the repository)
-//!   with `NAME.expected`, e.g. a restart from the hostile state `NAME.json`;
+//! - `NAME.args` (one command line of `tether`, or of `compare-integrators` when it starts
+//!   with that name, after `#` comment lines, paths relative to the repository)
+//!   with `NAME.expected`, e.g. a restart from the hostile state `NAME.json` or a sweep of the
+//!   spec `NAME.spec.toml`;
 //!
-//! each run with `--out` in a scratch folder. The expected text is the first line of stderr,
+//! `simulate` and `sweep` run with `--out` in a scratch folder. The expected text is the first line of stderr,
 //! exactly, and the exit status is 1. A `.toml` without `.expected` is a base file the cases
 //! use (tests/hostile/restart-base.toml).
 
@@ -52,10 +54,16 @@ fn every_hostile_case_fails_with_its_one_line_error() {
         let expected = std::fs::read_to_string(&expected_path)
             .unwrap_or_else(|_| panic!("{} is missing", expected_path.display()));
         let expected = expected.trim_end();
-        if args.first().map(String::as_str) == Some("simulate") {
+        if matches!(args.first().map(String::as_str), Some("simulate" | "sweep")) {
             args.extend(["--out".into(), scratch.join(&name).display().to_string()]);
         }
-        let out = Command::new(env!("CARGO_BIN_EXE_tether"))
+        let program = if args.first().map(String::as_str) == Some("compare-integrators") {
+            args.remove(0);
+            env!("CARGO_BIN_EXE_compare-integrators")
+        } else {
+            env!("CARGO_BIN_EXE_tether")
+        };
+        let out = Command::new(program)
             .args(&args)
             .current_dir(env!("CARGO_MANIFEST_DIR"))
             .output()

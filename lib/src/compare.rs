@@ -459,24 +459,8 @@ pub fn table(rows: &[Row], criteria: &Criteria) -> String {
 /// Writes `comparison.csv` and one work–precision plot per case (error against wall time, one
 /// line per method) into `dir`.
 pub fn write(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>, Error> {
-    std::fs::create_dir_all(dir).map_err(|source| Error::Output {
-        path: dir.to_path_buf(),
-        source,
-    })?;
-    let path = dir.join("comparison.csv");
-    let err = |e: csv::Error| Error::Output {
-        path: path.clone(),
-        source: e.into(),
-    };
-    let mut w = csv::Writer::from_path(&path).map_err(err)?;
-    for r in rows {
-        w.serialize(r).map_err(err)?;
-    }
-    w.flush().map_err(|source| Error::Output {
-        path: path.clone(),
-        source,
-    })?;
-    let mut files = vec![path.clone()];
+    let path = write_csv(dir, "comparison.csv", rows)?;
+    let mut files = vec![path];
     let mut cases: Vec<&str> = rows.iter().map(|r| r.case.as_str()).collect();
     cases.dedup();
     for (i, case) in cases.iter().enumerate() {
@@ -519,6 +503,33 @@ pub fn write(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>, Error> {
         files.push(file);
     }
     Ok(files)
+}
+
+/// Writes `rows` as the CSV file `dir/name` (the folder created if missing): its path.
+fn write_csv<T: serde::Serialize>(dir: &Path, name: &str, rows: &[T]) -> Result<PathBuf, Error> {
+    std::fs::create_dir_all(dir).map_err(|source| Error::Output {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let path = dir.join(name);
+    let err = |e: csv::Error| Error::Output {
+        path: path.clone(),
+        source: e.into(),
+    };
+    let mut w = csv::Writer::from_path(&path).map_err(err)?;
+    for r in rows {
+        w.serialize(r).map_err(err)?;
+    }
+    w.flush().map_err(|source| Error::Output {
+        path: path.clone(),
+        source,
+    })?;
+    Ok(path)
+}
+
+/// Writes the rows of a [`scaling`] study as `dir/scaling.csv`: its path.
+pub fn write_scaling(dir: &Path, rows: &[ScalingRow]) -> Result<PathBuf, Error> {
+    write_csv(dir, "scaling.csv", rows)
 }
 
 /// Cost of one method against the number of ANCF elements.

@@ -556,7 +556,11 @@ impl SweepSpec {
                 if r.log && !(r.start > 0.0 && r.stop > 0.0) {
                     return Err(invalid(
                         &field("range"),
-                        format!("start = {}, stop = {}", r.start, r.stop),
+                        format!(
+                            "start = {}, stop = {}",
+                            scenario::short(r.start),
+                            scenario::short(r.stop)
+                        ),
                         "log = true needs start > 0 and stop > 0",
                     ));
                 }
@@ -616,6 +620,28 @@ impl SweepSpec {
             parameters,
         };
         spec.count()?;
+        // One CSV column per name: a parameter's column may repeat neither another's nor the
+        // case index or a result column.
+        let results = spec.result_columns();
+        for (i, p) in spec.parameters.iter().enumerate() {
+            let clash = if let Some(j) = spec.parameters[..i]
+                .iter()
+                .position(|q| q.column == p.column)
+            {
+                Some(format!("parameter[{j}] already has this CSV column name"))
+            } else if p.column == "case" || results.contains(&p.column) {
+                Some("is the name of one of sweep.csv's own columns".to_string())
+            } else {
+                None
+            };
+            if let Some(reason) = clash {
+                return Err(spec.invalid(
+                    &format!("parameter[{i}].name"),
+                    format!("{:?}", p.column),
+                    format!("{reason}: give each parameter its own `name`"),
+                ));
+            }
+        }
         Ok(spec)
     }
 
@@ -787,8 +813,9 @@ impl SweepSpec {
                 .find(|&&t| t > config.solver.t_end * (1.0 + 1e-12))
             {
                 return Err(case_error(format!(
-                    "report time {t} s is after the case's solver.t_end = {} s",
-                    config.solver.t_end
+                    "report time {} s is after the case's solver.t_end = {} s",
+                    scenario::short(t),
+                    scenario::short(config.solver.t_end)
                 )));
             }
             cases.push(SweepCase {

@@ -16,10 +16,12 @@ use std::process::ExitCode;
 use clap::Parser;
 use tether_dae::cli::SolverFlags;
 use tether_dae::compare::{
-    compare_case, fitted_exponent, scaling, table, write, Case, Criteria, Settings,
+    compare_case, fitted_exponent, scaling, table, write, write_scaling, Case, Criteria, Settings,
 };
-use tether_dae::config::IntegratorKind;
-use tether_dae::scenario::{load_with, output_samples, Overrides, MAX_OUTPUT_SAMPLES};
+use tether_dae::config::{IntegratorKind, ModelKind};
+use tether_dae::scenario::{
+    load_with, output_samples, short, short_count, Overrides, MAX_OUTPUT_SAMPLES,
+};
 
 /// Default number of ANCF elements of the Kevlar case: enough for the axial stiffness to bite
 /// (RK4's stable step falls as 1/elements).
@@ -29,6 +31,7 @@ const DEFAULT_ELEMENTS: usize = 20;
 #[command(
     name = "compare-integrators",
     version,
+    allow_negative_numbers = true,
     about = "Work–precision comparison of the integrators (RK4 reference and baseline; BDF, ESDIRK34, TR-BDF2, ESDIRK436, ESDIRK547)"
 )]
 struct Cli {
@@ -67,7 +70,7 @@ struct Cli {
     /// Print JSON instead of the table.
     #[arg(long)]
     json: bool,
-    /// Write comparison.csv and work–precision plots here.
+    /// Write comparison.csv and work–precision plots here (with --scaling: scaling.csv).
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
 }
@@ -90,6 +93,15 @@ fn usage(message: &str) -> tether_dae::Error {
     }
 }
 
+/// The first value that occurs twice in `values`.
+fn repeated<T: PartialEq>(values: &[T]) -> Option<&T> {
+    values
+        .iter()
+        .enumerate()
+        .find(|(i, v)| values[..*i].contains(v))
+        .map(|(_, v)| v)
+}
+
 /// Largest `--rk4-runs`: the reference runs at h / 2^runs, so each one doubles its cost.
 const MAX_RK4_RUNS: usize = 8;
 
@@ -99,7 +111,21 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
         .iter()
         .find(|r| !(r.is_finite() && **r > 0.0 && **r < 1.0))
     {
-        return Err(usage(&format!("--rtol: {bad} must be in (0, 1)")));
+        let underflow = if *bad == 0.0 {
+            " (as parsed: a value below about 1e-308, such as 1e-400, underflows to 0)"
+        } else {
+            ""
+        };
+        return Err(usage(&format!(
+            "--rtol: {}{underflow} must be in (0, 1)",
+            short(*bad)
+        )));
+    }
+    if let Some(twice) = repeated(&cli.rtol) {
+        return Err(usage(&format!(
+            "--rtol: {} is given twice (each tolerance runs once)",
+            short(*twice)
+        )));
     }
     let criteria = match cli.criteria[..] {
         [position, omega, peak] if cli.criteria.iter().all(|c| c.is_finite() && *c > 0.0) => {
@@ -134,42 +160,66 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
         )));
     }
     let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
+    // The built-in cases run the ANCF model; a given scenario runs its own.
     let case = |path: &Path,
                 label: &str,
+                model: Option<&str>,
                 elements: Option<usize>,
                 t_end: Option<f64>|
      -> Result<(Case, f64), tether_dae::Error> {
         let ov = cli.solver.overrides(Overrides {
-            model: Some("ancf".into()),
+            model: model.map(String::from),
             ancf_elements: elements,
             t_end,
             ..Overrides::default()
         });
         let config = load_with(path, &ov)?;
+        let kind = config.model.kind;
+        if kind != ModelKind::Ancf {
+            let flag = match (elements, &cli.scaling) {
+                (Some(_), _) => Some("--elements"),
+                (None, Some(_)) => Some("--scaling"),
+                (None, None) => None,
+            };
+            if let Some(flag) = flag {
+                return Err(usage(&format!(
+                    "{flag}: counts ANCF elements, and {} has model.kind = {:?}",
+                    path.display(),
+                    kind.name()
+                )));
+            }
+        }
         let t = config.solver.t_end;
-        Ok((
-            Case {
-                label: format!(
-                    "{label} ({} ANCF elements, {t} s)",
-                    config.model.ancf_elements
-                ),
-                config,
-            },
-            t,
-        ))
+        let label = match kind {
+            ModelKind::Ancf => format!(
+                "{label} ({} ANCF elements, {} s)",
+                config.model.ancf_elements,
+                short(t)
+            ),
+            other => format!("{label} ({} model, {} s)", other.name(), short(t)),
+        };
+        Ok((Case { label, config }, t))
     };
     let cases = match &cli.scenario {
-        Some(p) => vec![case(p, &p.display().to_string(), cli.elements, cli.t_end)?],
+        Some(p) => vec![case(
+            p,
+            &p.display().to_string(),
+            None,
+            cli.elements,
+            cli.t_end,
+        )?],
         None => vec![
             case(
                 &models.join("kevlar-taut-rotating.toml"),
                 "Kevlar taut, rotating",
+                Some("ancf"),
                 Some(cli.elements.unwrap_or(DEFAULT_ELEMENTS)),
                 Some(cli.t_end.unwrap_or(2.0)),
             )?,
             case(
                 &models.join("paper-single-tether.toml"),
                 "paper single tether",
+                Some("ancf"),
                 cli.elements,
                 Some(cli.t_end.unwrap_or(0.2)),
             )?,
@@ -181,6 +231,12 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
         .map(|m| m.parse::<IntegratorKind>().map_err(|e| e.to_string()))
         .collect::<Result<Vec<_>, _>>();
     let methods = methods.map_err(|e: String| usage(&format!("--methods: {e}")))?;
+    if let Some(twice) = repeated(&methods) {
+        return Err(usage(&format!(
+            "--methods: {} is given twice (each method runs once)",
+            twice.name()
+        )));
+    }
     if let Some(counts) = &cli.scaling {
         let method: IntegratorKind = cli
             .scaling_method
@@ -224,6 +280,9 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
             }
             println!("fitted exponent: cost per simulated second ∝ elements^{p:.2}");
         }
+        if let Some(dir) = &cli.out {
+            eprintln!("wrote {}", write_scaling(dir, &rows)?.display());
+        }
         return Ok(());
     }
     let mut rows = Vec::new();
@@ -233,8 +292,11 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
         let samples = output_samples(*t_end, output_interval);
         if samples > MAX_OUTPUT_SAMPLES {
             return Err(usage(&format!(
-                "{}: t_end = {t_end} s at the comparison's output interval {output_interval} s gives {samples} output samples: at most {MAX_OUTPUT_SAMPLES:e} (shorten --t-end)",
-                case.label
+                "{}: t_end = {} s at the comparison's output interval {} s gives {} output samples: at most {MAX_OUTPUT_SAMPLES:e} (shorten --t-end)",
+                case.label,
+                short(*t_end),
+                short(output_interval),
+                short_count(samples)
             )));
         }
         let settings = Settings {

@@ -59,6 +59,7 @@ enum Command {
     /// tension and its time, the minimum distance and the chaser end's slack episodes. A
     /// failed run still writes everything up to the failure, then exits with status 1; SIGINT
     /// or SIGTERM stops the run at the next step, writes the same, and exits with 130 or 143.
+    #[command(allow_negative_numbers = true)]
     Simulate(Box<SimulateArgs>),
     /// Reproduce the paper's Sections 4.1-4.4 from models/: the six simulations, snapshots,
     /// Tables 4-5, Figs. 10-19 and the Kevlar sweep, into DIR/REPORT.md and DIR/figures/.

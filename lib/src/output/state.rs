@@ -232,8 +232,9 @@ impl FinalState {
                 path,
                 "t",
                 format!(
-                    "the state is at {} s, not before t_end = {t_end} s",
-                    self.state.t
+                    "the state is at {} s, not before t_end = {} s",
+                    crate::scenario::short(self.state.t),
+                    crate::scenario::short(t_end)
                 ),
             ));
         }

@@ -205,7 +205,7 @@ pub use table::{
     BodyTable, ConfigurationTable, InitialTable, ModelTable, OrbitTable, OutputTable, Scenario,
     SolverTable, TetherTable, ThrustTable,
 };
-pub use validate::short;
+pub use validate::{count as short_count, short};
 pub use validate::{
     folder_name_problem, output_samples, Bounds, BAUMGARTE, DAMPING, DEFAULT_ANCF_ELEMENTS,
     DEFAULT_ATOL_POSITION, DEFAULT_ATOL_VELOCITY, DEFAULT_BAUMGARTE, DEFAULT_INTERVAL,

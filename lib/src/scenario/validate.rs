@@ -316,6 +316,28 @@ pub(crate) fn validate(
         Configuration::SubTether(geometry) => Some(geometry.length),
     };
     let model = check.model(&scenario.model, tether.length, sub_length)?;
+    if model.kind != ModelKind::Ancf {
+        // An error, not a warning: a run whose file asks for a cable law it does not get
+        // reads as if it had it.
+        let only_ancf = |key: &str, value: String| {
+            check.invalid(
+                key,
+                value,
+                format!(
+                    "applies to the ANCF model only; the {} model ({}) is always engineering strain and tension-only: remove the key or use model.kind = \"ancf\"",
+                    model.kind.name(),
+                    check.field("model.kind")
+                ),
+            )
+        };
+        if tether.material.strain != StrainMeasure::Engineering {
+            let name = scenario.tether.strain.clone().unwrap_or_default();
+            return Err(only_ancf("tether.strain", format!("{name:?}")));
+        }
+        if !tether.material.tension_only {
+            return Err(only_ancf("tether.tension_only", "false".into()));
+        }
+    }
     let output = check.output(&scenario.output, solver.t_end)?;
     let initial = check.initial(&scenario.initial, extent(&chaser, &target, &configuration))?;
     let values = ConfigValues {
@@ -376,7 +398,7 @@ fn out_of_range(bounds: Bounds) -> String {
 }
 
 /// A count computed in floating point: exact up to 2⁵³, else to four digits (`5.000e300`).
-fn count(n: f64) -> String {
+pub fn count(n: f64) -> String {
     if !n.is_finite() {
         "more than 1e308".to_string()
     } else if n < 9e15 {
@@ -1506,7 +1528,7 @@ impl Checker<'_> {
                 return Err(self.invalid(
                     "solver.step",
                     h,
-                    requirement(h, &format!("in (0, t_end = {t_end}]"), "s"),
+                    requirement(h, &format!("in (0, t_end = {}]", short(t_end)), "s"),
                 ))
             }
         };
@@ -1599,7 +1621,7 @@ impl Checker<'_> {
                 return Err(self.invalid(
                     "output.interval",
                     dt,
-                    requirement(dt, &format!("in (0, t_end = {t_end}]"), "s"),
+                    requirement(dt, &format!("in (0, t_end = {}]", short(t_end)), "s"),
                 ))
             }
         };
