@@ -794,7 +794,7 @@ fn malformed_flags_are_usage_errors_and_write_nothing() {
         (
             "negative-count",
             vec!["--lumped-points", "-1"],
-            "unexpected argument '-1'",
+            "invalid value '-1'",
         ),
         ("unknown-flag", vec!["--interval", "1e-300"], "--interval"),
     ] {

@@ -668,6 +668,31 @@ impl SampleStatistics {
     }
 }
 
+/// Largest error |‖q‖ − 1| of a body's quaternion a run may reach: beyond it the rotation is
+/// not resolved (e.g. an assembly spinning at 1e6 rad/s reached 0.034 and "completed"); the
+/// norm stabilisation keeps an accurate run below 1e-12 (tests/dynamics.rs).
+pub const QUATERNION_NORM_LIMIT: f64 = 1e-2;
+
+/// Which of the run's invariants the sample `r` breaks, if any: a finite energy (NaN means a
+/// non-finite value in the state or a body at a singularity of the gravity field) and the
+/// quaternion norms within [`QUATERNION_NORM_LIMIT`].
+fn broken_invariant(r: &Record) -> Option<String> {
+    let t = crate::scenario::short(r.t);
+    if !r.energy.is_finite() {
+        Some(format!(
+            "the energy is {} at t = {t} s: the state holds a non-finite value or a body sits at a singularity of the gravity field",
+            r.energy
+        ))
+    } else if r.quaternion_norm_error.is_nan() || r.quaternion_norm_error > QUATERNION_NORM_LIMIT {
+        Some(format!(
+            "a body's quaternion norm is off by {:.3e} at t = {t} s, more than {QUATERNION_NORM_LIMIT:e}: the rotation is not resolved (the integration is unstable, or the spin too fast for the step or tolerance)",
+            r.quaternion_norm_error
+        ))
+    } else {
+        None
+    }
+}
+
 /// Why a run stops at a collapsed ANCF node ([`System::collapsed_node`]).
 fn collapse_reason(tether: usize, node: usize, slope: f64) -> String {
     let which = match tether {
@@ -717,9 +742,9 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
     let sink = RefCell::new(sink);
     let stop = Cell::new(false);
     let mut collapse = None;
-    // The time of the first sample whose energy is not finite (a NaN in the state, or a body
-    // at a singularity of the gravity field): the run fails there.
-    let non_finite = Cell::new(None);
+    // The first sample that breaks the run's own invariants (an energy that is not finite, a
+    // quaternion norm off by more than QUATERNION_NORM_LIMIT): the run fails there.
+    let broken: RefCell<Option<StepFailure>> = RefCell::new(None);
     let result = {
         let layout = dae.layout;
         let mut observe = |t: f64, y: &[f64]| {
@@ -729,9 +754,14 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
             let lambda = layout.constrained.then(|| &y[layout.lambda()..]);
             let r = record_with(&dae.system, t, q, v, lambda);
             sample_statistics.add(&r);
-            if !r.energy.is_finite() && non_finite.get().is_none() {
-                non_finite.set(Some((t - t_start, r.energy)));
-                stop.set(true);
+            if broken.borrow().is_none() {
+                if let Some(reason) = broken_invariant(&r) {
+                    *broken.borrow_mut() = Some(StepFailure {
+                        time: t - t_start,
+                        reason,
+                    });
+                    stop.set(true);
+                }
             }
             if sink.borrow_mut().sample(&r, q, v).is_break() {
                 stop.set(true);
@@ -773,14 +803,7 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
     };
     // A collapsed node stops the run from the step observer: it is the reason, not the
     // integrator's report of the stop.
-    let non_finite = non_finite.get().map(|(time, energy)| StepFailure {
-        time,
-        reason: format!(
-            "the energy is {energy} at t = {} s: the state holds a non-finite value or a body sits at a singularity of the gravity field",
-            crate::scenario::short(t_start + time)
-        ),
-    });
-    let end = match non_finite.or(collapse).or(failure) {
+    let end = match broken.into_inner().or(collapse).or(failure) {
         Some(f) => End::Failed(StepFailure {
             time: t_start + f.time,
             ..f

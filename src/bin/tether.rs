@@ -128,7 +128,9 @@ struct SimulateArgs {
     #[command(flatten)]
     discretisation: Discretisation,
     /// Also write DIR/vtk/run.pvd and one VTK PolyData pair per output sample (tether
-    /// polylines with axial force and strain, body boxes) for ParaView, as the run goes.
+    /// polylines with axial force and strain, body boxes) for ParaView, as the run goes. At
+    /// most 100,000 frames: a run with more output samples is refused before it starts
+    /// (raise output.interval).
     #[arg(long)]
     vtk: bool,
 }
@@ -361,6 +363,13 @@ fn simulate(args: SimulateArgs) -> Result<(), Error> {
     let mut system = System::new(&config).map_err(SolveError::from)?;
     if let Some(path) = &args.initial_state {
         FinalState::read(path)?.apply(path, &config, &mut system, &mut options)?;
+    }
+    if args.vtk {
+        tether_dae::output::vtk::check_frames(
+            options.t_start,
+            options.t_end,
+            options.output_interval,
+        )?;
     }
     // The output is created before solving: an unwritable folder fails here.
     let writer = RunWriter::create(

@@ -31,6 +31,32 @@ use crate::system::point::BodyFrame;
 use crate::system::System;
 use crate::Error;
 
+/// Most frames (output samples, two files each) a `--vtk` run writes; a run that would write
+/// more is refused before it starts ([`check_frames`]).
+pub const MAX_FRAMES: f64 = 1e5;
+
+/// Whether a run from `t_start` to `t_end`, s, sampled every `interval`, s, writes at most
+/// [`MAX_FRAMES`] VTK frames.
+///
+/// # Errors
+/// [`Error::Usage`] naming the interval and the count.
+pub fn check_frames(t_start: f64, t_end: f64, interval: f64) -> Result<(), Error> {
+    use crate::scenario::{output_samples, short, short_count};
+    let frames = output_samples(t_end - t_start, interval);
+    if frames > MAX_FRAMES {
+        return Err(Error::Usage {
+            reason: format!(
+                "--vtk: {} s of run at output.interval = {} s gives {} VTK frames (two files each): at most {} are written; raise output.interval or shorten the run",
+                short(t_end - t_start),
+                short(interval),
+                short_count(frames),
+                short(MAX_FRAMES)
+            ),
+        });
+    }
+    Ok(())
+}
+
 /// Points per ANCF element on the written polyline (ξ = 0, 1/4, …; the nodes included).
 pub const ANCF_SUBDIVISIONS: usize = 4;
 
