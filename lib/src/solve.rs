@@ -660,7 +660,14 @@ impl SampleStatistics {
     fn add(&mut self, r: &Record) {
         let e0 = *self.e0.get_or_insert(r.energy);
         self.max_constraint_residual = self.max_constraint_residual.max(r.constraint_residual);
-        self.max_energy_change = self.max_energy_change.max((r.energy - e0).abs());
+        // A NaN energy is kept (f64::max would drop it): the drift of such a run is NaN,
+        // never 0.
+        let change = (r.energy - e0).abs();
+        self.max_energy_change = if change.is_nan() || self.max_energy_change.is_nan() {
+            f64::NAN
+        } else {
+            self.max_energy_change.max(change)
+        };
         self.max_quaternion_norm_error =
             self.max_quaternion_norm_error.max(r.quaternion_norm_error);
     }
@@ -668,6 +675,31 @@ impl SampleStatistics {
     /// Largest |E(t) − E(0)| / |E(0)|.
     fn energy_drift(&self) -> f64 {
         self.max_energy_change / self.e0.unwrap_or(0.0).abs().max(f64::MIN_POSITIVE)
+    }
+}
+
+/// Largest error |‖q‖ − 1| of a body's quaternion a run may reach: beyond it the rotation is
+/// not resolved (e.g. an assembly spinning at 1e6 rad/s reached 0.034 and "completed"); the
+/// norm stabilisation keeps an accurate run below 1e-12 (tests/dynamics.rs).
+pub const QUATERNION_NORM_LIMIT: f64 = 1e-2;
+
+/// Which of the run's invariants the sample `r` breaks, if any: a finite energy (NaN means a
+/// non-finite value in the state or a body at a singularity of the gravity field) and the
+/// quaternion norms within [`QUATERNION_NORM_LIMIT`].
+fn broken_invariant(r: &Record) -> Option<String> {
+    let t = crate::scenario::short(r.t);
+    if !r.energy.is_finite() {
+        Some(format!(
+            "the energy is {} at t = {t} s: the state holds a non-finite value or a body sits at a singularity of the gravity field",
+            r.energy
+        ))
+    } else if r.quaternion_norm_error.is_nan() || r.quaternion_norm_error > QUATERNION_NORM_LIMIT {
+        Some(format!(
+            "a body's quaternion norm is off by {:.3e} at t = {t} s, more than {QUATERNION_NORM_LIMIT:e}: the rotation is not resolved (the integration is unstable, or the spin too fast for the step or tolerance)",
+            r.quaternion_norm_error
+        ))
+    } else {
+        None
     }
 }
 
@@ -720,6 +752,9 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
     let sink = RefCell::new(sink);
     let stop = Cell::new(false);
     let mut collapse = None;
+    // The first sample that breaks the run's own invariants (an energy that is not finite, a
+    // quaternion norm off by more than QUATERNION_NORM_LIMIT): the run fails there.
+    let broken: RefCell<Option<StepFailure>> = RefCell::new(None);
     let result = {
         let layout = dae.layout;
         let mut observe = |t: f64, y: &[f64]| {
@@ -729,6 +764,15 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
             let lambda = layout.constrained.then(|| &y[layout.lambda()..]);
             let r = record_with(&dae.system, t, q, v, lambda);
             sample_statistics.add(&r);
+            if broken.borrow().is_none() {
+                if let Some(reason) = broken_invariant(&r) {
+                    *broken.borrow_mut() = Some(StepFailure {
+                        time: t - t_start,
+                        reason,
+                    });
+                    stop.set(true);
+                }
+            }
             if sink.borrow_mut().sample(&r, q, v).is_break() {
                 stop.set(true);
             }
@@ -770,7 +814,7 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
     counters.stiffness_detected_at = counters.stiffness_detected_at.map(|t| t_start + t);
     // A collapsed node stops the run from the step observer: it is the reason, not the
     // integrator's report of the stop.
-    let end = match collapse.or(failure) {
+    let end = match broken.into_inner().or(collapse).or(failure) {
         Some(f) => End::Failed(StepFailure {
             time: t_start + f.time,
             ..f

@@ -59,6 +59,7 @@ enum Command {
     /// tension and its time, the minimum distance and the chaser end's slack episodes. A
     /// failed run still writes everything up to the failure, then exits with status 1; SIGINT
     /// or SIGTERM stops the run at the next step, writes the same, and exits with 130 or 143.
+    #[command(allow_negative_numbers = true)]
     Simulate(Box<SimulateArgs>),
     /// Reproduce the paper's Sections 4.1-4.4 from models/: the six simulations, snapshots,
     /// Tables 4-5, Figs. 10-19 and the Kevlar sweep, into DIR/REPORT.md and DIR/figures/.
@@ -127,7 +128,9 @@ struct SimulateArgs {
     #[command(flatten)]
     discretisation: Discretisation,
     /// Also write DIR/vtk/run.pvd and one VTK PolyData pair per output sample (tether
-    /// polylines with axial force and strain, body boxes) for ParaView, as the run goes.
+    /// polylines with axial force and strain, body boxes) for ParaView, as the run goes. At
+    /// most 100,000 frames: a run with more output samples is refused before it starts
+    /// (raise output.interval).
     #[arg(long)]
     vtk: bool,
 }
@@ -360,6 +363,13 @@ fn simulate(args: SimulateArgs) -> Result<(), Error> {
     let mut system = System::new(&config).map_err(SolveError::from)?;
     if let Some(path) = &args.initial_state {
         FinalState::read(path)?.apply(path, &config, &mut system, &mut options)?;
+    }
+    if args.vtk {
+        tether_dae::output::vtk::check_frames(
+            options.t_start,
+            options.t_end,
+            options.output_interval,
+        )?;
     }
     // The output is created before solving: an unwritable folder fails here.
     let writer = RunWriter::create(

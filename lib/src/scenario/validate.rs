@@ -129,7 +129,7 @@ pub const MIN_ELEMENT_LENGTH: f64 = 1e-6;
 /// Relative tolerance of the geometric checks (symmetry, coplanarity, equidistance, faces).
 const GEOMETRY_TOL: f64 = 1e-9;
 /// Allowed deviation of |q| from 1 for the orientation quaternions.
-const QUATERNION_TOL: f64 = 1e-6;
+pub const QUATERNION_TOL: f64 = 1e-6;
 
 /// Default radius the orbit's `altitude` is measured from (WGS-84 equatorial radius), m.
 pub const DEFAULT_EARTH_RADIUS: f64 = 6_378_137.0;
@@ -269,6 +269,9 @@ pub(crate) fn validate(
         None => None,
         Some(table) => Some(check.orbit(table)?),
     };
+    if let Some(orbit) = &orbit {
+        check.orbit_geometry(orbit, [("chaser", &chaser), ("target", &target)])?;
+    }
     if orbit.is_none() {
         for (name, body) in [("chaser", &chaser), ("target", &target)] {
             if let Some(drag) = &body.drag {
@@ -321,6 +324,28 @@ pub(crate) fn validate(
         Configuration::SubTether(geometry) => Some(geometry.length),
     };
     let model = check.model(&scenario.model, tether.length, sub_length)?;
+    if model.kind != ModelKind::Ancf {
+        // An error, not a warning: a run whose file asks for a cable law it does not get
+        // reads as if it had it.
+        let only_ancf = |key: &str, value: String| {
+            check.invalid(
+                key,
+                value,
+                format!(
+                    "applies to the ANCF model only; the {} model ({}) is always engineering strain and tension-only: remove the key or use model.kind = \"ancf\"",
+                    model.kind.name(),
+                    check.field("model.kind")
+                ),
+            )
+        };
+        if tether.material.strain != StrainMeasure::Engineering {
+            let name = scenario.tether.strain.clone().unwrap_or_default();
+            return Err(only_ancf("tether.strain", format!("{name:?}")));
+        }
+        if !tether.material.tension_only {
+            return Err(only_ancf("tether.tension_only", "false".into()));
+        }
+    }
     let output = check.output(&scenario.output, solver.t_end)?;
     let initial = check.initial(&scenario.initial, extent(&chaser, &target, &configuration))?;
     let values = ConfigValues {
@@ -381,7 +406,7 @@ fn out_of_range(bounds: Bounds) -> String {
 }
 
 /// A count computed in floating point: exact up to 2⁵³, else to four digits (`5.000e300`).
-fn count(n: f64) -> String {
+pub fn count(n: f64) -> String {
     if !n.is_finite() {
         "more than 1e308".to_string()
     } else if n < 9e15 {
@@ -394,7 +419,7 @@ fn count(n: f64) -> String {
 /// `x` as `0.1`, `100` or `1e15`: plain between 1e-4 and 1e6, else in exponent form; both
 /// are the shortest form that reads back as `x`, so nothing is rounded. NaN and ±inf as Rust
 /// writes them.
-fn short(x: f64) -> String {
+pub fn short(x: f64) -> String {
     if x == 0.0 || !x.is_finite() || (1e-4..1e6).contains(&x.abs()) {
         x.to_string()
     } else {
@@ -876,7 +901,20 @@ impl Checker<'_> {
                 }
                 r
             }
-            (None, Some(r)) => self.bounded("orbit.radius", r, ORBIT_RADIUS)?,
+            (None, Some(r)) => {
+                let r = self.bounded("orbit.radius", r, ORBIT_RADIUS)?;
+                if r < earth_radius {
+                    return Err(self.invalid(
+                        "orbit.radius",
+                        r,
+                        format!(
+                            "must be at least orbit.earth_radius = {} m (the orbit would run inside the Earth)",
+                            short(earth_radius)
+                        ),
+                    ));
+                }
+                r
+            }
             (Some(h), Some(_)) => {
                 return Err(self.invalid(
                     "orbit.altitude",
@@ -927,6 +965,51 @@ impl Checker<'_> {
             gravity,
             atmosphere,
         })
+    }
+
+    /// The bodies against the orbit: each body's centre at least `orbit.earth_radius` from
+    /// the Earth's centre (the Hill frame's origin is R₀ out along x), and, for a body with
+    /// drag, a finite atmospheric density there within [`AIR_DENSITY`].
+    fn orbit_geometry(
+        &self,
+        orbit: &OrbitConfig,
+        bodies: [(&str, &BodyConfig); 2],
+    ) -> Result<(), ScenarioError> {
+        let air = &orbit.atmosphere;
+        for (name, body) in bodies {
+            let centre = Vector3::new(orbit.radius, 0.0, 0.0) + body.position;
+            let distance = centre.norm();
+            if distance < air.earth_radius {
+                return Err(self.invalid(
+                    &format!("{name}.position"),
+                    list(body.position.as_slice()),
+                    format!(
+                        "puts the {name} {} m from the Earth's centre, inside orbit.earth_radius = {} m (the Hill frame's origin is on the orbit, orbit radius {} m out along x)",
+                        short(distance),
+                        short(air.earth_radius),
+                        short(orbit.radius)
+                    ),
+                ));
+            }
+            if body.drag.is_some() {
+                let h = distance - air.earth_radius;
+                let rho = air.density * (-(h - air.density_altitude) / air.scale_height).exp();
+                if rho.is_nan() || rho > AIR_DENSITY.max {
+                    return Err(self.invalid(
+                        "orbit.scale_height",
+                        air.scale_height,
+                        format!(
+                            "gives the {name}'s drag a density ρ0·exp(−(h − h0)/H) = {} kg/m³ at its altitude h = {} m: must be at most {} kg/m³ ({})",
+                            short(rho),
+                            short(h),
+                            short(AIR_DENSITY.max),
+                            AIR_DENSITY.why
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Symmetric (within 1e-9 of the largest entry; then symmetrised), positive definite,
@@ -1499,7 +1582,7 @@ impl Checker<'_> {
                 return Err(self.invalid(
                     "solver.step",
                     h,
-                    requirement(h, &format!("in (0, t_end = {t_end}]"), "s"),
+                    requirement(h, &format!("in (0, t_end = {}]", short(t_end)), "s"),
                 ))
             }
         };
@@ -1602,7 +1685,7 @@ impl Checker<'_> {
                 return Err(self.invalid(
                     "output.interval",
                     dt,
-                    requirement(dt, &format!("in (0, t_end = {t_end}]"), "s"),
+                    requirement(dt, &format!("in (0, t_end = {}]", short(t_end)), "s"),
                 ))
             }
         };
