@@ -63,7 +63,17 @@ fn reproduces(table: &str, case: &str) {
     let obj = json.as_object().unwrap();
     let mut keys: Vec<&str> = obj.keys().map(String::as_str).collect();
     keys.sort_unstable();
-    assert_eq!(keys, ["ancf_elements", "lumped_points", "system", "tether"]);
+    assert_eq!(
+        keys,
+        [
+            "ancf_elements",
+            "damping_ea",
+            "lumped_points",
+            "system",
+            "system_damping_ratios",
+            "tether"
+        ]
+    );
     assert_eq!(json["lumped_points"].as_u64().unwrap().to_string(), lumped);
     assert_eq!(json["ancf_elements"].as_u64().unwrap().to_string(), ancf);
     for c in ["tether", "system"] {
@@ -158,7 +168,18 @@ fn modes_table_is_readable() {
                 .collect()
         })
         .collect();
-    assert_eq!(rows.len(), 10, "five modes per case:\n{text}");
+    assert_eq!(
+        rows.len(),
+        15,
+        "five modes per case and the system modes' damping ratios:\n{text}"
+    );
+    // ζ₁ = ηA·ω₁/(2EA) with ηA = c·L = 0.225 N·s, EA = 874.93 N, ω₁ = 2π·1.948162 rad/s (Eq. 26).
+    let ea = 4.456e7 * std::f64::consts::PI * 0.005f64.powi(2) / 4.0;
+    let zeta = 0.225 * 2.0 * std::f64::consts::PI * 1.948162 / (2.0 * ea);
+    assert!(
+        rows[10][0].is_some_and(|z| (z / zeta - 1.0).abs() < 1e-6),
+        "{zeta}\n{text}"
+    );
     assert!(rows.iter().all(|r| r.len() == 5), "{text}");
     let near = |v: Option<f64>, e: f64, tol: f64| v.is_some_and(|v| (v - e).abs() <= tol);
     assert!(near(rows[0][4], 71.5945, 1e-4), "{text}");
