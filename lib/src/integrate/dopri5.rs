@@ -220,22 +220,7 @@ pub fn error_weights(dae: &TetherDae, options: &SolveOptions) -> (Vec<f64>, f64)
 }
 
 fn check_options(options: &SolveOptions, times: &OutputTimes) -> Result<(), String> {
-    let positive = |x: f64| x > 0.0 && x.is_finite();
-    if !positive(options.rtol) {
-        return Err(format!(
-            "rtol must be positive and finite, got {}",
-            options.rtol
-        ));
-    }
-    if !positive(options.atol_position) || !positive(options.atol_velocity) {
-        return Err(format!(
-            "atol_position and atol_velocity must be positive and finite, got {} and {}",
-            options.atol_position, options.atol_velocity
-        ));
-    }
-    if options.max_steps == 0 {
-        return Err("max_steps must be at least 1".into());
-    }
+    options.check_tolerances()?;
     times.check()
 }
 

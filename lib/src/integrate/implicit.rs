@@ -398,27 +398,12 @@ fn check_inputs(
             method.name()
         ));
     }
-    let positive = |x: f64| x > 0.0 && x.is_finite();
-    if !positive(options.rtol) {
-        return Err(format!(
-            "rtol must be positive and finite, got {}",
-            options.rtol
-        ));
-    }
-    if !positive(options.atol_position) || !positive(options.atol_velocity) {
-        return Err(format!(
-            "atol_position and atol_velocity must be positive and finite, got {} and {}",
-            options.atol_position, options.atol_velocity
-        ));
-    }
+    options.check_tolerances()?;
     if tuning.algebraic_rate.is_nan() || tuning.algebraic_rate <= 0.0 {
         return Err(format!(
             "algebraic_rate must be positive, got {}",
             tuning.algebraic_rate
         ));
-    }
-    if options.max_steps == 0 {
-        return Err("max_steps must be at least 1".into());
     }
     if tuning.max_newton_iterations == 0 {
         return Err("max_newton_iterations must be at least 1".into());

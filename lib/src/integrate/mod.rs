@@ -68,6 +68,28 @@ impl SolveOptions {
         }
     }
 
+    /// The error-controlled methods' tolerances and step limit, checked: rtol and both
+    /// absolute tolerances positive and finite, max_steps at least 1.
+    pub fn check_tolerances(&self) -> Result<(), String> {
+        let positive = |x: f64| x > 0.0 && x.is_finite();
+        if !positive(self.rtol) {
+            return Err(format!(
+                "rtol must be positive and finite, got {}",
+                self.rtol
+            ));
+        }
+        if !positive(self.atol_position) || !positive(self.atol_velocity) {
+            return Err(format!(
+                "atol_position and atol_velocity must be positive and finite, got {} and {}",
+                self.atol_position, self.atol_velocity
+            ));
+        }
+        if self.max_steps == 0 {
+            return Err("max_steps must be at least 1".into());
+        }
+        Ok(())
+    }
+
     /// Output times 0, Δ, 2Δ, …, t_end (t_end always included), as a list.
     pub fn output_times(&self) -> Vec<f64> {
         let grid = self.output_grid();
