@@ -1,6 +1,7 @@
 //! `tether simulate` end to end: outputs written (streamed as the run goes), failures and
 //! interruptions reported in one line with the partial trajectory kept, scenarios that cannot
-//! be assembled and outputs that cannot be written rejected before solving.
+//! be assembled and outputs that cannot be written rejected before solving, and outputs that
+//! fail during the run reported with the file and the reason.
 
 mod common;
 use common::tether;
@@ -356,11 +357,16 @@ fn summary(dir: &Path) -> serde_json::Value {
 /// The ANCF single-tether run that the signal test interrupts: RK4 (fixed steps, so a shorter
 /// run takes the same steps), 60 s simulated, many seconds of wall time.
 fn long_run_args(t_end: &str, out: &Path) -> Vec<String> {
+    single_tether_rk4_args("ancf", t_end, out)
+}
+
+/// `tether simulate` of the paper's single tether by `model`, RK4, to `t_end`, into `out`.
+fn single_tether_rk4_args(model: &str, t_end: &str, out: &Path) -> Vec<String> {
     [
         "simulate",
         "models/paper-single-tether.toml",
         "--model",
-        "ancf",
+        model,
         "--integrator",
         "rk4",
         "--t-end",
@@ -857,4 +863,96 @@ fn simulate_restarts_from_a_final_state_and_refuses_one_that_does_not_fit() {
     );
     let _ = std::fs::remove_dir_all(&first);
     let _ = std::fs::remove_dir_all(&second);
+}
+
+// Outputs that fail in the middle of a run: the run stops, `summary.json` (status `failed`)
+// and the one line on stderr give the file and the system's reason, and what was written
+// before the failure stays valid.
+
+/// `tether simulate` of the paper's single tether (dumbbell, RK4) to `t_end` with `extra`
+/// arguments, in a child whose files may grow to `file_limit` bytes at most (RLIMIT_FSIZE,
+/// with SIGXFSZ ignored, so that a write past it fails with EFBIG as on a full disk).
+fn simulate_limited(out: &Path, t_end: &str, file_limit: u64, extra: &[&str]) -> (i32, String) {
+    use std::os::unix::process::CommandExt as _;
+    let mut command = Command::new(env!("CARGO_BIN_EXE_tether"));
+    command
+        .args(single_tether_rk4_args("dumbbell", t_end, out))
+        .args(extra)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    // SAFETY: between fork and exec the closure calls only setrlimit(2) and signal(2), which
+    // are async-signal-safe, and allocates nothing.
+    unsafe {
+        command.pre_exec(move || {
+            let limit = libc::rlimit {
+                rlim_cur: file_limit as libc::rlim_t,
+                rlim_max: file_limit as libc::rlim_t,
+            };
+            if libc::setrlimit(libc::RLIMIT_FSIZE, &limit) != 0
+                || libc::signal(libc::SIGXFSZ, libc::SIG_IGN) == libc::SIG_ERR
+            {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let run = command.output().expect("the tether binary starts");
+    (
+        run.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&run.stderr).into_owned(),
+    )
+}
+
+/// Asserts that the run in `out` failed writing `file` for the system's `reason`: one line
+/// `error: cannot write FILE: REASON` on stderr, and the same line (without `error: `) as
+/// the error of `summary.json`, status `failed`. Returns the summary.
+fn failed_writing(
+    out: &Path,
+    code: i32,
+    stderr: &str,
+    file: &Path,
+    reason: &str,
+) -> serde_json::Value {
+    let expected = format!("cannot write {}: {reason}", file.display());
+    assert_eq!(one_error_line(code, stderr), format!("error: {expected}"));
+    let s = summary(out);
+    assert_eq!(s["status"], "failed");
+    assert_eq!(s["error"], expected.as_str());
+    s
+}
+
+#[test]
+fn a_trajectory_that_cannot_grow_mid_run_fails_naming_the_file_and_keeps_whole_rows() {
+    let out = fresh_dir("file-limit");
+    // 40 s at 10 ms: 4,001 rows of about 590 bytes, far beyond the 200 kB the file may hold.
+    let (code, stderr) = simulate_limited(&out, "40", 200_000, &[]);
+    let csv = out.join("trajectory.csv");
+    let s = failed_writing(&out, code, &stderr, &csv, "File too large (os error 27)");
+    // The rows handed over before the failure are whole: the cut one is taken back.
+    let (_, rows) = valid_rows(&csv);
+    assert!(rows.len() > 100, "{} rows", rows.len());
+    let reached = s["statistics"]["t_reached"].as_f64().unwrap();
+    assert!(last_time(&rows) <= reached && reached < 40.0, "{reached}");
+}
+
+#[test]
+fn a_vtk_file_that_cannot_be_written_mid_run_fails_with_its_path_and_reason_in_the_summary() {
+    let out = fresh_dir("vtk-mid-run");
+    // The sixth sample's tether file cannot be created: a folder has its name.
+    let blocked = out.join("vtk").join("sample_000005_tether.vtp");
+    std::fs::create_dir_all(&blocked).unwrap();
+    let (code, stderr) = simulate_limited(&out, "1", u64::MAX, &["--vtk"]);
+    failed_writing(
+        &out,
+        code,
+        &stderr,
+        &blocked,
+        "Is a directory (os error 21)",
+    );
+    // Samples 0 to 4 were written, in trajectory.csv and as VTK files, and the run went no
+    // further.
+    let (_, rows) = valid_rows(&out.join("trajectory.csv"));
+    assert_eq!(rows.len(), 5);
+    assert!(out.join("vtk").join("sample_000004_bodies.vtp").is_file());
 }

@@ -413,23 +413,14 @@ fn simulate(args: SimulateArgs) -> Result<(), Error> {
         t_end: options.t_end,
         interrupt: &interrupt,
         vtk,
-        vtk_error: None,
     };
     let outcome = solve_system_into(system, &options, &mut sink);
     bar.finish_and_clear();
     let signal = interrupt.signal().map(|(number, _)| number);
     let signal_name = interrupt.name();
     let status = RunStatus::of(&outcome.end, signal_name);
-    let Watched {
-        writer,
-        vtk,
-        vtk_error,
-        ..
-    } = sink;
+    let Watched { writer, vtk, .. } = sink;
     let mut files = writer.finish(&outcome, &status)?;
-    if let Some(e) = vtk_error {
-        return Err(e);
-    }
     if let Some(vtk) = vtk {
         files.push(vtk.finish()?);
     }
@@ -482,9 +473,8 @@ struct Watched<'a> {
     bar: &'a ProgressBar,
     t_end: f64,
     interrupt: &'a Interrupt,
-    /// The ParaView files (`--vtk`) and their first write error, which stops the run.
+    /// The ParaView files (`--vtk`); a write that fails stops the run as the writer's error.
     vtk: Option<VtkWriter>,
-    vtk_error: Option<Error>,
 }
 
 impl Sink for Watched<'_> {
@@ -492,13 +482,10 @@ impl Sink for Watched<'_> {
         self.bar
             .set_position((1000.0 * record.t / self.t_end) as u64);
         if let Some(vtk) = &mut self.vtk {
-            if self.vtk_error.is_none() {
-                if let Err(e) = vtk.sample(record, q, v) {
-                    self.vtk_error = Some(e);
-                }
-            }
-            if self.vtk_error.is_some() {
-                return ControlFlow::Break(());
+            if let Err(e) = vtk.sample(record, q, v) {
+                // The run stops with this error in its summary.
+                self.writer.fail(e);
+                self.vtk = None;
             }
         }
         self.writer.sample(record, q, v)

@@ -13,7 +13,7 @@
 
 use std::fmt::Write as _;
 use std::fs::{self, File};
-use std::io::Write as _;
+use std::io::{Seek as _, SeekFrom, Write as _};
 use std::ops::ControlFlow;
 use std::path::{Component, Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -163,6 +163,8 @@ pub struct TrajectoryCsv {
     /// One row's values, reused.
     row: Vec<f64>,
     last_flush: Instant,
+    /// Bytes of complete rows (and the header) in the file.
+    written: u64,
 }
 
 impl TrajectoryCsv {
@@ -176,6 +178,7 @@ impl TrajectoryCsv {
             rows: columns(sub_tethers).join(",") + "\n",
             row: Vec::new(),
             last_flush: Instant::now(),
+            written: 0,
         };
         csv.flush()?;
         Ok(csv)
@@ -213,11 +216,17 @@ impl TrajectoryCsv {
         Ok(self.path)
     }
 
-    /// Hands the complete rows written so far to the file in one write.
+    /// Hands the complete rows written so far to the file in one write. A write that fails
+    /// (a full disk, a file size limit) may have put part of them in the file: the file is
+    /// cut back to its complete rows, which a later flush continues.
     fn flush(&mut self) -> Result<(), Error> {
-        self.file
-            .write_all(self.rows.as_bytes())
-            .map_err(io(&self.path))?;
+        if let Err(e) = self.file.write_all(self.rows.as_bytes()) {
+            // Best effort: the write's error is the one to report.
+            let _ = self.file.set_len(self.written);
+            let _ = self.file.seek(SeekFrom::Start(self.written));
+            return Err(io(&self.path)(e));
+        }
+        self.written += self.rows.len() as u64;
         self.rows.clear();
         self.last_flush = Instant::now();
         Ok(())
@@ -729,6 +738,16 @@ impl RunWriter {
             files.extend(steps.draw(&dir, &scenario)?);
         }
         Ok(files)
+    }
+
+    /// Records that an output beside these files (the run's ParaView files) could not be
+    /// written: unless a write failed before, `e` is the run's error, which the next
+    /// [`Sink`] call answers with a stop and [`RunWriter::finish`] puts in `summary.json` and
+    /// returns.
+    pub fn fail(&mut self, e: Error) {
+        if self.error.is_none() {
+            self.error = Some(e);
+        }
     }
 }
 
