@@ -33,6 +33,16 @@ impl Interrupt {
         Ok(Interrupt(which))
     }
 
+    /// Sets the flag as SIGINT arriving would (a signal that came first stays): for a caller
+    /// that watches for Ctrl-C its own way, as the Python binding does through Python's
+    /// handler.
+    pub fn set_sigint(&self) {
+        let sigint = signal_hook::consts::SIGINT as usize;
+        let _ = self
+            .0
+            .compare_exchange(0, sigint, Ordering::SeqCst, Ordering::SeqCst);
+    }
+
     /// Whether a signal came.
     pub fn is_set(&self) -> bool {
         self.0.load(Ordering::Relaxed) != 0

@@ -1049,22 +1049,24 @@ impl SweepRow {
 /// last resort, a panic) becomes the row's `failed: <reason>` status with whatever was
 /// computed up to then.
 pub fn run_case(case: &SweepCase, report_times: &[f64]) -> SweepRow {
-    run_case_keeping(case, report_times, None)
+    run_case_keeping(case, report_times, None, &Interrupt::default())
 }
 
 /// [`run_case`], also writing the case's run folder into `run_dir` as `tether simulate` does
-/// (`trajectory.csv`, `summary.json`, `final_state.json`, plots) when given.
+/// (`trajectory.csv`, `summary.json`, `final_state.json`, plots) when given; a signal on
+/// `interrupt` stops it at its next step (status `interrupted by SIGINT`).
 pub fn run_case_keeping(
     case: &SweepCase,
     report_times: &[f64],
     run_dir: Option<&Path>,
+    interrupt: &Interrupt,
 ) -> SweepRow {
     run_row(
         case.index,
         case.values.clone(),
         report_times,
         run_dir,
-        &Interrupt::default(),
+        interrupt,
         || scenario::parse(&case.scenario_text, &case.origin).map_err(|e| e.to_string()),
     )
 }
@@ -1385,13 +1387,16 @@ where
 
 /// Runs `cases` in parallel on `jobs` threads (None: all cores), with a progress bar on stderr
 /// when `progress` (indicatif draws nothing when stderr is not a terminal); `run_dirs` gives
-/// each case's run folder for [`run_case_keeping`]. The rows in case order.
+/// each case's run folder for [`run_case_keeping`]. A signal on `interrupt` starts no new
+/// case and stops the running ones at their next step (status `interrupted by SIGINT`; the
+/// rest `not run: interrupted by SIGINT`). The rows in case order.
 pub fn run_cases(
     cases: &[SweepCase],
     report_times: &[f64],
     jobs: Option<usize>,
     progress: bool,
     run_dirs: Option<&Path>,
+    interrupt: &Interrupt,
 ) -> Result<Vec<SweepRow>, SweepError> {
     let mut rows = Vec::with_capacity(cases.len());
     drive(
@@ -1399,12 +1404,16 @@ pub fn run_cases(
         cases.len(),
         jobs,
         progress,
-        &Interrupt::default(),
+        interrupt,
         |_, case| {
             let dir = run_dirs.map(|d| d.join(format!("case_{:06}", case.index)));
-            run_case_keeping(case, report_times, dir.as_deref())
+            run_case_keeping(case, report_times, dir.as_deref(), interrupt)
         },
-        |_, case, _| SweepRow::empty(case.index, case.values.clone(), report_times.len()),
+        |_, case, signal| {
+            let mut row = SweepRow::empty(case.index, case.values.clone(), report_times.len());
+            row.status = not_run_status(signal);
+            row
+        },
         |row| {
             rows.push(row);
             ControlFlow::Continue(())

@@ -5,20 +5,24 @@
 //! scenario), validates it exactly as `tether` does, and raises the library's one-line errors
 //! as `ScenarioError` (a `ValueError`) or `SolveError` (a `RuntimeError`). Solves release the
 //! GIL; Ctrl-C stops a solve at its next step (the signal is checked every
-//! [`SIGNAL_CHECK_STEPS`] steps) and raises `KeyboardInterrupt`. The Python wrapper
-//! (`python/tether_dae/__init__.py`) builds the user-facing objects from what these return.
+//! [`SIGNAL_CHECK_STEPS`] steps, and inside a Python controller's call) and a local sweep
+//! within [`SIGNAL_POLL`]; what was computed is returned with the `KeyboardInterrupt`, which
+//! the Python wrapper (`python/tether_dae/__init__.py`) raises with it attached, as it builds
+//! the user-facing objects from what these return.
 
 use std::ops::ControlFlow;
 use std::path::Path;
+use std::time::Duration;
 
 use numpy::PyArray1;
 use pyo3::create_exception;
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::{PyException, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use tether_dae::control::{Command, Controller, Measurement};
 use tether_dae::integrate::SolveOptions;
 use tether_dae::output::run::{columns, row_values, summary_json, RunStatus};
+use tether_dae::signal::Interrupt;
 use tether_dae::solve::{End, Record, Sink};
 use tether_dae::sweep::{self, SweepCase, SweepRow, SweepSpec};
 use tether_dae::system::System;
@@ -43,6 +47,9 @@ create_exception!(
 
 /// Ctrl-C is looked for every this many accepted steps.
 const SIGNAL_CHECK_STEPS: usize = 64;
+
+/// A local sweep looks for Ctrl-C this often.
+const SIGNAL_POLL: Duration = Duration::from_millis(50);
 
 /// A library error as the Python exception of its kind, with its one-line message.
 fn raise(e: Error) -> PyErr {
@@ -116,11 +123,14 @@ impl Sink for Columns<'_> {
 /// A Python callable as a [`Controller`]: called every `period` s with the measurement as a
 /// numpy array [`MEASUREMENT_NAMES`], it returns the reel's pay-out rate (m/s) as a float or
 /// a one-element array. An exception, or a value that is not a finite number, fails the run at
-/// that update with one line naming the call.
+/// that update with one line naming the call; a `KeyboardInterrupt` (Ctrl-C while Python
+/// code runs lands in the callable) or `SystemExit` stops it too, and is kept in `interrupt`
+/// to be raised again.
 struct PyController {
     callable: Py<PyAny>,
     period: f64,
     calls: usize,
+    interrupt: Option<PyErr>,
 }
 
 /// The measurement array's entries, in order.
@@ -165,9 +175,14 @@ impl Controller for PyController {
             m.target_angular_momentum.z,
         ];
         Python::attach(|py| {
-            let describe = |e: PyErr| one_line(&format!("its call raised {e}"));
             let array = PyArray1::from_vec(py, values);
-            let out = self.callable.call1(py, (array,)).map_err(describe)?;
+            let out = self.callable.call1(py, (array,)).map_err(|e| {
+                let message = one_line(&format!("its call raised {e}"));
+                if !e.is_instance_of::<PyException>(py) {
+                    self.interrupt = Some(e);
+                }
+                message
+            })?;
             let out = out.bind(py);
             let rate: f64 = match out.extract::<f64>() {
                 Ok(x) => x,
@@ -236,11 +251,17 @@ fn simulate<'py>(
                 callable,
                 period,
                 calls: 0,
+                interrupt: None,
             })
         }
-        (Some(_), p) => {
+        (Some(_), None) => {
+            return Err(PyValueError::new_err(
+                "a controller needs control_period: give a period in s, > 0 and finite",
+            ))
+        }
+        (Some(_), Some(p)) => {
             return Err(PyValueError::new_err(format!(
-                "controller period = {p:?}: give a period in s, > 0 and finite"
+                "control_period = {p}: give a period in s, > 0 and finite"
             )))
         }
     };
@@ -260,10 +281,12 @@ fn simulate<'py>(
         };
         (outcome, sink.data)
     });
-    if let Some(e) = signal {
-        return Err(e);
-    }
-    let status = RunStatus::of(&outcome.end, None);
+    // Ctrl-C, seen by the sink or raised inside the controller's call.
+    let interrupt = signal.or_else(|| controller.as_mut().and_then(|c| c.interrupt.take()));
+    let status = match &interrupt {
+        Some(e) => RunStatus::Interrupted(e.get_type(py).name()?.to_string()),
+        None => RunStatus::of(&outcome.end, None),
+    };
     let result = PyDict::new(py);
     let arrays = PyDict::new(py);
     for (name, column) in names.iter().zip(data) {
@@ -276,11 +299,16 @@ fn simulate<'py>(
     result.set_item("status", status.name())?;
     result.set_item(
         "error",
-        match &outcome.end {
-            End::Failed(f) => Some(one_line(&f.to_string())),
+        match (&status, &outcome.end) {
+            (RunStatus::Interrupted(name), _) => Some(format!(
+                "interrupted by {name} at t = {:.6} s",
+                outcome.statistics.t_reached
+            )),
+            (_, End::Failed(f)) => Some(one_line(&f.to_string())),
             _ => None,
         },
     )?;
+    result.set_item("interrupt", interrupt.map(|e| e.into_value(py)))?;
     Ok(result)
 }
 
@@ -333,8 +361,11 @@ fn sweep_run_case(py: Python<'_>, case_json: &str, report_times: Vec<f64>) -> Py
 }
 
 /// Runs the cases (JSON of `SweepCase`s, as `sweep_cases` gives them: expanded and validated
-/// once) on `jobs` threads here (None: all cores); the rows as JSON, in case order. Releases
-/// the GIL.
+/// once) on `jobs` threads here (None: all cores); the rows as JSON, in case order, and the
+/// `KeyboardInterrupt` that stopped the sweep, if one did (Ctrl-C, looked for every
+/// [`SIGNAL_POLL`]: no case starts after it, the running ones stop at their next step, and
+/// every case has its row, `interrupted by SIGINT` or `not run: interrupted by SIGINT`).
+/// Releases the GIL.
 #[pyfunction]
 #[pyo3(signature = (cases_json, report_times, jobs=None))]
 fn sweep_run_local(
@@ -342,18 +373,38 @@ fn sweep_run_local(
     cases_json: Vec<String>,
     report_times: Vec<f64>,
     jobs: Option<usize>,
-) -> PyResult<Vec<String>> {
+) -> PyResult<(Vec<String>, Option<Py<PyAny>>)> {
     let cases = cases_json
         .iter()
         .map(|c| case_of(c))
         .collect::<PyResult<Vec<_>>>()?;
-    let rows = py
-        .detach(|| sweep::run_cases(&cases, &report_times, jobs, false, None))
-        .map_err(|e| raise(e.into()))?;
-    Ok(rows
-        .iter()
-        .map(|r| serde_json::to_string(r).expect("a row serialises"))
-        .collect())
+    let interrupt = Interrupt::default();
+    let mut raised = None;
+    let rows = py.detach(|| {
+        std::thread::scope(|s| {
+            let sweep =
+                s.spawn(|| sweep::run_cases(&cases, &report_times, jobs, false, None, &interrupt));
+            while !sweep.is_finished() {
+                std::thread::sleep(SIGNAL_POLL);
+                if raised.is_none() {
+                    if let Err(e) = Python::attach(|py| py.check_signals()) {
+                        raised = Some(e);
+                        interrupt.set_sigint();
+                    }
+                }
+            }
+            sweep
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+        })
+    });
+    let rows = rows.map_err(|e| raise(e.into()))?;
+    Ok((
+        rows.iter()
+            .map(|r| serde_json::to_string(r).expect("a row serialises"))
+            .collect(),
+        raised.map(|e| e.into_value(py).into_any()),
+    ))
 }
 
 /// The sweep's `sweep.csv` text from its rows (JSON, any order: they are sorted by case).

@@ -20,13 +20,17 @@ Every value is validated exactly as the ``tether`` program validates it, and err
 same one-line messages: :class:`ScenarioError` (a ``ValueError``) for the scenario,
 :class:`SolveError` (a ``RuntimeError``) for a run that fails; a run that fails while
 integrating keeps what it computed in the exception's ``run``. Solves release the GIL (runs in
-threads proceed in parallel) and stop at Ctrl-C.
+threads proceed in parallel) and stop at Ctrl-C (also while a Python controller runs): the
+``KeyboardInterrupt`` is raised with the samples computed so far in its ``run`` (status
+``interrupted``). An argument of the wrong type is a ``TypeError`` and a value out of range a
+``ValueError``, each naming the argument.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import numbers
 import os
 from typing import Any, Dict, Iterable, List, Mapping, Optional, Tuple, Union
 
@@ -121,10 +125,29 @@ class Scenario:
         return f"Scenario(name={self.name!r}, origin={self.origin!r})"
 
 
+def _integer(name: str, value: Any, least: int) -> int:
+    """``value`` as an int, if it is an integer (not a bool) >= ``least``; else a TypeError or
+    ValueError naming ``name``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} = {value!r}: must be an integer >= {least}")
+    if value < least:
+        raise ValueError(f"{name} = {value!r}: must be an integer >= {least}")
+    return int(value)
+
+
+def _real(name: str, value: Any) -> float:
+    """``value`` as a float, if it is a real number (not a bool); else a TypeError naming
+    ``name`` (its range is checked where it is used)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} = {value!r}: must be a number")
+    return float(value)
+
+
 class Run:
     """A simulation's output: one numpy array per ``trajectory.csv`` column (``run["t"]``,
-    ``run.columns``), the summary (``summary.json`` as a dict), the status (``completed`` or
-    ``failed``) and the failure's one-line message (``error``)."""
+    ``run.columns``), the summary (``summary.json`` as a dict), the status (``completed``,
+    ``failed`` or ``interrupted``) and the failure's or interruption's one-line message
+    (``error``)."""
 
     def __init__(self, result: Dict[str, Any]):
         self.columns: Dict[str, np.ndarray] = {name: result["data"][name] for name in result["columns"]}
@@ -177,7 +200,9 @@ def simulate(
     ``control_period`` (s) the callable drives the scenario's ``[reel]`` (which then has no
     ``[[reel.payout]]`` and the scenario no ``[control]``); ``run.updates`` counts its calls.
     Raises :class:`SolveError` if the run fails, a controller that raises or returns no finite
-    rate included (its ``run`` attribute holds the samples computed up to the failure)."""
+    rate included (its ``run`` attribute holds the samples computed up to the failure); Ctrl-C
+    (or a controller raising ``KeyboardInterrupt`` or ``SystemExit``) raises that exception,
+    with the samples so far in its ``run``."""
     keys: Dict[str, Any] = dict(overrides or {})
     for key, value in (("model.kind", model), ("solver.integrator", integrator), ("solver.t_end", t_end), ("solver.rtol", rtol)):
         if value is not None:
@@ -185,7 +210,16 @@ def simulate(
     sc = _scenario(scenario, keys)
     if controller is not None and not callable(controller):
         raise TypeError(f"controller = {controller!r}: must be a callable (numpy array -> rate)")
-    run = Run(_native.simulate(sc.text, sc.origin, controller, control_period))
+    if control_period is not None:
+        if controller is None:
+            raise ValueError(f"control_period = {control_period!r} without a controller: give controller= too")
+        control_period = _real("control_period", control_period)
+    result = _native.simulate(sc.text, sc.origin, controller, control_period)
+    run = Run(result)
+    interrupt = result["interrupt"]
+    if interrupt is not None:
+        interrupt.run = run
+        raise interrupt
     if run.status != "completed":
         error = SolveError(run.error or run.status)
         error.run = run
@@ -196,7 +230,6 @@ def simulate(
 def modes(scenario: ScenarioLike, count: int = 5, overrides: Optional[Mapping[str, Any]] = None) -> Dict[str, Any]:
     """The first ``count`` axial natural frequencies, Hz, of the main tether alone and of the
     tethered system by every model (the paper's Tables 4–5), as ``tether modes --json``."""
-    if count < 1:
-        raise ValueError(f"count = {count}: must be >= 1")
+    count = _integer("count", count, 1)
     sc = _scenario(scenario, dict(overrides or {}))
-    return json.loads(_native.modes(sc.text, sc.origin, int(count)))
+    return json.loads(_native.modes(sc.text, sc.origin, count))

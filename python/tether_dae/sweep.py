@@ -16,23 +16,46 @@ and ``tether sweep`` give byte-identical files::
     assert local.csv == remote.csv
 
 On a cluster the client comes from ``dask-jobqueue`` (e.g. ``SLURMCluster``), see docs/python.md.
+
+Ctrl-C during :meth:`Sweep.run` starts no new case and stops the running ones at their next
+step; the ``KeyboardInterrupt`` is raised with every row in its ``result`` (a
+:class:`SweepResult`: the finished cases, the stopped ones ``interrupted by SIGINT``, the rest
+``not run: interrupted by SIGINT``), as ``tether sweep`` writes them.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 from typing import Any, Dict, List, Optional, Union
 
-from . import _native
+from . import _integer, _native, _real
 
 __all__ = ["Sweep", "SweepResult", "run_case"]
 
 
 def run_case(case_json: str, report_times: List[float]) -> str:
     """Runs one case (the JSON of a case) and returns its row as JSON: the task a Dask worker
-    runs. Never raises for a failed run (the row's ``status`` says why)."""
-    return _native.sweep_run_case(case_json, list(report_times))
+    runs. Never raises for a failed run (the row's ``status`` says why); ``report_times``
+    (s) must be finite and >= 0, as in a spec."""
+    if not isinstance(case_json, str):
+        raise TypeError(f"case_json = {case_json!r}: must be the JSON text of a case (Sweep.cases)")
+    return _native.sweep_run_case(case_json, _report_times(report_times))
+
+
+def _report_times(times: Any) -> List[float]:
+    """``times`` as a list of floats, each finite and >= 0 (s); else a TypeError or ValueError
+    naming the entry."""
+    if isinstance(times, (str, bytes)) or not hasattr(times, "__iter__"):
+        raise TypeError(f"report_times = {times!r}: must be a sequence of times (s)")
+    out = []
+    for i, t in enumerate(times):
+        x = _real(f"report_times[{i}]", t)
+        if not (math.isfinite(x) and x >= 0.0):
+            raise ValueError(f"report_times[{i}] = {t!r}: must be finite and >= 0 (s)")
+        out.append(x)
+    return out
 
 
 class SweepResult:
@@ -69,14 +92,24 @@ class Sweep:
         return len(self.cases)
 
     def run(self, jobs: Optional[int] = None) -> SweepResult:
-        """Runs every case here, on ``jobs`` threads (default: all cores)."""
-        return SweepResult(self.spec_json, _native.sweep_run_local(self.cases, self.report_times, jobs))
+        """Runs every case here, on ``jobs`` threads (None or 0: all cores, as ``tether sweep
+        --jobs``). Ctrl-C raises ``KeyboardInterrupt`` with every row in its ``result``."""
+        if jobs is not None:
+            jobs = _integer("jobs", jobs, 0)
+        rows, interrupt = _native.sweep_run_local(self.cases, self.report_times, jobs)
+        result = SweepResult(self.spec_json, rows)
+        if interrupt is not None:
+            interrupt.result = result
+            raise interrupt
+        return result
 
     def run_dask(self, client: Any, batch_size: Optional[int] = None) -> SweepResult:
         """Runs every case as a task on the Dask ``client``'s cluster and gathers the rows.
         ``batch_size`` groups cases per task (default: one each)."""
         times = self.report_times
-        if not batch_size or batch_size <= 1:
+        if batch_size is not None:
+            batch_size = _integer("batch_size", batch_size, 1)
+        if batch_size is None or batch_size == 1:
             futures = client.map(run_case, self.cases, report_times=times, pure=False)
             rows = client.gather(futures)
         else:
