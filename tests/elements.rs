@@ -75,6 +75,7 @@ fn paper_material() -> TetherMaterial {
         damping_ea: 0.1 * 2.25,
         damping_ratio: None,
         bending_stiffness: e * PI * d.powi(4) / 64.0,
+        damping_ei: e * PI * d.powi(4) / 64.0 * (0.1 * 2.25) / (e * PI * d * d / 4.0),
         strain: StrainMeasure::Green,
         tension_only: false,
     }
@@ -101,8 +102,9 @@ fn law_name(strain: StrainMeasure, tension_only: bool) -> String {
 }
 
 /// Cables used by the force and tangent checks: the paper's tether (bending ~1e−6 of axial),
-/// a pure-bending cable (so the bending terms are checked on their own), and one whose
-/// bending, axial and damping terms are of similar size; the first and last under each of the
+/// a pure-bending cable with bending damping (retardation time 0.3 s, so the bending terms are
+/// checked on their own), and one whose bending, axial and damping terms are of similar size
+/// (both retardation times 0.2 s); the first and last under each of the
 /// four axial laws. The random states below are stretched, with some quadrature points
 /// compressed, so the tension-only cables are checked on both sides of the switch.
 fn test_cables() -> Vec<(String, AncfCable)> {
@@ -110,11 +112,13 @@ fn test_cables() -> Vec<(String, AncfCable)> {
     let bending = AncfCable {
         ea: 0.0,
         damping_ea: 0.0,
+        damping_ei: 0.3 * paper.ei,
         ..paper
     };
     let balanced = AncfCable {
         ei: 0.05 * paper.ea * L7 * L7,
         damping_ea: 0.2 * paper.ea,
+        damping_ei: 0.2 * 0.05 * paper.ea * L7 * L7,
         ..paper
     };
     let mut out = vec![("bending".to_string(), bending)];
@@ -666,12 +670,15 @@ fn elastic_tangent_and_damping_are_symmetric() {
             // The two halves are computed by different products of the same terms: round-off.
             assert!(asym < 1e-13, "{name}: K asymmetry {asym:e}");
             assert_eq!(out.damping, out.damping.transpose());
-            // With ė ≠ 0 the damping part ηA aȧᵀ makes K unsymmetric (when ηA ≠ 0 and some
-            // point is taut, i.e. C ≠ 0).
+            // With ė ≠ 0 the axial damping part ηA aȧᵀ makes K unsymmetric (when ηA ≠ 0 and
+            // some point is taut). The bending damping's part τ·(K_b's derivative along ė) is
+            // the third derivative of the bending energy along ė: symmetric.
             let out = eval(&cable, &e, &random_rate(&mut rng));
-            if out.damping.amax() > 0.0 {
-                let asym = (out.stiffness - out.stiffness.transpose()).amax();
+            let asym = (out.stiffness - out.stiffness.transpose()).amax();
+            if cable.damping_ea > 0.0 && out.damping.amax() > 0.0 {
                 assert!(asym > 1e-6 * out.stiffness.amax(), "{name}");
+            } else {
+                assert!(asym < 1e-12 * out.stiffness.amax(), "{name}: {asym:e}");
             }
         }
     }
@@ -927,7 +934,8 @@ fn tension_only_tangents_match_finite_differences_at_the_switch() {
 #[test]
 fn a_slack_tension_only_cable_resists_only_bending() {
     // Compressed by 1–3 % and bent: every point is far below the switch, so the force and the
-    // tangents are those of the same cable with EA = ηA = 0 (bending alone), to rounding;
+    // tangents are those of the same cable with EA = ηA = 0 (bending and its damping alone),
+    // to rounding;
     // the compression-carrying cable's force differs by its axial part.
     let mut rng = Lcg(77);
     for strain in [StrainMeasure::Green, StrainMeasure::Engineering] {
@@ -954,7 +962,8 @@ fn a_slack_tension_only_cable_resists_only_bending() {
                 strain.name()
             );
             assert!((a.stiffness - b.stiffness).amax() <= 1e-12 * b.stiffness.amax());
-            assert_eq!(a.damping, ElementMatrix::zeros());
+            assert!(b.damping.amax() > 0.0);
+            assert!((a.damping - b.damping).amax() <= 1e-12 * b.damping.amax());
             for &xi in &[0.0, 0.5, 1.0] {
                 assert_eq!(cable.axial_force(&e, &edot, xi), 0.0);
             }
@@ -1013,6 +1022,68 @@ fn circular_arc_has_curvature_one_over_radius() {
         let exact = 0.5 * cable.ei * cable.length / (radius * radius);
         assert!((ub / exact - 1.0).abs() < 0.2 * theta * theta);
     }
+}
+
+/// A Kelvin–Voigt material with one retardation time τ = ηA/EA = ηI/EI in stretching and
+/// bending: at a straight, unstretched state C = τ K (stiffness-proportional damping), so every
+/// small-amplitude mode about that state has the damping ratio ζ = τω/2.
+#[test]
+fn one_retardation_time_damps_in_proportion_to_stiffness_at_rest() {
+    let mut rng = Lcg(123);
+    let base = AncfCable::from_material(&paper_material(), L7);
+    let tau = 0.01;
+    for strain in StrainMeasure::ALL {
+        let cable = AncfCable {
+            damping_ea: tau * base.ea,
+            damping_ei: tau * base.ei,
+            strain,
+            tension_only: false,
+            ..base
+        };
+        for _ in 0..4 {
+            let p0 = rng.vector(1.0);
+            let p1 = p0 + rng.unit() * cable.length;
+            let e = AncfCable::straight(&p0, &p1, cable.length);
+            let out = eval(&cable, &e, &ElementVector::zeros());
+            let err = (out.damping - out.stiffness * tau).amax() / (out.stiffness.amax() * tau);
+            // Rounding: the two matrices are summed in different orders, and |r′| = 1 only to
+            // rounding (N ≈ 1e−16 EA in K, not in C).
+            assert!(err < 1e-12, "{}: {err:e}", strain.name());
+        }
+    }
+}
+
+/// The bending damping τ K_b ė is the linearised Kelvin–Voigt law, and like Rayleigh damping
+/// it is not frame-indifferent: a bent element in rigid rotation Ω about the normal of its
+/// plane has ė·f_d = τ Ω² eᵀ f_b = −2τΩ²U_b (κ² is homogeneous of degree −2 in e), so it gains
+/// energy at the rate 2τΩ²U_b (module documentation of `model::ancf`).
+#[test]
+fn bending_damping_under_rigid_rotation_gains_two_tau_omega_squared_of_the_bending_energy() {
+    let (arc_cable, e) = arc(1.7, 0.4, &Vector3::x(), &Vector3::y());
+    let tau = 0.05;
+    let cable = AncfCable {
+        damping_ea: 0.0,
+        damping_ei: tau * arc_cable.ei,
+        tension_only: false,
+        ..arc_cable
+    };
+    let omega = Vector3::z() * 0.3;
+    let mut edot = ElementVector::zeros();
+    for k in 0..4 {
+        let block = e.fixed_rows::<3>(3 * k).into_owned();
+        edot.fixed_rows_mut::<3>(3 * k)
+            .copy_from(&omega.cross(&block));
+    }
+    let damping_force =
+        cable.internal_force(&e, &edot) - cable.internal_force(&e, &ElementVector::zeros());
+    let power = edot.dot(&damping_force);
+    let expected = -2.0 * tau * omega.norm_squared() * cable.bending_energy(&e);
+    println!("rigid rotation: e·f_d = {power:e}, −2τΩ²U_b = {expected:e}");
+    // Exact identities under the same quadrature; rounding only.
+    assert!(
+        (power / expected - 1.0).abs() < 1e-9,
+        "{power:e} vs {expected:e}"
+    );
 }
 
 #[test]

@@ -282,9 +282,9 @@ fn a_steady_pay_out_stretches_the_natural_length_and_damps_nothing() {
 #[test]
 fn the_reeling_kevlar_run_keeps_its_pinned_work() {
     // models/kevlar-taut-reeling.toml as shipped (ESDIRK547, rtol 1e-5, 20 s, 50 ANCF
-    // elements, 4 m paid out at 0.5 m/s): 1,408 accepted steps, 1 rejected, 1,383 Jacobians
-    // (docs/reel-and-control.md), pinned within ±25 %; the reel's work −11,702 J within 0.1 %
-    // of rtol 1e-7's −11,700.57 J (measured 1.3e-4).
+    // elements, 4 m paid out at 0.5 m/s): 556 accepted steps, 26 rejected, 1,213 Jacobians
+    // (docs/reel-and-control.md), pinned within ±25 %, at most 10 % of attempts rejected; the
+    // reel's work −11,707.3 J within 0.1 % of rtol 1e-7's −11,700.61 J (measured 5.7e-4).
     let config =
         tether_dae::scenario::load(&common::model_path("kevlar-taut-reeling.toml")).unwrap();
     let s = run(&config, config.solver.integrator, config.solver.rtol).unwrap();
@@ -293,12 +293,12 @@ fn the_reeling_kevlar_run_keeps_its_pinned_work() {
         "{} steps, {} rejected, {} Jacobians, reel work {:.2} J",
         c.steps, c.rejected_steps, c.jacobian_evaluations, s.statistics.reel_work
     );
+    assert!(common::within_work_band(c.steps, 556), "{} steps", c.steps);
     assert!(
-        common::within_work_band(c.steps, 1_408),
-        "{} steps",
-        c.steps
+        c.rejected_steps * 10 <= c.steps + c.rejected_steps,
+        "{} rejected",
+        c.rejected_steps
     );
-    assert!(c.rejected_steps <= 10, "{} rejected", c.rejected_steps);
-    assert!(common::within_work_band(c.jacobian_evaluations, 1_383));
-    assert!((s.statistics.reel_work / -11_700.57 - 1.0).abs() < 1e-3);
+    assert!(common::within_work_band(c.jacobian_evaluations, 1_213));
+    assert!((s.statistics.reel_work / -11_700.61 - 1.0).abs() < 1e-3);
 }

@@ -383,6 +383,10 @@ pub struct TetherMaterial {
     pub damping_ratio: Option<f64>,
     /// Bending stiffness E·I, N·m² (default E·π d⁴/64).
     pub bending_stiffness: f64,
+    /// Kelvin–Voigt bending damping η·I, N·m²·s: the ANCF cable's bending force is
+    /// f_b + τ ḟ_b with τ = η·I / E·I. `[tether] bending_damping = "kelvin-voigt"` (the default)
+    /// gives the axial retardation time, η·I = E·I · η·A / E·A; `"none"` gives 0.
+    pub damping_ei: f64,
     /// The ANCF cable's axial strain measure (`[tether] strain`, default engineering). The
     /// spring–damper models always use the engineering strain.
     pub strain: StrainMeasure,

@@ -64,9 +64,27 @@
 //!
 //! N being the axial force (tension positive) and ε_a = ∂ε/∂a (a for the Green strain, â for
 //! the engineering strain). Eq. (14) is the elastic part (the paper's Q_e, with the sign
-//! convention of the equation of motion here). The Kelvin–Voigt damping ηA acts on the axial
-//! strain rate only; bending is undamped. The 3 × 3 blocks of the tangents K = ∂f/∂e and
-//! C = ∂f/∂ė are
+//! convention of the equation of motion here).
+//!
+//! # Bending damping
+//!
+//! A Kelvin–Voigt material, σ = E(ε + τ ε̇), damps bending with the same retardation time
+//! τ = η/E as stretching: M = EI(κ + τ κ̇). Here it enters in its linearised form: the bending
+//! force f_b = ½EI ∫ (Sₖ′ g_a + Sₖ″ g_b) dx becomes f_b + τ ḟ_b, ḟ_b = K_b ė (K_b the bending
+//! part of K), with τ = ηI/EI ([`AncfCable::damping_ei`]; `[tether] bending_damping`, by
+//! default ηI = EI·ηA/EA). At a point, τ ḟ_b is τ times the Hessian of ½EI κ² applied to
+//! (ȧ, ḃ). About a straight state C = τK, stiffness-proportional (Rayleigh) damping, so every
+//! small-amplitude mode has ζ = τω/2 (test
+//! `one_retardation_time_damps_in_proportion_to_stiffness_at_rest`). Without it the tether's
+//! transverse (bending-dominated) modes have no damping at all and keep what snaps and the
+//! bodies' motion feed into them. Like Rayleigh damping it is not frame-indifferent: a bent
+//! element in rigid rotation Ω about the normal of its plane gains energy at 2τΩ²U_b (U_b its
+//! bending energy; test `bending_damping_under_rigid_rotation_gains_two_tau_omega_squared_of_the_bending_energy`),
+//! about 1e−5 U_b per second for Kevlar (τ ≈ 6e−4 s) at 0.1 rad/s.
+//!
+//! # Tangents
+//!
+//! The 3 × 3 blocks of the tangents K = ∂f/∂e and C = ∂f/∂ė are
 //!
 //! ```text
 //! K_km = ∫ Sₖ′Sₘ′ H_a dx
@@ -78,7 +96,11 @@
 //!
 //! (tension-only: N → N⁺ and the EA and ηA terms times dN⁺/dN). The Green line is Eq. (33) with the damping
 //! terms added; the damping term makes K unsymmetric when ė ≠ 0. C and the elastic K (ė = 0)
-//! are symmetric.
+//! are symmetric. The bending damping adds τ·(the bending blocks) to C and, to K, τ times the
+//! derivative of the bending blocks along ė (by the symmetry of the energy's third
+//! derivatives, ∂(K_b ė)/∂e is K_b's directional derivative along ė), taken by central
+//! differences of the blocks at ±[`BENDING_RATE_STEP`]·|a| along (ȧ, ḃ): exact in b, in
+//! which the blocks are quadratic, and within about 1e−10 relative in a.
 //!
 //! # Quadrature
 //!
@@ -184,6 +206,9 @@ pub struct AncfCable {
     pub mass_per_length: f64,
     /// Kelvin–Voigt axial damping ηA, N·s (axial force per unit strain rate).
     pub damping_ea: f64,
+    /// Kelvin–Voigt bending damping ηI, N·m²·s: the bending force is f_b + τ ḟ_b with the
+    /// retardation time τ = ηI/EI (module documentation). Zero: undamped bending.
+    pub damping_ei: f64,
     /// The axial strain measure.
     pub strain: StrainMeasure,
     /// Whether the axial force is tension-only (N ≥ 0 at every point).
@@ -241,6 +266,116 @@ fn combine(e: &ElementVector, s: &[f64; 4]) -> Vector3<f64> {
     block(e, 0) * s[0] + block(e, 1) * s[1] + block(e, 2) * s[2] + block(e, 3) * s[3]
 }
 
+/// The relative step of the central differences that give the bending damping's stiffness
+/// term: (a, b) moves by this fraction of |a| along (ȧ, ḃ).
+pub const BENDING_RATE_STEP: f64 = 1e-6;
+
+/// One point's bending terms: the gradient (g_a, g_b) and, with `hessian`, the blocks H_aa,
+/// H_ab, H_bb of `weight`·κ²(a, b) (module documentation; zero blocks without `hessian`).
+struct BendingPoint {
+    g_a: Vector3<f64>,
+    g_b: Vector3<f64>,
+    h_aa: Matrix3<f64>,
+    h_ab: Matrix3<f64>,
+    h_bb: Matrix3<f64>,
+}
+
+/// The scalars and vectors of κ² = p/q³ at one point that its gradient, Hessian and
+/// Hessian-vector product share (module documentation), with c = weight·q⁻³.
+struct BendingTerms {
+    q: f64,
+    bb: f64,
+    ab: f64,
+    p: f64,
+    inv_q: f64,
+    c: f64,
+    p_a: Vector3<f64>,
+    p_b: Vector3<f64>,
+}
+
+impl BendingTerms {
+    #[inline(always)]
+    fn new(a: &Vector3<f64>, b: &Vector3<f64>, weight: f64) -> Self {
+        let q = a.norm_squared();
+        let bb = b.norm_squared();
+        let ab = a.dot(b);
+        let inv_q = 1.0 / q;
+        BendingTerms {
+            q,
+            bb,
+            ab,
+            p: q * bb - ab * ab,
+            inv_q,
+            c: weight * inv_q * inv_q * inv_q,
+            p_a: a * (2.0 * bb) - b * (2.0 * ab),
+            p_b: b * (2.0 * q) - a * (2.0 * ab),
+        }
+    }
+}
+
+#[inline(always)]
+fn bending_point(a: &Vector3<f64>, b: &Vector3<f64>, weight: f64, hessian: bool) -> BendingPoint {
+    let t = BendingTerms::new(a, b, weight);
+    let (q, bb, ab, p, inv_q, c) = (t.q, t.bb, t.ab, t.p, t.inv_q, t.c);
+    let (p_a, p_b) = (t.p_a, t.p_b);
+    let mut out = BendingPoint {
+        g_a: (p_a - a * (6.0 * p * inv_q)) * c,
+        g_b: p_b * c,
+        h_aa: Matrix3::zeros(),
+        h_ab: Matrix3::zeros(),
+        h_bb: Matrix3::zeros(),
+    };
+    if hessian {
+        let aat = a * a.transpose();
+        let mut g_aa = (b * b.transpose()) * (-2.0)
+            - (p_a * a.transpose() + a * p_a.transpose()) * (6.0 * inv_q)
+            + aat * (48.0 * p * inv_q * inv_q);
+        let mut g_ab =
+            a * b.transpose() * 4.0 - b * a.transpose() * 2.0 - a * p_b.transpose() * (6.0 * inv_q);
+        let mut g_bb = aat * (-2.0);
+        let diag_aa = 2.0 * bb - 6.0 * p * inv_q;
+        for d in 0..3 {
+            g_aa[(d, d)] += diag_aa;
+            g_ab[(d, d)] -= 2.0 * ab;
+            g_bb[(d, d)] += 2.0 * q;
+        }
+        out.h_aa = g_aa * c;
+        out.h_ab = g_ab * c;
+        out.h_bb = g_bb * c;
+    }
+    out
+}
+
+/// The Hessian of `weight`·κ²(a, b) times (ȧ, ḃ), without forming it: the rate of the
+/// point's bending force coefficients (g_a, g_b) along the motion (module documentation).
+#[inline(always)]
+fn bending_rate(
+    a: &Vector3<f64>,
+    b: &Vector3<f64>,
+    ad: &Vector3<f64>,
+    bd: &Vector3<f64>,
+    weight: f64,
+) -> (Vector3<f64>, Vector3<f64>) {
+    let t = BendingTerms::new(a, b, weight);
+    let (q, bb, ab, p, inv_q, c) = (t.q, t.bb, t.ab, t.p, t.inv_q, t.c);
+    let (p_a, p_b) = (t.p_a, t.p_b);
+    let (a_ad, b_ad, pa_ad) = (a.dot(ad), b.dot(ad), p_a.dot(ad));
+    let (a_bd, b_bd, pb_bd) = (a.dot(bd), b.dot(bd), p_b.dot(bd));
+    // g_aa ȧ + g_ab ḃ and g_abᵀ ȧ + g_bb ḃ.
+    let along_a = b * (-2.0 * b_ad) - (p_a * a_ad + a * pa_ad) * (6.0 * inv_q)
+        + a * (48.0 * p * inv_q * inv_q * a_ad)
+        + ad * (2.0 * bb - 6.0 * p * inv_q)
+        + a * (4.0 * b_bd)
+        - b * (2.0 * a_bd)
+        - a * (6.0 * inv_q * pb_bd)
+        - bd * (2.0 * ab);
+    let along_b =
+        b * (4.0 * a_ad) - a * (2.0 * b_ad) - p_b * (6.0 * inv_q * a_ad) - ad * (2.0 * ab)
+            + a * (-2.0 * a_bd)
+            + bd * (2.0 * q);
+    (along_a * c, along_b * c)
+}
+
 impl AncfCable {
     /// An element of natural length `length` (m) of the given material: EA, EI = bending
     /// stiffness, ρA, ηA.
@@ -260,6 +395,7 @@ impl AncfCable {
             ei: material.bending_stiffness,
             mass_per_length: material.mass_per_length(),
             damping_ea: material.damping_ea,
+            damping_ei: material.damping_ei,
             strain: material.strain,
             tension_only: material.tension_only,
         }
@@ -623,37 +759,49 @@ impl AncfCable {
             if !axial && !bending_here {
                 continue;
             }
+            // Bending damping blocks τ·H (C) of this point.
+            let mut d_aa = Matrix3::zeros();
+            let mut d_ab = Matrix3::zeros();
+            let mut d_bb = Matrix3::zeros();
+            let damped_here = bending_here && self.damping_ei > 0.0;
             if bending_here {
                 s2 = self.shape_second_derivatives(xi);
                 let b = combine(e, &s2);
-                let bb = b.norm_squared();
-                let ab = a.dot(&b);
-                let p = q * bb - ab * ab;
-                let inv_q = 1.0 / q;
-                // ½EI·w·l₀·q⁻³, shared by the gradient and the Hessian of κ² = p/q³.
-                let c = half_ei * wt * inv_q * inv_q * inv_q;
-                let p_a = a * (2.0 * bb) - b * (2.0 * ab);
-                let p_b = b * (2.0 * q) - a * (2.0 * ab);
-                fa += (p_a - a * (6.0 * p * inv_q)) * c;
-                fb = p_b * c;
-                if tangent {
-                    let aat = a * a.transpose();
-                    let mut g_aa = (b * b.transpose()) * (-2.0)
-                        - (p_a * a.transpose() + a * p_a.transpose()) * (6.0 * inv_q)
-                        + aat * (48.0 * p * inv_q * inv_q);
-                    let mut g_ab = a * b.transpose() * 4.0
-                        - b * a.transpose() * 2.0
-                        - a * p_b.transpose() * (6.0 * inv_q);
-                    let mut g_bb = aat * (-2.0);
-                    let diag_aa = 2.0 * bb - 6.0 * p * inv_q;
-                    for d in 0..3 {
-                        g_aa[(d, d)] += diag_aa;
-                        g_ab[(d, d)] -= 2.0 * ab;
-                        g_bb[(d, d)] += 2.0 * q;
+                // ½EI·w·l₀, the factor of κ² in this point's energy.
+                let weight = half_ei * wt;
+                let point = bending_point(&a, &b, weight, tangent);
+                fa += point.g_a;
+                fb = point.g_b;
+                h_aa += point.h_aa;
+                h_ab = point.h_ab;
+                h_bb = point.h_bb;
+                if damped_here {
+                    // f_b + τ ḟ_b: ḟ_b = K_b ė, point by point H·(ȧ, ḃ).
+                    let tau = self.damping_ei / self.ei;
+                    let (ad, bd) = (combine(edot, &s1), combine(edot, &s2));
+                    let (ha, hb) = bending_rate(&a, &b, &ad, &bd, weight);
+                    fa += ha * tau;
+                    fb += hb * tau;
+                    if tangent {
+                        d_aa = point.h_aa * tau;
+                        d_ab = point.h_ab * tau;
+                        d_bb = point.h_bb * tau;
+                        // ∂(τ K_b ė)/∂e = τ · (the derivative of K_b along ė), by the symmetry of
+                        // the third derivatives of the energy; central differences of H along
+                        // (ȧ, ḃ), exact for H's quadratic dependence on b.
+                        let speed = ad.norm().max(bd.norm() * self.length);
+                        if speed > 0.0 {
+                            let step = BENDING_RATE_STEP * q.sqrt() / speed;
+                            let plus =
+                                bending_point(&(a + ad * step), &(b + bd * step), weight, true);
+                            let minus =
+                                bending_point(&(a - ad * step), &(b - bd * step), weight, true);
+                            let scale = tau / (2.0 * step);
+                            h_aa += (plus.h_aa - minus.h_aa) * scale;
+                            h_ab += (plus.h_ab - minus.h_ab) * scale;
+                            h_bb += (plus.h_bb - minus.h_bb) * scale;
+                        }
                     }
-                    h_aa += g_aa * c;
-                    h_ab = g_ab * c;
-                    h_bb = g_bb * c;
                 }
             }
             for k in INDEPENDENT {
@@ -679,6 +827,13 @@ impl AncfCable {
                         let mut cb = out.damping.fixed_view_mut::<3, 3>(3 * k, 3 * m);
                         // (s₁ₖ s₁ₘ) as one factor keeps C exactly symmetric.
                         cb += c_aa * (s1[k] * s1[m]);
+                    }
+                    if damped_here {
+                        let mut cb = out.damping.fixed_view_mut::<3, 3>(3 * k, 3 * m);
+                        // Summed as (aa + bb) + (ab + ba) with shape products as single
+                        // factors, so that C stays exactly symmetric.
+                        let cross = d_ab * (s1[k] * s2[m]) + d_ab.transpose() * (s2[k] * s1[m]);
+                        cb += (d_aa * (s1[k] * s1[m]) + d_bb * (s2[k] * s2[m])) + cross;
                     }
                 }
             }

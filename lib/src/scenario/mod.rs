@@ -73,6 +73,9 @@
 //!                                    #   lowest stretching mode (Eq. 26, ω₁): η·A = 2ζ₁·EA/ω₁.
 //!                                    #   Mode k then has ζ_k = ζ₁·ω_k/ω₁ (`tether modes`)
 //! # bending_stiffness = 1.367e-3     # N·m², in [0, EA·(1e9 m)²]; default E·π d⁴/64
+//! # bending_damping = "kelvin-voigt" # "kelvin-voigt" (default) | "none": the ANCF cable's
+//!                                    #   bending force f_b + τ·df_b/dt with the axial
+//!                                    #   retardation time τ = η·A/EA, or undamped bending
 //!
 //! [configuration]
 //! kind = "single"                    # "single" | "sub-tether"; default "single"

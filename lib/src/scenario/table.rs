@@ -294,6 +294,10 @@ pub struct TetherTable {
     /// Bending stiffness E·I, N·m²; default E·π d⁴/64.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bending_stiffness: Option<f64>,
+    /// The ANCF cable's bending damping: `"kelvin-voigt"` (default: the material's axial
+    /// retardation time η·A/E·A applied to bending too) or `"none"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bending_damping: Option<String>,
     /// ANCF cable strain measure: `"engineering"` (default) or `"green"` (paper Eq. 12).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub strain: Option<String>,

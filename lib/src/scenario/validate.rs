@@ -1601,6 +1601,18 @@ impl Checker<'_> {
                 ei
             }
         };
+        // A Kelvin–Voigt material damps every strain with one retardation time η/E.
+        let damping_ei = match table.bending_damping.as_deref() {
+            None | Some("kelvin-voigt") => bending_stiffness * damping_ea / (youngs_modulus * area),
+            Some("none") => 0.0,
+            Some(other) => {
+                return Err(self.invalid(
+                    "tether.bending_damping",
+                    format!("{other:?}"),
+                    "must be \"kelvin-voigt\" (the axial retardation time η·A/E·A, default) or \"none\"",
+                ))
+            }
+        };
         let strain = match table.strain.as_deref() {
             None => StrainMeasure::default(),
             Some(name) => name.parse().map_err(|e: UnknownName| {
@@ -1620,6 +1632,7 @@ impl Checker<'_> {
                 damping_ea,
                 damping_ratio: table.damping_ratio,
                 bending_stiffness,
+                damping_ei,
                 strain,
                 tension_only: table.tension_only.unwrap_or(true),
             },

@@ -1352,12 +1352,14 @@ impl System {
             };
             let rho_a = t.element.mass_per_length;
             // Cubic Hermite elements: highest axial element frequency ≈ 2√15·c/l (c = √(EA/ρA));
-            // damping rate ≈ 60 ηA/(ρA l²); bending ω ≈ 4√(210·EI/ρA)/l² bound.
+            // damping rate ≈ 60 ηA/(ρA l²); bending ω ≈ 4√(210·EI/ρA)/l² bound, and its damping
+            // rate τω² = 3360 ηI/(ρA l⁴).
             let c = (t.element.ea / rho_a).sqrt();
             let axial = 2.0 * 15f64.sqrt() * c / l;
             let damping = 60.0 * t.element.damping_ea / (rho_a * l * l);
             let bending = 4.0 * (210.0 * t.element.ei / rho_a).sqrt() / (l * l);
-            w = w.max(axial).max(damping).max(bending);
+            let bending_damping = 3360.0 * t.element.damping_ei / (rho_a * l.powi(4));
+            w = w.max(axial).max(damping).max(bending).max(bending_damping);
         }
         w
     }
