@@ -507,13 +507,176 @@ fn sweep_agreement(
     worst
 }
 
-/// Renders the report.
+/// Renders the report: its sections in order.
 pub fn render(r: &Results, wall_time: f64) -> String {
     let mut t = String::new();
+    header(&mut t, r, wall_time);
+    claims_section(&mut t, r);
+    assumptions(&mut t, r);
+    single_tether_section(&mut t, r);
+    sub_tether_section(&mut t, r);
+    snapshots_section(&mut t, r);
+    investigation_section(&mut t, r);
+    paper_cable_section(&mut t, r);
+    frequencies_section(&mut t, r);
+    sweep_section(&mut t, r);
+    sweep_step_section(&mut t, r);
+    sweep_agreement_section(&mut t, r);
+    statistics_section(&mut t, r, wall_time);
+    failures_section(&mut t, r);
+    t
+}
+
+/// The single-tether run of model `m` from the files' start.
+fn files_single(r: &Results, m: ModelKind) -> Option<&Run> {
+    find(&r.paper_runs, Layout::Single, m)
+}
+
+/// The single-tether run of model `m` from the separating start.
+fn separating_single(r: &Results, m: ModelKind) -> Option<&Run> {
+    find(&r.matching_runs, Layout::Single, m)
+}
+
+/// Whether the single-tether run of model `m` among `runs` ends within [`CLOSE_OMEGA`] of the
+/// paper's |ω|(5 s).
+fn close(r: &Results, runs: &[Run], m: ModelKind) -> bool {
+    let target_w = r.investigation.settings.target_omega;
+    find(runs, Layout::Single, m).is_some_and(|x| (x.omega_end() - target_w).abs() <= CLOSE_OMEGA)
+}
+
+/// Largest pairwise differences of the single-tether runs from the files' start over the whole
+/// run; the first row is dumbbell vs lumped mass.
+fn files_single_differences(r: &Results) -> Vec<(String, f64, f64, f64)> {
+    difference_rows(&r.paper_runs, Layout::Single, r.settings.paper.t_end)
+}
+
+/// The relative |ω| reductions in 5 s (D / L / A) of both layouts from both starts, and what
+/// they say about the sub-tether configuration (claim 4, Section 4.2).
+struct Reductions {
+    single: Vec<f64>,
+    sub: Vec<f64>,
+    separating_single: Vec<f64>,
+    separating_sub: Vec<f64>,
+    /// The finite sub/single ratios of the tension-only models, both starts.
+    spring_ratios: Vec<f64>,
+    /// The smallest and largest of `spring_ratios`.
+    spring_range: (f64, f64),
+    /// The ANCF ratio at each start, or why it does not compare.
+    ancf_clause: String,
+}
+
+fn reductions(r: &Results) -> Reductions {
+    let reductions = |runs: &[Run], layout: Layout| -> Vec<f64> {
+        ModelKind::ALL
+            .iter()
+            .map(|&m| find(runs, layout, m).map_or(f64::NAN, relative_reduction))
+            .collect()
+    };
+    let red_single = reductions(&r.paper_runs, Layout::Single);
+    let red_sub = reductions(&r.paper_runs, Layout::SubTether);
+    let red_msingle = reductions(&r.matching_runs, Layout::Single);
+    let red_msub = reductions(&r.matching_runs, Layout::SubTether);
+    let spring_ratios: Vec<f64> = [(&red_single, &red_sub), (&red_msingle, &red_msub)]
+        .iter()
+        .flat_map(|(a, b)| (0..2).map(move |k| b[k] / a[k]))
+        .filter(|x| x.is_finite())
+        .collect();
+    let (rlo, rhi) = spring_ratios
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| {
+            (lo.min(x), hi.max(x))
+        });
+    // The ANCF ratios divide by the ANCF single-tether reduction: they compare only at a start
+    // where that reduction is at least a quarter of the dumbbell's (else the ratio divides by
+    // almost nothing, or by a spin-up).
+    let starts = [
+        ("files' start", red_single[2], red_sub[2], red_single[0]),
+        (
+            "separating start",
+            red_msingle[2],
+            red_msub[2],
+            red_msingle[0],
+        ),
+    ];
+    let ancf_parts: Vec<String> = starts
+        .iter()
+        .filter(|(_, single, _, _)| single.is_finite())
+        .map(|&(name, single, sub, dumbbell)| {
+            if single > 0.25 * dumbbell {
+                format!("{name}: ANCF ratio {}", f(sub / single, 2))
+            } else {
+                format!(
+                    "{name}: the ANCF ratio does not compare (single-tether reduction {} %, {} a quarter of the dumbbell's {} %)",
+                    pct(single),
+                    if single <= 0.0 { "negative, below" } else { "below" },
+                    pct(dumbbell)
+                )
+            }
+        })
+        .collect();
+    let ancf_clause = ancf_parts.join("; ");
+    Reductions {
+        single: red_single,
+        sub: red_sub,
+        separating_single: red_msingle,
+        separating_sub: red_msub,
+        spring_ratios,
+        spring_range: (rlo, rhi),
+        ancf_clause,
+    }
+}
+
+/// The Kevlar sweep's trend and model agreement (claims 7–8, Section 4.4): each pair is the
+/// largest relative difference against the ANCF cable and the rate ω₀ (rad/s) where it is.
+struct SweepComparison {
+    /// Log–log slope of the peak force over ω₀ > 0, per swept model.
+    exponents: Vec<Option<f64>>,
+    /// Every slope above 1.2.
+    nonlinear: bool,
+    /// Every slope within 0.1 of 2.
+    quadratic: bool,
+    /// Peak force, lumped mass vs ANCF.
+    peak_lumped: (f64, f64),
+    /// Peak force, dumbbell vs ANCF.
+    peak_dumbbell: (f64, f64),
+    /// Reduction of |ω| at t_end, lumped mass vs ANCF.
+    reduction_lumped: (f64, f64),
+    /// Reduction of |ω| at t_end, dumbbell vs ANCF.
+    reduction_dumbbell: (f64, f64),
+    /// Reduction of |ω| at the early horizon, lumped mass vs ANCF.
+    early_lumped: (f64, f64),
+    /// Reduction of |ω| at the early horizon, dumbbell vs ANCF.
+    early_dumbbell: (f64, f64),
+}
+
+fn sweep_comparison(r: &Results) -> SweepComparison {
+    let exponents: Vec<Option<f64>> = r
+        .settings
+        .sweep
+        .models
+        .iter()
+        .map(|&m| power_law_exponent(&r.sweep, m, |c| c.peak_force).map(|(p, _, _)| p))
+        .collect();
+    let against_ancf =
+        |m, value: fn(&SweepCase) -> f64| sweep_agreement(&r.sweep, m, ModelKind::Ancf, value);
+    SweepComparison {
+        nonlinear: exponents.iter().all(|p| p.is_some_and(|p| p > 1.2)),
+        quadratic: exponents
+            .iter()
+            .all(|p| p.is_some_and(|p| (p - 2.0).abs() < 0.1)),
+        exponents,
+        peak_lumped: against_ancf(ModelKind::LumpedMass, |c| c.peak_force),
+        peak_dumbbell: against_ancf(ModelKind::Dumbbell, |c| c.peak_force),
+        reduction_lumped: against_ancf(ModelKind::LumpedMass, |c| c.reduction),
+        reduction_dumbbell: against_ancf(ModelKind::Dumbbell, |c| c.reduction),
+        early_lumped: against_ancf(ModelKind::LumpedMass, |c| c.reduction_early),
+        early_dumbbell: against_ancf(ModelKind::Dumbbell, |c| c.reduction_early),
+    }
+}
+
+/// Title, the paper, how the report was generated, the mode.
+fn header(t: &mut String, r: &Results, wall_time: f64) {
     let s = &r.settings;
-    let t_end = s.paper.t_end;
-    let inv = &r.investigation;
-    let target_w = inv.settings.target_omega;
     let mode = if s.quick { "quick" } else { "full" };
     let _ = writeln!(t, "# Reproduction of Shan & Shi (2022), Section 4\n");
     let _ = writeln!(
@@ -527,10 +690,14 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     if s.quick {
         let _ = writeln!(t, "> Quick mode: coarser investigation grid and bisection, and the Kevlar sweep at {} rates over {} s with {} lumped points / {} ANCF elements. The paper runs (Sections 4.1–4.2) and the modal analysis are the same as in the full mode. Run `tether reproduce` for the full version.\n", s.sweep.rates.len(), s.sweep.t_end, s.sweep.lumped_points, s.sweep.ancf_elements);
     }
+}
 
-    // ---------------------------------------------------------------- claims summary
-    let single = |m| find(&r.paper_runs, Layout::Single, m);
-    let msingle = |m| find(&r.matching_runs, Layout::Single, m);
+/// Every claim of the paper's Section 4 beside our number and a verdict computed from both.
+fn claims_section(t: &mut String, r: &Results) {
+    let s = &r.settings;
+    let t_end = s.paper.t_end;
+    let inv = &r.investigation;
+    let target_w = inv.settings.target_omega;
     let omegas = |runs: &[Run], layout: Layout| -> String {
         ModelKind::ALL
             .iter()
@@ -546,16 +713,26 @@ pub fn render(r: &Results, wall_time: f64) -> String {
             .collect::<Vec<_>>()
             .join(" / ")
     };
-    let reductions = |runs: &[Run], layout: Layout| -> Vec<f64> {
-        ModelKind::ALL
-            .iter()
-            .map(|&m| find(runs, layout, m).map_or(f64::NAN, relative_reduction))
-            .collect()
-    };
-    let red_single = reductions(&r.paper_runs, Layout::Single);
-    let red_sub = reductions(&r.paper_runs, Layout::SubTether);
-    let red_msingle = reductions(&r.matching_runs, Layout::Single);
-    let red_msub = reductions(&r.matching_runs, Layout::SubTether);
+    let Reductions {
+        single: red_single,
+        sub: red_sub,
+        separating_single: red_msingle,
+        separating_sub: red_msub,
+        spring_ratios,
+        spring_range: (rlo, rhi),
+        ancf_clause,
+    } = reductions(r);
+    let SweepComparison {
+        exponents,
+        nonlinear,
+        quadratic,
+        peak_lumped: (la, la_rate),
+        peak_dumbbell: (da, da_rate),
+        reduction_lumped: (lr, lr_rate),
+        reduction_dumbbell: (dr, dr_rate),
+        early_lumped: (le, le_rate),
+        early_dumbbell: (de, _),
+    } = sweep_comparison(r);
     let ratio = |a: &[f64], b: &[f64]| -> String {
         a.iter()
             .zip(b)
@@ -566,13 +743,9 @@ pub fn render(r: &Results, wall_time: f64) -> String {
 
     let dt = s.paper.output_interval;
     let spring_models = [ModelKind::Dumbbell, ModelKind::LumpedMass];
-    let close = |runs: &[Run], m: ModelKind| {
-        find(runs, Layout::Single, m)
-            .is_some_and(|x| (x.omega_end() - target_w).abs() <= CLOSE_OMEGA)
-    };
     let files_close: Vec<&str> = ModelKind::ALL
         .iter()
-        .filter(|&&m| close(&r.paper_runs, m))
+        .filter(|&&m| close(r, &r.paper_runs, m))
         .map(|&m| model_label(m))
         .collect();
     let calibrated = model_label(inv.settings.model);
@@ -582,12 +755,12 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         .iter()
         .filter(|&&m| m != inv.settings.model)
         .filter_map(|&m| {
-            msingle(m).map(|x| {
+            separating_single(r, m).map(|x| {
                 format!(
                     "{} {} rad/s ({})",
                     model_label(m),
                     f(x.omega_end(), 3),
-                    if close(&r.matching_runs, m) {
+                    if close(r, &r.matching_runs, m) {
                         "yes"
                     } else {
                         "no"
@@ -623,7 +796,7 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     let before_single = find(&r.paper_runs, Layout::Single, ModelKind::Dumbbell)
         .and_then(|x| x.first_slack())
         .unwrap_or(t_end + dt);
-    let rows_single = difference_rows(&r.paper_runs, Layout::Single, t_end);
+    let rows_single = files_single_differences(r);
     let rows_single_early =
         difference_rows(&r.paper_runs, Layout::Single, (before_single - dt).max(0.0));
     let worst = |rows: &[(String, f64, f64, f64)], k: usize| -> f64 {
@@ -665,9 +838,9 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     );
     let spring_min = spring_models
         .iter()
-        .filter_map(|&m| single(m).map(|x| x.min_force()))
+        .filter_map(|&m| files_single(r, m).map(|x| x.min_force()))
         .fold(f64::INFINITY, f64::min);
-    let ancf_min = single(ModelKind::Ancf).map_or(f64::NAN, |x| x.min_force());
+    let ancf_min = files_single(r, ModelKind::Ancf).map_or(f64::NAN, |x| x.min_force());
     let _ = writeln!(
         t,
         "| 3 | 4.1, Fig. 12 | dumbbell and lumped-mass tether forces are never negative (zero when slack); the ANCF force can be negative | smallest chaser-end force, files' start: {} N (D / L / A) | {} |",
@@ -680,45 +853,6 @@ pub fn render(r: &Results, wall_time: f64) -> String {
             "no"
         }
     );
-    let spring_ratios: Vec<f64> = [(&red_single, &red_sub), (&red_msingle, &red_msub)]
-        .iter()
-        .flat_map(|(a, b)| (0..2).map(move |k| b[k] / a[k]))
-        .filter(|x| x.is_finite())
-        .collect();
-    let (rlo, rhi) = spring_ratios
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| {
-            (lo.min(x), hi.max(x))
-        });
-    // The ANCF ratios divide by the ANCF single-tether reduction: they compare only at a start
-    // where that reduction is at least a quarter of the dumbbell's (else the ratio divides by
-    // almost nothing, or by a spin-up).
-    let starts = [
-        ("files' start", red_single[2], red_sub[2], red_single[0]),
-        (
-            "separating start",
-            red_msingle[2],
-            red_msub[2],
-            red_msingle[0],
-        ),
-    ];
-    let ancf_parts: Vec<String> = starts
-        .iter()
-        .filter(|(_, single, _, _)| single.is_finite())
-        .map(|&(name, single, sub, dumbbell)| {
-            if single > 0.25 * dumbbell {
-                format!("{name}: ANCF ratio {}", f(sub / single, 2))
-            } else {
-                format!(
-                    "{name}: the ANCF ratio does not compare (single-tether reduction {} %, {} a quarter of the dumbbell's {} %)",
-                    pct(single),
-                    if single <= 0.0 { "negative, below" } else { "below" },
-                    pct(dumbbell)
-                )
-            }
-        })
-        .collect();
-    let ancf_clause = ancf_parts.join("; ");
     let verdict4 = if spring_ratios.is_empty() {
         "–".to_string()
     } else if rlo >= 1.1 && rhi <= 1.3 {
@@ -757,26 +891,10 @@ pub fn render(r: &Results, wall_time: f64) -> String {
             if dev <= 2.0 { "yes, every value within 2 units of the last printed digit" } else { "no" }
         );
     }
-    let exponents: Vec<Option<f64>> = s
-        .sweep
-        .models
-        .iter()
-        .map(|&m| power_law_exponent(&r.sweep, m, |c| c.peak_force).map(|(p, _, _)| p))
-        .collect();
     let exps: Vec<String> = exponents
         .iter()
         .map(|p| p.map_or("–".into(), |p| f(p, 2)))
         .collect();
-    let (la, la_rate) = sweep_agreement(&r.sweep, ModelKind::LumpedMass, ModelKind::Ancf, |c| {
-        c.peak_force
-    });
-    let (da, da_rate) = sweep_agreement(&r.sweep, ModelKind::Dumbbell, ModelKind::Ancf, |c| {
-        c.peak_force
-    });
-    let nonlinear = exponents.iter().all(|p| p.is_some_and(|p| p > 1.2));
-    let quadratic = exponents
-        .iter()
-        .all(|p| p.is_some_and(|p| (p - 2.0).abs() < 0.1));
     let verdict7 = format!(
         "{}; {}",
         match (nonlinear, quadratic) {
@@ -807,18 +925,6 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         pct(da),
         f(da_rate, 2)
     );
-    let (lr, lr_rate) = sweep_agreement(&r.sweep, ModelKind::LumpedMass, ModelKind::Ancf, |c| {
-        c.reduction
-    });
-    let (dr, dr_rate) = sweep_agreement(&r.sweep, ModelKind::Dumbbell, ModelKind::Ancf, |c| {
-        c.reduction
-    });
-    let (le, le_rate) = sweep_agreement(&r.sweep, ModelKind::LumpedMass, ModelKind::Ancf, |c| {
-        c.reduction_early
-    });
-    let (de, _) = sweep_agreement(&r.sweep, ModelKind::Dumbbell, ModelKind::Ancf, |c| {
-        c.reduction_early
-    });
     let monotone = |g: &dyn Fn(&SweepCase) -> f64| {
         s.sweep.models.iter().all(|&m| {
             let v: Vec<f64> = r
@@ -875,20 +981,27 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         pct(dr),
         f(dr_rate, 2),
     );
+}
 
-    assumptions(&mut t, r);
-
-    // ---------------------------------------------------------------- 4.1
+/// Section 4.1: the single tether from the files' start (Figs. 10–12).
+fn single_tether_section(t: &mut String, r: &Results) {
+    let s = &r.settings;
+    let t_end = s.paper.t_end;
+    let dt = s.paper.output_interval;
+    let target_w = r.investigation.settings.target_omega;
     let _ = writeln!(t, "## 4.1 Single tether (Figs. 10–12, Table 2)\n");
     let _ = writeln!(t, "Three models, {t_end} s each, from the files' start.\n");
-    run_table(&mut t, &r.paper_runs, Layout::Single);
-    let [x, w, fo, snap] = names::run_figures("single", "");
-    fig(&mut t, &x, "Fig. 10: target x");
-    fig(&mut t, &w, "Fig. 11: target |ω|");
-    fig(&mut t, &fo, "Fig. 12: tether force");
+    run_table(t, &r.paper_runs, Layout::Single);
+    let [x, w, fo, _] = names::run_figures("single", "");
+    fig(t, &x, "Fig. 10: target x");
+    fig(t, &w, "Fig. 11: target |ω|");
+    fig(t, &fo, "Fig. 12: tether force");
     let _ = writeln!(t, "Largest differences between the models:\n");
-    difference_table(&mut t, &r.paper_runs, Layout::Single, t_end, dt);
-    if let (Some(db), Some(an)) = (single(ModelKind::Dumbbell), single(ModelKind::Ancf)) {
+    difference_table(t, &r.paper_runs, Layout::Single, t_end, dt);
+    if let (Some(db), Some(an)) = (
+        files_single(r, ModelKind::Dumbbell),
+        files_single(r, ModelKind::Ancf),
+    ) {
         let r0 = (db.records.first(), an.records.first());
         let slack = db.first_slack();
         // Taut again after the first slack: a sample with positive force after it.
@@ -947,7 +1060,7 @@ pub fn render(r: &Results, wall_time: f64) -> String {
             f(100.0 * initial_force_excess(r), 3),
             strain_law(initial_force_excess(r), 0.5 * initial_strain(r)),
         );
-        let spring_min = single(ModelKind::LumpedMass)
+        let spring_min = files_single(r, ModelKind::LumpedMass)
             .map_or(f64::NAN, |x| x.min_force())
             .min(db.min_force());
         let euler = std::f64::consts::PI.powi(2) * r.single.tether.material.bending_stiffness
@@ -979,19 +1092,32 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         };
         let _ = writeln!(t, "{ancf_text}\n");
     }
+}
 
-    // ---------------------------------------------------------------- 4.2
+/// Section 4.2: the sub-tether configuration (Figs. 13–15) and its detumbling against the single
+/// tether's.
+fn sub_tether_section(t: &mut String, r: &Results) {
+    let s = &r.settings;
+    let t_end = s.paper.t_end;
+    let dt = s.paper.output_interval;
+    let target_w = r.investigation.settings.target_omega;
+    let calibrated = model_label(r.investigation.settings.model);
+    let Reductions {
+        spring_range: (rlo, rhi),
+        ancf_clause,
+        ..
+    } = reductions(r);
     let _ = writeln!(
         t,
         "## 4.2 Sub-tether configuration (Figs. 13–15, Table 3)\n"
     );
-    run_table(&mut t, &r.paper_runs, Layout::SubTether);
-    let [x, w, fo, snap_sub] = names::run_figures("sub", "");
-    fig(&mut t, &x, "Fig. 13: target x");
-    fig(&mut t, &w, "Fig. 14: target |ω|");
-    fig(&mut t, &fo, "Fig. 15: tether forces");
+    run_table(t, &r.paper_runs, Layout::SubTether);
+    let [x, w, fo, _] = names::run_figures("sub", "");
+    fig(t, &x, "Fig. 13: target x");
+    fig(t, &w, "Fig. 14: target |ω|");
+    fig(t, &fo, "Fig. 15: tether forces");
     let _ = writeln!(t, "Largest differences between the models:\n");
-    difference_table(&mut t, &r.paper_runs, Layout::SubTether, t_end, dt);
+    difference_table(t, &r.paper_runs, Layout::SubTether, t_end, dt);
     let _ = writeln!(t, "\n**Sub-tether against single tether.** The paper says the sub-tether configuration reduces |ω| \"20 % more\" than the single tether in 5 s. Reading it either as a ratio of reductions (sub/single = 1.2) or as 20 percentage points more, ours:\n");
     let _ = writeln!(t, "| start | model | single: \\|ω\\|(5 s) (rad/s) | reduction | sub-tether: \\|ω\\|(5 s) (rad/s) | reduction | ratio sub/single | difference (points) |");
     let _ = writeln!(t, "|---|---|---|---|---|---|---|---|");
@@ -1021,15 +1147,20 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     let paper_reduction = (w0 - target_w) / w0;
     let ancf_42 = format!(
         "ANCF, {ancf_clause}; its smallest chaser-end force is {} N (files' start) and {} N (separating start).",
-        single(ModelKind::Ancf).map_or("–".into(), |x| f(x.min_force(), 3)),
-        msingle(ModelKind::Ancf).map_or("–".into(), |x| f(x.min_force(), 3))
+        files_single(r, ModelKind::Ancf).map_or("–".into(), |x| f(x.min_force(), 3)),
+        separating_single(r, ModelKind::Ancf).map_or("–".into(), |x| f(x.min_force(), 3))
     );
     let _ = writeln!(t, "\nFor the tension-only models the sub-tether configuration detumbles {} than the single tether at both starts, by a factor {}–{} of the reduction against the paper's 1.2. The four sub-tethers reach the face corners, {} m from the face centre, so any tension has a lever arm about the target's centre from the start, while the single tether's lever arm grows only as the target turns. The paper's own single-tether number (0.3 → {target_w}, a {} % reduction) would put the sub-tether case at {} % (ratio reading) or {} % (points reading); our separating start, calibrated to the paper's single-tether {} % with the {calibrated} model, gives the sub-tether reductions above. Without the paper's initial conditions the factor cannot be pinned down. {}\n",
         if rlo > 1.0 { "more" } else { "not always more" }, f(rlo, 1), f(rhi, 1), f(r.sub_anchor_radius(), 3),
         f(100.0 * paper_reduction, 0), f(120.0 * paper_reduction, 0), f(100.0 * paper_reduction + 20.0, 0), f(100.0 * paper_reduction, 0),
         ancf_42);
+}
 
-    // ---------------------------------------------------------------- snapshots
+/// Tables 2–3: the snapshots and the distances between the models' target centres.
+fn snapshots_section(t: &mut String, r: &Results) {
+    let s = &r.settings;
+    let [.., snap] = names::run_figures("single", "");
+    let [.., snap_sub] = names::run_figures("sub", "");
     let _ = writeln!(t, "## Tables 2–3: snapshots of the system's shape\n");
     let _ = writeln!(t, "Rows are models, columns t = {} s; parallel projection, one scale for all cells (scale bar in each cell). Chaser blue, target red, tether black, tether nodes grey. The paper's screenshots are not reproducible from its text.\n", s.paper.snapshot_times.iter().map(|x| format!("{x}")).collect::<Vec<_>>().join(", "));
     // "Their configurations at the same moments under three models are close to each other":
@@ -1069,10 +1200,24 @@ pub fn render(r: &Results, wall_time: f64) -> String {
             );
         }
     }
-    fig(&mut t, &snap, "Table 2: single-tether snapshots");
-    fig(&mut t, &snap_sub, "Table 3: sub-tether snapshots");
+    fig(t, &snap, "Table 2: single-tether snapshots");
+    fig(t, &snap_sub, "Table 3: sub-tether snapshots");
+}
 
-    // ---------------------------------------------------------------- investigation
+/// Which start gives the paper's |ω|(5 s): the stretch, separation and damping probes, and all
+/// three models from the separating start.
+fn investigation_section(t: &mut String, r: &Results) {
+    let s = &r.settings;
+    let t_end = s.paper.t_end;
+    let dt = s.paper.output_interval;
+    let inv = &r.investigation;
+    let target_w = inv.settings.target_omega;
+    let v_star = inv.matching_velocity;
+    let calibrated = model_label(inv.settings.model);
+    let dl = files_single_differences(r)
+        .first()
+        .cloned()
+        .unwrap_or_default();
     let _ = writeln!(
         t,
         "## Which start gives the paper's 0.3 → {target_w} rad/s in 5 s?\n"
@@ -1081,11 +1226,7 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         model_label(inv.settings.model),
         e(dl.2, 1),
         f(r.paper_runs.first().map_or(f64::NAN, |x| x.contact_distance), 2));
-    fig(
-        &mut t,
-        names::INVESTIGATION,
-        "initial-condition investigation",
-    );
+    fig(t, names::INVESTIGATION, "initial-condition investigation");
     let _ = writeln!(
         t,
         "**(a) Larger initial stretch, bodies at rest** (single tether):\n"
@@ -1174,7 +1315,7 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     }
     match (v_star, &inv.matching_probe) {
         (Some(v), Some(p)) => {
-            let md = msingle(ModelKind::Dumbbell);
+            let md = separating_single(r, ModelKind::Dumbbell);
             let _ = writeln!(t, "\nBisection ({} runs) on the bracketing pair gives **v* = {} m/s**, at which the {calibrated}'s |ω|(5 s) = {} rad/s: v* is calibrated on the {calibrated} model, so its agreement with the paper is by construction; the lumped-mass chain is the independent check (claim 1). At v* the {calibrated} tether pulls with up to {} N (at t = {} s in the run below), the force is exactly 0 N at {} % of the samples, and 90 % of the run's |ω| reduction has happened by t = {} s.\n",
                 inv.bisection_runs, f(v, 4), f(p.omega_end, 4), f(p.peak_force, 2),
                 md.map_or("–".into(), |x| f(x.peak_force().1, 3)),
@@ -1227,16 +1368,19 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         );
         for layout in Layout::ALL {
             let _ = writeln!(t, "**{}**\n", layout.name());
-            run_table(&mut t, &r.matching_runs, layout);
+            run_table(t, &r.matching_runs, layout);
             let _ = writeln!(t);
-            difference_table(&mut t, &r.matching_runs, layout, t_end, dt);
+            difference_table(t, &r.matching_runs, layout, t_end, dt);
             let [x, w, fo, sn] = names::run_figures(layout.tag(), "-separating");
-            fig(&mut t, &x, "target x, separating start");
-            fig(&mut t, &w, "target |ω|, separating start");
-            fig(&mut t, &fo, "tether force, separating start");
-            fig(&mut t, &sn, "snapshots, separating start");
+            fig(t, &x, "target x, separating start");
+            fig(t, &w, "target |ω|, separating start");
+            fig(t, &fo, "tether force, separating start");
+            fig(t, &sn, "snapshots, separating start");
         }
-        if let (Some(a), Some(d)) = (msingle(ModelKind::Ancf), msingle(ModelKind::Dumbbell)) {
+        if let (Some(a), Some(d)) = (
+            separating_single(r, ModelKind::Ancf),
+            separating_single(r, ModelKind::Dumbbell),
+        ) {
             let (wmin, twmin) = a.omega_min();
             let (fmin, tfmin) = a.min_force_at();
             let until = (d.first_slack().unwrap_or(t_end) - dt).max(0.0);
@@ -1254,15 +1398,15 @@ pub fn render(r: &Results, wall_time: f64) -> String {
             let _ = writeln!(t, "**The ANCF cable from the separating start.** Until the dumbbell's first slack (t = {} s) it agrees with the springs within {} rad/s in |ω| (table above), and its |ω| falls to {} rad/s at t = {} s (the dumbbell ends at {} rad/s). {cause}{}\n",
                 f(until, 3), e(early, 1), f(wmin, 4), f(twmin, 3), f(d.omega_end(), 4), step_sentence(r, false));
         }
-        let independent = close(&r.matching_runs, ModelKind::LumpedMass);
+        let independent = close(r, &r.matching_runs, ModelKind::LumpedMass);
         let _ = writeln!(t, "We do not claim this is the paper's start: it is the simplest one-parameter start we found that gives its number with the {calibrated} model, by construction, and {} with the lumped-mass chain ({} rad/s, the independent check). A separation velocity is natural after a harpoon or gripper capture (the target keeps drifting).\n",
             if independent { "also" } else { "not" },
-            msingle(ModelKind::LumpedMass).map_or("–".into(), |x| f(x.omega_end(), 4)));
+            separating_single(r, ModelKind::LumpedMass).map_or("–".into(), |x| f(x.omega_end(), 4)));
     }
+}
 
-    paper_cable_section(&mut t, r);
-
-    // ---------------------------------------------------------------- 4.3
+/// Section 4.3: Tables 4–5 beside ours and the convergence of the discrete models (Figs. 16–17).
+fn frequencies_section(t: &mut String, r: &Results) {
     let _ = writeln!(t, "## 4.3 Natural frequencies (Tables 4–5, Figs. 16–17)\n");
     let _ = writeln!(t, "Axial modes of the main tether by `tether_dae::modal` at the discretisations the paper states, beside the printed values (`validation/paper-tables.toml`). Our columns carry one more decimal than the paper prints. Table 5's analytical column is the simplified Eq. (27), whose first root is the printed 1.947 Hz; the full Eq. (26) is given too.\n");
     for tc in &r.tables {
@@ -1274,7 +1418,7 @@ pub fn render(r: &Results, wall_time: f64) -> String {
             tc.paper.source,
             tc.paper.analytical_equation
         );
-        table_markdown(&mut t, tc);
+        table_markdown(t, tc);
         let (dev, col, k) = tc.worst_deviation();
         let _ = writeln!(
             t,
@@ -1313,17 +1457,25 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     let _ = writeln!(t, "Convergence (relative error of the first five frequencies against Eq. 24 / the full Eq. 26; lumped mass with the paper's lumping, whose error falls only like 1/N; studied counts: lumped {:?}, ANCF {:?}): all five {}. {}\n",
         tether_dae::modal::convergence::LUMPED_POINTS, tether_dae::modal::convergence::ANCF_ELEMENTS, conv.join("; "), fewer);
     fig(
-        &mut t,
+        t,
         tether_dae::modal::convergence::FIG16_FILE,
         "Fig. 16: lumped-mass convergence",
     );
     fig(
-        &mut t,
+        t,
         tether_dae::modal::convergence::FIG17_FILE,
         "Fig. 17: ANCF convergence",
     );
+}
 
-    // ---------------------------------------------------------------- 4.4
+/// Section 4.4: the Kevlar sweep over ω₀ (Figs. 18–19), its table and power-law fits.
+fn sweep_section(t: &mut String, r: &Results) {
+    let s = &r.settings;
+    let SweepComparison {
+        nonlinear,
+        quadratic,
+        ..
+    } = sweep_comparison(r);
     let sw = &s.sweep;
     let _ = writeln!(
         t,
@@ -1338,12 +1490,8 @@ pub fn render(r: &Results, wall_time: f64) -> String {
             (_, Some(h)) => format!("h = {} s in every case", e(h, 3)),
             (_, None) => "the step proposed from each model's stiffest element (its stability limit)".to_string(),
         });
-    fig(&mut t, names::FIG18, "Fig. 18: impact force");
-    fig(
-        &mut t,
-        names::FIG19,
-        "Fig. 19: reduction of angular velocity",
-    );
+    fig(t, names::FIG18, "Fig. 18: impact force");
+    fig(t, names::FIG19, "Fig. 19: reduction of angular velocity");
     let _ = writeln!(t, "| ω₀ (rad/s) | peak force D (N) | L (N) | A (N) | at t (s) D / L / A | ω₀ − \\|ω\\|({} s) D (rad/s) | L | A | ω₀ − \\|ω\\|({} s) D (rad/s) | L | A | min force A (N) |", sw.early(), sw.t_end);
     let _ = writeln!(t, "|---|---|---|---|---|---|---|---|---|---|---|---|");
     for &rate in &sw.rates {
@@ -1433,7 +1581,20 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         .collect();
     let _ = writeln!(t, "\nLog–log fits of the peak force: {}. {growth}. The tether starts unstretched, and what loads it is the centripetal motion of the attachment point {} m from the target's centre, which drags the {} kg chaser; a quasi-static estimate 2·m_S·r·ω₀² (factor 2 for the step load on an undamped spring) gives {} N at ω₀ = 0.1 rad/s, against the computed peaks {} N (D / L / A). Reduction of |ω| over the run, log–log slopes: {}.\n",
         fits.join("; "), f(arm, 2), ms, f(2.0 * ms * arm * 0.01, 1), at_tenth.join(" / "), rfits.join("; "));
-    sweep_step_section(&mut t, r);
+}
+
+/// Section 4.4's model agreement over the sweep and the ANCF cable at the highest rate.
+fn sweep_agreement_section(t: &mut String, r: &Results) {
+    let sw = &r.settings.sweep;
+    let SweepComparison {
+        peak_lumped: (la, _),
+        peak_dumbbell: (da, _),
+        reduction_lumped: (lr, _),
+        reduction_dumbbell: (dr, _),
+        early_lumped: (le, _),
+        early_dumbbell: (de, _),
+        ..
+    } = sweep_comparison(r);
     // Does the dumbbell detumble less than both chains at every rate > 0 and both horizons?
     let less_at = |g: &dyn Fn(&SweepCase) -> f64| {
         r.sweep
@@ -1468,7 +1629,7 @@ pub fn render(r: &Results, wall_time: f64) -> String {
         };
         let falls = a.reduction_max > 0.0 && a.reduction < (1.0 - FALL_BACK) * a.reduction_max;
         let compressed = a.min_force < 0.0;
-        let ancf_4_1 = single(ModelKind::Ancf).is_some_and(|x| x.min_force() < 0.0);
+        let ancf_4_1 = files_single(r, ModelKind::Ancf).is_some_and(|x| x.min_force() < 0.0);
         let cause = if falls && compressed && a.min_force_time > a.reduction_max_time {
             format!(" A compressed cable can push on the target's turned face and hand spin back, which a tension-only tether cannot; the compression comes after the largest reduction, so we attribute the late difference to it{}.", if ancf_4_1 { ", as in Section 4.1" } else { "" })
         } else {
@@ -1484,8 +1645,10 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     } else {
         let _ = writeln!(t);
     }
+}
 
-    // ---------------------------------------------------------------- run statistics
+/// Wall time per stage and the sweep's CPU time.
+fn statistics_section(t: &mut String, r: &Results, wall_time: f64) {
     let _ = writeln!(t, "## Run statistics\n");
     let _ = writeln!(t, "| stage | wall time (s) |");
     let _ = writeln!(t, "|---|---|");
@@ -1495,7 +1658,10 @@ pub fn render(r: &Results, wall_time: f64) -> String {
     let _ = writeln!(t, "| **total** | **{}** |", f(wall_time, 2));
     let sweep_cpu: f64 = r.sweep.iter().map(|c| c.wall_time).sum();
     let _ = writeln!(t, "\nThe sweep's cases took {} s of CPU time in total ({} cases on {} threads). The full mode (`tether reproduce`) and the quick mode (`tether reproduce --quick`) differ only in the investigation grid and the Kevlar sweep (see `tether_reproduce::Settings`).\n", f(sweep_cpu, 1), r.sweep.len(), r.threads);
+}
 
+/// Every simulation that did not reach its end time.
+fn failures_section(t: &mut String, r: &Results) {
     let fails = failures(r);
     let _ = writeln!(t, "## Failures\n");
     if fails.is_empty() {
@@ -1505,7 +1671,6 @@ pub fn render(r: &Results, wall_time: f64) -> String {
             let _ = writeln!(t, "- {line}");
         }
     }
-    t
 }
 
 /// The files' start with the paper's compression-carrying cable of Eq. (12) beside the
