@@ -18,7 +18,6 @@
 //! chain (Eq. 5) and the ANCF cable element (Eqs. 6–14). Modal analysis ([`modal`]) assembles its
 //! mass and stiffness matrices from the same kernels.
 
-pub mod cli;
 pub mod compare;
 pub mod config;
 pub mod control;

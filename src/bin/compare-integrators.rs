@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::Parser;
-use tether_dae::cli::SolverFlags;
+use tether::SolverFlags;
 use tether_dae::compare::{
     compare_case, fitted_exponent, scaling, table, write, write_scaling, Case, Criteria, Settings,
 };

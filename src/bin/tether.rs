@@ -20,7 +20,7 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use tether_dae::cli::SolverFlags;
+use tether::SolverFlags;
 use tether_dae::integrate::SolveOptions;
 use tether_dae::output::run::{default_dir, RunStatus, RunWriter};
 use tether_dae::output::state::{FinalState, StateHeader};

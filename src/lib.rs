@@ -1,8 +1,9 @@
-//! Command-line flags shared by the binaries (`tether simulate`, `compare-integrators`): the
-//! solver settings a user sets per run. Each becomes a scenario [`Overrides`] field, validated
-//! like the file value it replaces.
+//! What the programs `tether` (its `simulate`) and `compare-integrators` share: the command-line
+//! flags of the solver settings a user sets per run. Each becomes a scenario [`Overrides`] field
+//! of the library, validated like the file value it replaces; the library itself knows nothing
+//! of the command line.
 
-use crate::scenario::Overrides;
+use tether_dae::scenario::Overrides;
 
 /// Solver flags: absolute tolerances, the error norm and BDF's maximum order.
 #[derive(Debug, Clone, Default, clap::Args)]
