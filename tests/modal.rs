@@ -9,8 +9,7 @@ use nalgebra::{DMatrix, DVector};
 use tether_dae::config::{Config, Lumping};
 use tether_dae::modal::analytical::{characteristic_function, tethered_roots};
 use tether_dae::modal::convergence::{
-    Case, DiscreteModel, ANCF_ELEMENTS, CONVERGENCE_MODES, CSV_FILE, FIG16_FILE, FIG17_FILE,
-    LUMPED_POINTS,
+    Case, DiscreteModel, ANCF_ELEMENTS, CONVERGENCE_MODES, CSV_FILE, LUMPED_POINTS,
 };
 use tether_dae::modal::discrete::{self, AncfAssembly, AxialModel, MAX_DOF};
 use tether_dae::modal::eigen::{eigenvalues, elastic_frequencies};
@@ -703,7 +702,7 @@ fn convergence_study_rows_and_files() {
     }
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("modal-convergence");
     let _ = std::fs::remove_dir_all(&dir);
-    let written = modal::write_convergence(&study, &dir).unwrap();
+    let written = tether_reproduce::frequencies::write_convergence(&study, &dir).unwrap();
     assert_eq!(written.len(), 3);
     let csv = std::fs::read_to_string(dir.join(CSV_FILE)).unwrap();
     let mut lines = csv.lines();
@@ -712,7 +711,10 @@ fn convergence_study_rows_and_files() {
         Some("model,case,count,mode,frequency_hz,analytical_hz,relative_error")
     );
     assert_eq!(lines.count(), expected_rows);
-    for f in [FIG16_FILE, FIG17_FILE] {
+    for f in [
+        tether_reproduce::names::FIG16,
+        tether_reproduce::names::FIG17,
+    ] {
         let bytes = std::fs::read(dir.join(f)).unwrap();
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{f} is a PNG");
         assert!(

@@ -2,11 +2,39 @@
 //! values the paper prints (`validation/paper-tables.toml`), and the convergence study of
 //! Figs. 16–17.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use tether_dae::config::Config;
-use tether_dae::modal::{self, ModalResults};
+use tether_dae::modal::{self, ConvergenceStudy, DiscreteModel, ModalResults};
 use tether_dae::Error;
+
+use super::names;
+
+/// Writes the convergence study into `dir` (created if missing): `convergence.csv`
+/// ([`modal::write_convergence_csv`]) and the paper's Fig. 16 (lumped mass, [`names::FIG16`])
+/// and Fig. 17 (ANCF, [`names::FIG17`]). Returns the paths written.
+///
+/// # Errors
+/// [`Error::Output`] if the directory or CSV cannot be written, [`Error::Plot`] if a figure
+/// cannot be drawn.
+pub fn write_convergence(study: &ConvergenceStudy, dir: &Path) -> Result<Vec<PathBuf>, Error> {
+    std::fs::create_dir_all(dir).map_err(|source| Error::Output {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let csv_path = dir.join(modal::convergence::CSV_FILE);
+    modal::write_convergence_csv(study, &csv_path)?;
+    let mut written = vec![csv_path];
+    for (model, file, figure) in [
+        (DiscreteModel::LumpedMass, names::FIG16, "Fig. 16"),
+        (DiscreteModel::Ancf, names::FIG17, "Fig. 17"),
+    ] {
+        let path = dir.join(file);
+        modal::draw_convergence(study, model, figure, &path)?;
+        written.push(path);
+    }
+    Ok(written)
+}
 
 /// One of the paper's tables as transcribed in `validation/paper-tables.toml`.
 #[derive(Debug, Clone, PartialEq, serde::Deserialize)]

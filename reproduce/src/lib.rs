@@ -376,7 +376,7 @@ pub fn run_with(options: &Options) -> Result<ReportSummary, Error> {
     let t0 = Instant::now();
     let tables = frequencies::compare_tables(&single, &paper_tables)?;
     let convergence = modal::convergence(&single)?;
-    files.extend(modal::write_convergence(&convergence, &figures_dir)?);
+    files.extend(frequencies::write_convergence(&convergence, &figures_dir)?);
     stage_times.push(("modal analysis (Section 4.3)", t0.elapsed().as_secs_f64()));
 
     // 4. Kevlar sweep.
@@ -461,6 +461,10 @@ pub mod names {
     }
     /// The investigation of the start.
     pub const INVESTIGATION: &str = "initial-conditions.png";
+    /// Fig. 16: convergence of the lumped-mass chain's frequencies.
+    pub const FIG16: &str = "fig16-lumped-mass-convergence.png";
+    /// Fig. 17: convergence of the ANCF cable's frequencies.
+    pub const FIG17: &str = "fig17-ancf-convergence.png";
     /// Fig. 18.
     pub const FIG18: &str = "fig18-impact-force.png";
     /// Fig. 19.

@@ -1456,16 +1456,8 @@ fn frequencies_section(t: &mut String, r: &Results) {
     };
     let _ = writeln!(t, "Convergence (relative error of the first five frequencies against Eq. 24 / the full Eq. 26; lumped mass with the paper's lumping, whose error falls only like 1/N; studied counts: lumped {:?}, ANCF {:?}): all five {}. {}\n",
         tether_dae::modal::convergence::LUMPED_POINTS, tether_dae::modal::convergence::ANCF_ELEMENTS, conv.join("; "), fewer);
-    fig(
-        t,
-        tether_dae::modal::convergence::FIG16_FILE,
-        "Fig. 16: lumped-mass convergence",
-    );
-    fig(
-        t,
-        tether_dae::modal::convergence::FIG17_FILE,
-        "Fig. 17: ANCF convergence",
-    );
+    fig(t, names::FIG16, "Fig. 16: lumped-mass convergence");
+    fig(t, names::FIG17, "Fig. 17: ANCF convergence");
 }
 
 /// Section 4.4: the Kevlar sweep over ω₀ (Figs. 18–19), its table and power-law fits.

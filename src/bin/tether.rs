@@ -274,7 +274,7 @@ fn run(command: Command) -> Result<(), Error> {
         Command::Convergence(args) => {
             let config = scenario::load(&args.scenario)?;
             let study = modal::convergence(&config)?;
-            for path in modal::write_convergence(&study, &args.out)? {
+            for path in tether_reproduce::frequencies::write_convergence(&study, &args.out)? {
                 emit(&format!("wrote {}\n", path.display()))?;
             }
         }

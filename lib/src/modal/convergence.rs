@@ -10,11 +10,13 @@
 //! ```
 //!
 //! A model with fewer elastic modes than [`CONVERGENCE_MODES`] (N + 1 for the lumped chain,
-//! 2n + 1 for ANCF) contributes the modes it has. [`write_convergence`] writes the rows as CSV
-//! (long format) and draws Fig. 16 (lumped mass) and Fig. 17 (ANCF), each with panels
-//! (a) main tether and (b) tethered system, relative error against the count on log–log axes.
+//! 2n + 1 for ANCF) contributes the modes it has. [`write_convergence_csv`] writes the rows as
+//! CSV (long format); [`draw_convergence`] draws one model's errors (the paper's Fig. 16 for the
+//! lumped mass, Fig. 17 for ANCF) with panels (a) main tether and (b) tethered system, relative
+//! error against the count on log–log axes. The paper's figure files are named and written by
+//! its reproduction (`tether_reproduce::frequencies::write_convergence`).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use crate::config::{Config, Lumping};
 use crate::modal::analytical::{CharacteristicEquation, ElasticRod};
@@ -31,12 +33,8 @@ pub const ANCF_ELEMENTS: [usize; 14] = [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 15, 2
 /// Number of modes followed.
 pub const CONVERGENCE_MODES: usize = 5;
 
-/// Name of the CSV file written by [`write_convergence`].
+/// Name of the study's CSV file.
 pub const CSV_FILE: &str = "convergence.csv";
-/// Name of the Fig. 16 image written by [`write_convergence`].
-pub const FIG16_FILE: &str = "fig16-lumped-mass-convergence.png";
-/// Name of the Fig. 17 image written by [`write_convergence`].
-pub const FIG17_FILE: &str = "fig17-ancf-convergence.png";
 
 /// The discretised model of a row.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
@@ -171,74 +169,65 @@ pub fn convergence(config: &Config) -> Result<ConvergenceStudy, Error> {
     })
 }
 
-/// Writes the study into `dir` (created if missing): [`CSV_FILE`] with the columns
-/// `model,case,count,mode,frequency_hz,analytical_hz,relative_error`, and the PNG figures
-/// [`FIG16_FILE`] (lumped mass) and [`FIG17_FILE`] (ANCF). Returns the paths written.
+/// Writes the study's rows into `path` as CSV with the columns
+/// `model,case,count,mode,frequency_hz,analytical_hz,relative_error`.
 ///
 /// # Errors
-/// [`Error::Output`] if the directory or CSV cannot be written, [`Error::Plot`] if a figure
-/// cannot be drawn.
-pub fn write_convergence(study: &ConvergenceStudy, dir: &Path) -> Result<Vec<PathBuf>, Error> {
-    std::fs::create_dir_all(dir).map_err(|source| Error::Output {
-        path: dir.to_path_buf(),
+/// [`Error::Output`] if the file cannot be written.
+pub fn write_convergence_csv(study: &ConvergenceStudy, path: &Path) -> Result<(), Error> {
+    write_csv(study, path).map_err(|source| Error::Output {
+        path: path.to_path_buf(),
         source,
-    })?;
-    let csv_path = dir.join(CSV_FILE);
-    write_csv(study, &csv_path).map_err(|source| Error::Output {
-        path: csv_path.clone(),
-        source,
-    })?;
-    let mut written = vec![csv_path];
-    for (model, file, figure, count_label) in [
-        (
-            DiscreteModel::LumpedMass,
-            FIG16_FILE,
-            "Fig. 16",
+    })
+}
+
+/// Draws the relative errors of one discrete model against its count into the PNG `path`: panel
+/// (a) the main tether against Eq. (24), panel (b) the tethered system against Eq. (26), one
+/// curve per mode on log–log axes; `figure` opens both titles ("Fig. 16" gives "Fig. 16(a) …").
+///
+/// # Errors
+/// [`Error::Plot`] if the figure cannot be drawn.
+pub fn draw_convergence(
+    study: &ConvergenceStudy,
+    model: DiscreteModel,
+    figure: &str,
+    path: &Path,
+) -> Result<(), Error> {
+    let (name, count_label) = match model {
+        DiscreteModel::LumpedMass => (
+            format!("lumped-mass model ({} lumping)", study.lumping),
             "number of interior lumped points N (–)",
         ),
-        (
-            DiscreteModel::Ancf,
-            FIG17_FILE,
-            "Fig. 17",
-            "number of ANCF elements n (–)",
-        ),
-    ] {
-        let name = match model {
-            DiscreteModel::LumpedMass => format!("lumped-mass model ({} lumping)", study.lumping),
-            DiscreteModel::Ancf => "ANCF model".to_string(),
-        };
-        let curves = |case: Case| -> Vec<Series> {
-            (1..=CONVERGENCE_MODES)
-                .map(|k| Series::new(format!("mode {k}"), study.error_curve(model, case, k)))
-                .filter(|s| !s.points.is_empty())
-                .collect()
-        };
-        let alone = curves(Case::Tether);
-        let system = curves(Case::System);
-        let title_a = format!("{figure}(a) {name}: main tether vs Eq. (24)");
-        let title_b = format!("{figure}(b) {name}: tethered system vs Eq. (26)");
-        let y_label = "relative error |f − f_analytical| / f_analytical (–)";
-        let panels = [
-            LinePlot {
-                log_x: true,
-                log_y: true,
-                markers: true,
-                legend: Legend::UpperRight,
-                ..LinePlot::new(&title_a, count_label, y_label, &alone)
-            },
-            LinePlot {
-                log_x: true,
-                log_y: true,
-                markers: true,
-                legend: Legend::UpperRight,
-                ..LinePlot::new(&title_b, count_label, y_label, &system)
-            },
-        ];
-        let path = dir.join(file);
-        draw_panels(&path, &panels, 2)?;
-        written.push(path);
-    }
-    Ok(written)
+        DiscreteModel::Ancf => ("ANCF model".to_string(), "number of ANCF elements n (–)"),
+    };
+    let curves = |case: Case| -> Vec<Series> {
+        (1..=CONVERGENCE_MODES)
+            .map(|k| Series::new(format!("mode {k}"), study.error_curve(model, case, k)))
+            .filter(|s| !s.points.is_empty())
+            .collect()
+    };
+    let alone = curves(Case::Tether);
+    let system = curves(Case::System);
+    let title_a = format!("{figure}(a) {name}: main tether vs Eq. (24)");
+    let title_b = format!("{figure}(b) {name}: tethered system vs Eq. (26)");
+    let y_label = "relative error |f − f_analytical| / f_analytical (–)";
+    let panels = [
+        LinePlot {
+            log_x: true,
+            log_y: true,
+            markers: true,
+            legend: Legend::UpperRight,
+            ..LinePlot::new(&title_a, count_label, y_label, &alone)
+        },
+        LinePlot {
+            log_x: true,
+            log_y: true,
+            markers: true,
+            legend: Legend::UpperRight,
+            ..LinePlot::new(&title_b, count_label, y_label, &system)
+        },
+    ];
+    draw_panels(path, &panels, 2)
 }
 
 fn write_csv(study: &ConvergenceStudy, path: &Path) -> Result<(), std::io::Error> {

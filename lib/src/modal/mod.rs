@@ -34,7 +34,8 @@ pub mod eigen;
 
 pub use analytical::{CharacteristicEquation, ElasticRod};
 pub use convergence::{
-    convergence, write_convergence, Case, ConvergenceRow, ConvergenceStudy, DiscreteModel,
+    convergence, draw_convergence, write_convergence_csv, Case, ConvergenceRow, ConvergenceStudy,
+    DiscreteModel,
 };
 pub use discrete::{AncfAssembly, AxialModel, TipMasses};
 
