@@ -9,7 +9,7 @@ use std::ops::ControlFlow;
 use common::{scenario, six_combinations, spin_assembly, undamped};
 use tether_dae::config::IntegratorKind;
 use tether_dae::dae::TetherDae;
-use tether_dae::integrate::{dopri5, Counters, SolveOptions, StepFailure};
+use tether_dae::integrate::{dopri5, tolerances, Counters, SolveOptions, StepFailure};
 use tether_dae::solve::Solution;
 use tether_dae::system::System;
 use tether_dae::{solve_system, Config};
@@ -58,9 +58,9 @@ fn run_dopri5(
 
 /// Largest error over the samples and the unknowns (q, v), each in units of its kind's scale:
 /// positions 1 cm, velocities 1 cm/s (slopes, quaternions, rates as
-/// [`TetherDae::absolute_tolerances`] scales them).
+/// [`tolerances::absolute_tolerances`] scales them).
 fn scaled_error(dae: &TetherDae, run: &Samples, reference: &Samples) -> f64 {
-    let scale = dae.absolute_tolerances(1e-2, 1e-2, 1.0);
+    let scale = tolerances::absolute_tolerances(dae, 1e-2, 1e-2, 1.0);
     let n = dae.layout.n_differential();
     assert_eq!(run.len(), reference.len(), "sample counts differ");
     let mut worst = 0.0f64;

@@ -9,7 +9,7 @@ use std::ops::ControlFlow;
 
 use tether_dae::config::IntegratorKind;
 use tether_dae::dae::TetherDae;
-use tether_dae::integrate::{implicit, rk4, Counters, SolveOptions, StepFailure};
+use tether_dae::integrate::{implicit, rk4, tolerances, Counters, SolveOptions, StepFailure};
 use tether_dae::scenario::{load_with, Overrides};
 use tether_dae::system::System;
 use tether_dae::Config;
@@ -136,7 +136,8 @@ fn weighted_error(
     run: &Samples,
     reference: &Samples,
 ) -> (f64, f64) {
-    let atol = dae.absolute_tolerances(options.atol_position, options.atol_velocity, 1.0);
+    let atol =
+        tolerances::absolute_tolerances(dae, options.atol_position, options.atol_velocity, 1.0);
     let nd = dae.layout.n_differential();
     let (mut worst, mut worst_position) = (0.0f64, 0.0f64);
     assert_eq!(run.len(), reference.len(), "sample counts differ");

@@ -578,12 +578,12 @@ impl IntegratorKind {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum ErrorNorm {
     /// diffsol's weights atol_i + rtol·|y_i| with the per-kind absolute tolerances of
-    /// [`crate::dae::TetherDae::absolute_tolerances`]. The tether's axial node velocities and
+    /// [`crate::integrate::tolerances::absolute_tolerances`]. The tether's axial node velocities and
     /// slope rates dominate it (their weights are set by atol_velocity), so the steps resolve
     /// the tether's axial waves, which carry the tension peaks.
     State,
     /// Per-kind scales derived from the scenario, weight rtol × scale, no |y| term
-    /// ([`crate::dae::TetherDae::motion_scales`]): lengths by the main tether's length L, the
+    /// ([`crate::integrate::tolerances::motion_scales`]): lengths by the main tether's length L, the
     /// tether's node velocities and slope rates by the fundamental axial rate ω₁ (ω₁·L and
     /// ω₁), the bodies' velocities by their initial speeds. Steps follow the bodies' motion
     /// and the fundamental mode; the tether's axial waves above it are not resolved (an

@@ -21,8 +21,8 @@
 //!
 //! The error is the root mean square over (q, v) of err_i / (atol_i + rtol·max(|x_i|, |x_{n+1,i}|))
 //! with the implicit methods' tolerances ([`crate::config::ErrorNorm`]): `state`, the per-kind
-//! absolute tolerances of [`TetherDae::absolute_tolerances`] with `rtol`; `motion`, the weights
-//! rtol × [`TetherDae::motion_scales`] and no |x| term. A step is accepted when err ≤ 1. The next
+//! absolute tolerances of [`tolerances::absolute_tolerances`] with `rtol`; `motion`, the weights
+//! rtol × [`tolerances::motion_scales`] and no |x| term. A step is accepted when err ≤ 1. The next
 //! step is h·fac with the PI controller of Sec. IV.2 (Gustafsson's, as in `dopri5`):
 //! fac = 0.9 · err^(−0.7/5) · err_prev^(0.4/5), limited to [0.2, 10] (err_prev the previous
 //! accepted step's error, at least 1e-4); a rejected step is retried at
@@ -72,10 +72,10 @@
 //! tether with 3 ANCF elements at rtol 1e-6, from 0.021 s).
 
 use super::rk4::{energy_check, EnergyCheck, Samples, ENERGY_GROWTH_LIMIT};
+use super::tolerances;
 use super::{
     Counters, DenseOutput, Observer, OutputTimes, SolveOptions, StepFailure, StepObserver,
 };
-use crate::config::ErrorNorm;
 use crate::dae::TetherDae;
 
 /// Nodes c_i.
@@ -256,27 +256,9 @@ impl DenseOutput for Dense<'_, '_> {
 /// The error test's weights over (q, v): (atol_i, rtol) with the weight of unknown i
 /// atol_i + rtol·max(|x_i|, |x_new,i|) (see the module documentation).
 pub fn error_weights(dae: &TetherDae, options: &SolveOptions) -> (Vec<f64>, f64) {
-    let n = dae.layout.n_differential();
-    match options.norm {
-        ErrorNorm::State => {
-            let mut atol = dae.absolute_tolerances(
-                options.atol_position,
-                options.atol_velocity,
-                f64::INFINITY,
-            );
-            atol.truncate(n);
-            (atol, options.rtol)
-        }
-        ErrorNorm::Motion => {
-            let mut atol: Vec<f64> = dae
-                .motion_scales()
-                .iter()
-                .map(|s| options.rtol * s)
-                .collect();
-            atol.truncate(n);
-            (atol, 0.0)
-        }
-    }
+    let (mut atol, rtol) = tolerances::error_weights(dae, options, f64::INFINITY);
+    atol.truncate(dae.layout.n_differential());
+    (atol, rtol)
 }
 
 fn check_options(options: &SolveOptions, times: &OutputTimes) -> Result<(), String> {

@@ -22,14 +22,14 @@
 //! diffsol's error norm is the root mean square over all unknowns of e_i / (atol_i + rtol·|y_i|)
 //! (`squared_norm` in diffsol-la). Two weightings ([`crate::config::ErrorNorm`]):
 //! - `state` (default): diffsol's formula with the per-kind atol of
-//!   [`TetherDae::absolute_tolerances`] (which follow rtol unless the scenario sets them).
+//!   [`tolerances::absolute_tolerances`] (which follow rtol unless the scenario sets them).
 //!   Measured on the taut Kevlar case (50 elements): the norm is dominated by the axial (x)
 //!   components of the tether's node velocities and slope rates, whose weights are set by the
 //!   atol term (atol_velocity, and atol_velocity / l_e for slope rates), not by rtol·|y|: with a
 //!   fixed atol, tightening rtol barely changes the step (the stall of ESDIRK34 reported in
 //!   issue 8), and the steps follow the tether's axial waves (element-level waves in the first
 //!   0.02 s, the 47–480 Hz tether modes later), which also carry the tension peaks.
-//! - `motion`: rtol × [`TetherDae::motion_scales`] with diffsol's rtol 0 (no |y| term: the
+//! - `motion`: rtol × [`tolerances::motion_scales`] with diffsol's rtol 0 (no |y| term: the
 //!   weights do not depend on where the origin is). Steps follow the bodies and the 10.9 Hz
 //!   system mode (20–30× longer steps on the taut Kevlar case), the tether's axial waves are
 //!   damped, the peaks they carry come out 1–5 % low.
@@ -87,10 +87,11 @@ use diffsol::{
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 
 use super::reduced_lu::{LayoutGuard, ReducedLu};
+use super::tolerances;
 use super::{
     Counters, DenseOutput, Observer, OutputTimes, SolveOptions, StepFailure, StepObserver,
 };
-use crate::config::{ErrorNorm, IntegratorKind};
+use crate::config::IntegratorKind;
 use crate::dae::{Pattern, TetherDae};
 
 type Mat = FaerSparseMat<f64>;
@@ -106,7 +107,7 @@ type Lu = ReducedLu;
 pub struct ImplicitTuning {
     /// Rate (1/s) that turns the velocity tolerance into the Newton-test tolerance on the
     /// accelerations (and, times the lightest body mass, on the joint forces), see
-    /// [`TetherDae::absolute_tolerances`]; the local error test leaves them out whatever this is.
+    /// [`tolerances::absolute_tolerances`]; the local error test leaves them out whatever this is.
     /// `f64::INFINITY` leaves them out of the Newton test too (the behaviour before the vendored
     /// `error_atol`). [`ImplicitTuning::for_dae`] (what [`integrate`] uses) sets the fundamental
     /// axial rate ω₁; `Default` keeps ∞.
@@ -476,26 +477,9 @@ fn build_problem<'d>(
     let dae = equations.dae;
     // The local error test leaves the algebraic unknowns out (weight 0, as IDA's suppressalg);
     // the Newton test weighs them with `atol` (vendored diffsol's `error_atol`, vendor/README.md).
-    let (rtol, atol, mut error_atol) = match options.norm {
-        ErrorNorm::State => (
-            options.rtol,
-            dae.absolute_tolerances(
-                options.atol_position,
-                options.atol_velocity,
-                tuning.algebraic_rate,
-            ),
-            dae.absolute_tolerances(options.atol_position, options.atol_velocity, f64::INFINITY),
-        ),
-        ErrorNorm::Motion => {
-            // Weights rtol × scale, no |y| term: diffsol's rtol is 0.
-            let atol: Vec<f64> = dae
-                .motion_scales()
-                .iter()
-                .map(|s| options.rtol * s)
-                .collect();
-            (0.0, atol.clone(), atol)
-        }
-    };
+    // (With the motion norm the algebraic rate plays no part: both are rtol × scale, rtol 0.)
+    let (atol, rtol) = tolerances::error_weights(dae, options, tuning.algebraic_rate);
+    let (mut error_atol, _) = tolerances::error_weights(dae, options, f64::INFINITY);
     for (i, e) in error_atol.iter_mut().enumerate() {
         if dae.is_algebraic(i) {
             *e = f64::INFINITY;

@@ -14,6 +14,7 @@ pub mod implicit;
 pub mod reduced_lu;
 pub mod rk4;
 pub mod tableaus;
+pub mod tolerances;
 
 use std::ops::ControlFlow;
 
@@ -38,7 +39,7 @@ pub struct SolveOptions {
     pub rtol: f64,
     /// Implicit methods and DOPRI5: absolute tolerance on positions, m (slopes, quaternions and angular
     /// quantities are scaled by the element length or body size, see
-    /// [`TetherDae::absolute_tolerances`]).
+    /// [`tolerances::absolute_tolerances`]).
     pub atol_position: f64,
     /// Implicit methods and DOPRI5: absolute tolerance on velocities, m/s.
     pub atol_velocity: f64,
