@@ -20,7 +20,7 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use tether_dae::cli::SolverFlags;
+use tether::SolverFlags;
 use tether_dae::integrate::SolveOptions;
 use tether_dae::output::run::{default_dir, RunStatus, RunWriter};
 use tether_dae::output::state::{FinalState, StateHeader};
@@ -274,7 +274,7 @@ fn run(command: Command) -> Result<(), Error> {
         Command::Convergence(args) => {
             let config = scenario::load(&args.scenario)?;
             let study = modal::convergence(&config)?;
-            for path in modal::write_convergence(&study, &args.out)? {
+            for path in tether_reproduce::frequencies::write_convergence(&study, &args.out)? {
                 emit(&format!("wrote {}\n", path.display()))?;
             }
         }
