@@ -109,7 +109,7 @@ struct SimulateArgs {
     /// Tether model: dumbbell, lumped-mass or ancf (overrides model.kind).
     #[arg(long, value_name = "M")]
     model: Option<String>,
-    /// Integrator: rk4, bdf, esdirk34, tr-bdf2, esdirk436, esdirk547 or dopri5 (overrides
+    /// Integrator: rk4, bdf, esdirk34, tr-bdf2, esdirk436, esdirk547, dopri5 or auto (overrides
     /// solver.integrator).
     #[arg(long, value_name = "I")]
     integrator: Option<String>,
