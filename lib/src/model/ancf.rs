@@ -313,9 +313,14 @@ impl BendingTerms {
     }
 }
 
+/// The [`BendingPoint`] at (a, b) from its terms `t` there.
 #[inline(always)]
-fn bending_point(a: &Vector3<f64>, b: &Vector3<f64>, weight: f64, hessian: bool) -> BendingPoint {
-    let t = BendingTerms::new(a, b, weight);
+fn bending_point(
+    a: &Vector3<f64>,
+    b: &Vector3<f64>,
+    t: &BendingTerms,
+    hessian: bool,
+) -> BendingPoint {
     let (q, bb, ab, p, inv_q, c) = (t.q, t.bb, t.ab, t.p, t.inv_q, t.c);
     let (p_a, p_b) = (t.p_a, t.p_b);
     let mut out = BendingPoint {
@@ -346,7 +351,7 @@ fn bending_point(a: &Vector3<f64>, b: &Vector3<f64>, weight: f64, hessian: bool)
     out
 }
 
-/// The Hessian of `weight`·κ²(a, b) times (ȧ, ḃ), without forming it: the rate of the
+/// The Hessian of `weight`·κ²(a, b) (`t` its terms at (a, b)) times (ȧ, ḃ), without forming it: the rate of the
 /// point's bending force coefficients (g_a, g_b) along the motion (module documentation).
 #[inline(always)]
 fn bending_rate(
@@ -354,9 +359,8 @@ fn bending_rate(
     b: &Vector3<f64>,
     ad: &Vector3<f64>,
     bd: &Vector3<f64>,
-    weight: f64,
+    t: &BendingTerms,
 ) -> (Vector3<f64>, Vector3<f64>) {
-    let t = BendingTerms::new(a, b, weight);
     let (q, bb, ab, p, inv_q, c) = (t.q, t.bb, t.ab, t.p, t.inv_q, t.c);
     let (p_a, p_b) = (t.p_a, t.p_b);
     let (a_ad, b_ad, pa_ad) = (a.dot(ad), b.dot(ad), p_a.dot(ad));
@@ -769,7 +773,8 @@ impl AncfCable {
                 let b = combine(e, &s2);
                 // ½EI·w·l₀, the factor of κ² in this point's energy.
                 let weight = half_ei * wt;
-                let point = bending_point(&a, &b, weight, tangent);
+                let terms = BendingTerms::new(&a, &b, weight);
+                let point = bending_point(&a, &b, &terms, tangent);
                 fa += point.g_a;
                 fb = point.g_b;
                 h_aa += point.h_aa;
@@ -779,7 +784,7 @@ impl AncfCable {
                     // f_b + τ ḟ_b: ḟ_b = K_b ė, point by point H·(ȧ, ḃ).
                     let tau = self.damping_ei / self.ei;
                     let (ad, bd) = (combine(edot, &s1), combine(edot, &s2));
-                    let (ha, hb) = bending_rate(&a, &b, &ad, &bd, weight);
+                    let (ha, hb) = bending_rate(&a, &b, &ad, &bd, &terms);
                     fa += ha * tau;
                     fb += hb * tau;
                     if tangent {
@@ -792,10 +797,11 @@ impl AncfCable {
                         let speed = ad.norm().max(bd.norm() * self.length);
                         if speed > 0.0 {
                             let step = BENDING_RATE_STEP * q.sqrt() / speed;
-                            let plus =
-                                bending_point(&(a + ad * step), &(b + bd * step), weight, true);
-                            let minus =
-                                bending_point(&(a - ad * step), &(b - bd * step), weight, true);
+                            let shifted = |h: f64| {
+                                let (a, b) = (a + ad * h, b + bd * h);
+                                bending_point(&a, &b, &BendingTerms::new(&a, &b, weight), true)
+                            };
+                            let (plus, minus) = (shifted(step), shifted(-step));
                             let scale = tau / (2.0 * step);
                             h_aa += (plus.h_aa - minus.h_aa) * scale;
                             h_ab += (plus.h_ab - minus.h_ab) * scale;
