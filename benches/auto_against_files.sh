@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Every shipped scenario run twice by `tether simulate`: with the integrator its file selects
 # and with `--integrator auto` (its implicit partner the file's implicit method where the file
-# selects one, ESDIRK547 otherwise), at the file's tolerance and end time unless T_END is set.
+# selects one, ESDIRK547 otherwise), at the file's tolerance and end time unless T_END is set;
+# a file that selects auto runs with auto and with its implicit partner alone.
 # Prints one line per run from summary.json: integration wall time (s), accepted and rejected
 # steps, residual evaluations, factorisations, the true peak tension (N) and the switches.
 #
@@ -44,9 +45,23 @@ for f in "${files[@]}"; do
     fi
     "$bin" simulate "$f" ${extra[@]+"${extra[@]}"} --out "$out/$name-file" > /dev/null 2>&1 || true
     summary "$out/$name-file" "$name" "$method"
-    # The partner goes in through a copy of the file with solver.auto_implicit set.
+    # The partner goes in through a copy of the file with solver.auto_implicit set (a file that
+    # sets its own keeps it).
     copy="$out/$name-auto.toml"
-    sed "s/^\[solver\]/[solver]\nauto_implicit = \"$partner\"/" "$f" > "$copy"
+    own=$(sed -n 's/^auto_implicit *= *"\([a-z0-9-]*\)".*/\1/p' "$f" | head -1)
+    if [ "$method" = auto ]; then
+        # The file selects auto: its implicit partner alone is the other run.
+        partner=${own:-esdirk547}
+        "$bin" simulate "$f" ${extra[@]+"${extra[@]}"} --integrator "$partner" --out "$out/$name-alone" > /dev/null 2>&1 || true
+        summary "$out/$name-alone" "$name" "$partner alone"
+        continue
+    fi
+    if [ -n "$own" ]; then
+        cp "$f" "$copy"
+        partner=$own
+    else
+        sed "s/^\[solver\]/[solver]\nauto_implicit = \"$partner\"/" "$f" > "$copy"
+    fi
     "$bin" simulate "$copy" ${extra[@]+"${extra[@]}"} --integrator auto --out "$out/$name-auto" > /dev/null 2>&1 || true
     summary "$out/$name-auto" "$name" "auto ($partner)"
 done

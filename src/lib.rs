@@ -10,11 +10,11 @@ use tether_dae::scenario::Overrides;
 pub struct SolverFlags {
     /// Absolute position tolerance, m (overrides solver.atol_position; compare-integrators
     /// scales it with rtol / the scenario's rtol).
-    #[arg(long, value_name = "M")]
+    #[arg(long, value_name = "M", value_parser = crate::number)]
     pub atol_position: Option<f64>,
     /// Absolute velocity tolerance, m/s (overrides solver.atol_velocity; scaled like
     /// --atol-position).
-    #[arg(long, value_name = "M_PER_S")]
+    #[arg(long, value_name = "M_PER_S", value_parser = crate::number)]
     pub atol_velocity: Option<f64>,
     /// BDF: largest order, 1–5 (overrides solver.max_order).
     #[arg(long, value_name = "K")]
@@ -35,4 +35,16 @@ impl SolverFlags {
             ..base
         }
     }
+}
+
+/// Parses a number flag, refusing a literal a double cannot hold (`--rtol 1e-400` would
+/// otherwise reach the checks as 0 and be reported as "= 0"): clap's `value_parser` for every
+/// real-valued flag.
+pub fn number(literal: &str) -> Result<f64, String> {
+    if let Some(why) = tether_dae::text::unrepresentable_number(literal) {
+        return Err(format!("{literal} is {why}"));
+    }
+    literal
+        .parse()
+        .map_err(|e: std::num::ParseFloatError| format!("{literal}: {e}"))
 }

@@ -331,6 +331,28 @@ fn bad_inputs_fail_with_one_line() {
         2,
         &["--out"],
     );
+    // A literal no double holds is named as written, not as the 0 or ∞ it parses to (before:
+    // "field `solver.rtol (--rtol)` = 0: must be in (0, 1)").
+    fails_cleanly(
+        &[
+            "simulate",
+            "models/paper-single-tether.toml",
+            "--rtol",
+            "1e-400",
+        ],
+        2,
+        &["'1e-400' for '--rtol", "would be read as 0"],
+    );
+    fails_cleanly(
+        &[
+            "simulate",
+            "models/paper-single-tether.toml",
+            "--t-end",
+            "1e999",
+        ],
+        2,
+        &["'1e999' for '--t-end", "above the largest number"],
+    );
 }
 
 #[test]

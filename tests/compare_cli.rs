@@ -249,6 +249,18 @@ fn out_of_range_settings_are_one_line_errors_before_any_run() {
 }
 
 #[test]
+fn a_tolerance_no_double_holds_is_named_as_written() {
+    // Before: "--rtol: 0 (as parsed: ...) must be in (0, 1)", the literal lost.
+    let (code, stdout, stderr) = compare(&["--rtol", "1e-5,1e-999"]);
+    assert_eq!(code, 2, "a usage error, clap's status: {stderr}");
+    assert!(stdout.is_empty(), "nothing runs");
+    assert!(
+        stderr.contains("'1e-999' for '--rtol") && stderr.contains("would be read as 0"),
+        "{stderr}"
+    );
+}
+
+#[test]
 fn output_sample_limit_holds_at_the_comparisons_own_interval() {
     // The scenario layer bounds t_end / output.interval (1 s here: 1e6 samples, accepted); the
     // comparison samples at min(t_end / 200, 0.01 s), 1e8 samples, which it rejects up front.

@@ -216,3 +216,70 @@ fn distance_keeping_by_thrust_holds_its_distance_in_each_model() {
         }
     }
 }
+
+/// A library controller that holds a torque about the chaser's body z axis from its first
+/// update on.
+struct Twist(f64);
+
+impl Controller for Twist {
+    fn name(&self) -> String {
+        "the twisting test controller".into()
+    }
+    fn period(&self) -> f64 {
+        0.1
+    }
+    fn update(&mut self, _: &Measurement) -> Result<Command, String> {
+        Ok(Command {
+            chaser_torque: Some(nalgebra::Vector3::new(0.0, 0.0, self.0)),
+            ..Command::default()
+        })
+    }
+}
+
+#[test]
+fn a_held_chaser_torque_changes_the_systems_angular_momentum_at_its_rate() {
+    // The paper's tether is planar (every rotation about z), so the chaser's body z axis is
+    // the system's and a body-frame torque τ_z on it is the inertial one: the system's
+    // angular momentum H_z grows as τ_z·t from the first update at t = 0 (the tether's and
+    // the joints' moments are internal), in every model. RK4 keeps this linear invariant to
+    // round-off: bound 1e-12 N·m·s against τ_z·t = 0.01 at 1 s. BDF keeps it to its Newton
+    // tolerance, whose velocity weights (the file's rtol 1e-6, atol) leave the bodies' spins
+    // that far off: bound 1e-6 (1e-4 of τ_z·t). Measured: RK4 1.2e-16 … 5.9e-16, BDF 1.2e-7 …
+    // 2.0e-7 over the three models.
+    let torque = 0.01;
+    for model in ["dumbbell", "lumped-mass", "ancf"] {
+        let config = vary(&scenario("paper-single-tether.toml", model, 4, 3), |s| {
+            s.solver.t_end = Some(1.0);
+            s.output.interval = Some(0.1);
+        });
+        for integrator in [IntegratorKind::Rk4, IntegratorKind::Bdf] {
+            let mut options = SolveOptions::from_config(&config);
+            options.integrator = integrator;
+            let mut trajectory = Trajectory::default();
+            let outcome = solve_system_controlled(
+                System::new(&config).unwrap(),
+                &options,
+                &mut trajectory,
+                Some(&mut Twist(torque)),
+            );
+            assert!(
+                matches!(outcome.end, tether_dae::solve::End::Completed),
+                "{model} {integrator:?}: {:?}",
+                outcome.end
+            );
+            let h0 = trajectory.records[0].angular_momentum[2];
+            let worst = trajectory
+                .records
+                .iter()
+                .map(|r| (r.angular_momentum[2] - h0 - torque * r.t).abs())
+                .fold(0.0, f64::max);
+            eprintln!("{model} {integrator:?}: H_z off tau*t by {worst:.2e} N m s");
+            let bound = if integrator == IntegratorKind::Rk4 {
+                1e-12
+            } else {
+                1e-6
+            };
+            assert!(worst < bound, "{model} {integrator:?}: {worst}");
+        }
+    }
+}

@@ -63,6 +63,8 @@ pub struct Command {
     pub reel_rate: Option<f64>,
     /// A force on the chaser's centre of mass, system frame, N.
     pub chaser_force: Option<Vector3<f64>>,
+    /// A torque on the chaser, its body frame, N·m (an attitude actuator).
+    pub chaser_torque: Option<Vector3<f64>>,
     /// The tension the law aims at, N: what it regulates through the channels above, recorded
     /// beside the actual tension ([`crate::solve::Record::commanded_tension`]).
     pub commanded_tension: Option<f64>,
@@ -333,6 +335,7 @@ impl Controller for Detumble {
             reel_rate,
             chaser_force: Some(-m.direction * force),
             commanded_tension: Some(target),
+            ..Command::default()
         })
     }
 }

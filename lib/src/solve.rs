@@ -438,21 +438,39 @@ fn control_update(
                 controller.name()
             )));
         };
+        if !reel.payout.is_empty() {
+            return Err(fail(format!(
+                "{} commanded a reel rate, but the reel follows its [[reel.payout]] schedules (remove them to command the reel)",
+                controller.name()
+            )));
+        }
         let (low, high) = reel.rate_bounds(t, controller.period());
         reel.command(t, rate.clamp(low, high));
     }
-    if let Some(force) = command.chaser_force {
-        if !force.iter().all(|x| x.is_finite()) {
+    // The held force and torque on the chaser: (command, what, unit, its log).
+    let held = system.held_force.as_deref();
+    let vectors = [
+        (command.chaser_force, "force", "N", held.map(|h| &h.log)),
+        (
+            command.chaser_torque,
+            "torque",
+            "N·m",
+            held.map(|h| &h.torques),
+        ),
+    ];
+    for (value, what, unit, log) in vectors {
+        let Some(v) = value else { continue };
+        if !v.iter().all(|x| x.is_finite()) {
             return Err(fail(format!(
-                "{} commanded a chaser force of [{}, {}, {}] N at t = {t:.6} s",
+                "{} commanded a chaser {what} of [{}, {}, {}] {unit} at t = {t:.6} s",
                 controller.name(),
-                force.x,
-                force.y,
-                force.z
+                v.x,
+                v.y,
+                v.z
             )));
         }
-        if let Some(held) = &system.held_force {
-            held.log.push(t, force);
+        if let Some(log) = log {
+            log.push(t, v);
         }
     }
     if let Some(tension) = command.commanded_tension {
@@ -490,9 +508,10 @@ pub fn solve_system_into(system: System, options: &SolveOptions, sink: &mut dyn 
 }
 
 /// As [`solve_system_into`] with `controller` updated every period from the run's start
-/// ([`crate::control`]) instead of the scenario's own: its commands drive the reel (which the
-/// system must have). A controller's error, or a command that is not finite, fails the run at
-/// that update with the controller's name and the reason.
+/// ([`crate::control`]) instead of the scenario's own: its commands drive the reel and a force
+/// on the chaser. A controller's error, a command that is not finite, or a reel rate commanded
+/// without a `[reel]` or beside its pay-out schedules fails the run at that update with the
+/// controller's name and the reason.
 pub fn solve_system_controlled(
     system: System,
     options: &SolveOptions,
@@ -557,6 +576,7 @@ pub fn solve_system_controlled(
         }
         if let Some(held) = &dae.system.held_force {
             held.log.keep_until(t_start);
+            held.torques.keep_until(t_start);
         }
         dae.system.commanded_tension.keep_until(t_start);
         control_failure = control_update(&dae.system, c, t_start, 0.0, &q0, &v0).err();

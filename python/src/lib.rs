@@ -121,11 +121,15 @@ impl Sink for Columns<'_> {
 }
 
 /// A Python callable as a [`Controller`]: called every `period` s with the measurement as a
-/// numpy array [`MEASUREMENT_NAMES`], it returns the reel's pay-out rate (m/s) as a float or
-/// a one-element array. An exception, or a value that is not a finite number, fails the run at
-/// that update with one line naming the call; a `KeyboardInterrupt` (Ctrl-C while Python
-/// code runs lands in the callable) or `SystemExit` stops it too, and is kept in `interrupt`
-/// to be raised again.
+/// numpy array [`MEASUREMENT_NAMES`], it returns its commands, held until its next call: the
+/// reel's pay-out rate (m/s) as a float or a one-element array, or a dict of any of
+/// `reel_rate` (m/s), `chaser_force` (three numbers, N, system frame: a force on the chaser's
+/// centre of mass), `chaser_torque` (three numbers, N·m, the chaser's body frame) and
+/// `commanded_tension` (N, recorded beside the tension), the same channels
+/// as a Rust [`Command`]. An exception, a value of another shape or a number that is not
+/// finite fails the run at that update with one line naming the call; a `KeyboardInterrupt`
+/// (Ctrl-C while Python code runs lands in the callable) or `SystemExit` stops it too, and is
+/// kept in `interrupt` to be raised again.
 struct PyController {
     callable: Py<PyAny>,
     period: f64,
@@ -134,7 +138,11 @@ struct PyController {
 }
 
 /// The measurement array's entries, in order.
-const MEASUREMENT_NAMES: [&str; 12] = [
+/// The entries, in order, of [`Measurement`]'s fields: `direction_*` the unit vector from the
+/// chaser's centre of mass to the target's (system frame), `target_lever_*` the lever of the
+/// tether's pull on the target and `tether_direction_*` its direction (target body frame),
+/// `span` the straight distance between the tether's ends and `span_rate` its rate.
+const MEASUREMENT_NAMES: [&str; 23] = [
     "t",
     "tension",
     "deployed_length",
@@ -147,7 +155,110 @@ const MEASUREMENT_NAMES: [&str; 12] = [
     "target_hx",
     "target_hy",
     "target_hz",
+    "direction_x",
+    "direction_y",
+    "direction_z",
+    "target_lever_x",
+    "target_lever_y",
+    "target_lever_z",
+    "tether_direction_x",
+    "tether_direction_y",
+    "tether_direction_z",
+    "span",
+    "span_rate",
 ];
+
+/// The measurement as the array [`MEASUREMENT_NAMES`] names.
+fn measurement_values(m: &Measurement) -> Vec<f64> {
+    let mut values = vec![
+        m.t,
+        m.tension,
+        m.deployed_length,
+        m.reel_rate,
+        m.distance,
+        m.distance_rate,
+    ];
+    for v in [
+        m.target_omega,
+        m.target_angular_momentum,
+        m.direction,
+        m.target_lever,
+        m.tether_direction,
+    ] {
+        values.extend(v.iter());
+    }
+    values.extend([m.span, m.span_rate]);
+    debug_assert_eq!(values.len(), MEASUREMENT_NAMES.len());
+    values
+}
+
+/// The commands a Python controller returned (see [`PyController`]).
+fn command_of(out: &Bound<'_, PyAny>) -> Result<Command, String> {
+    let number = |value: &Bound<'_, PyAny>, what: &str| -> Result<f64, String> {
+        if let Ok(x) = value.extract::<f64>() {
+            return Ok(x);
+        }
+        match value.extract::<Vec<f64>>() {
+            Ok(v) => match v[..] {
+                [x] => Ok(x),
+                _ => Err(format!(
+                    "its call returned {} numbers, not one ({what})",
+                    v.len()
+                )),
+            },
+            Err(_) => Err(format!(
+                "its call returned {}, not a float or a one-element array ({what})",
+                value.repr().map_or("a value".into(), |r| r.to_string())
+            )),
+        }
+    };
+    let vector = |value: &Bound<'_, PyAny>, what: &str| -> Result<nalgebra::Vector3<f64>, String> {
+        let v: Vec<f64> = value.extract().map_err(|_| {
+            format!(
+                "its call returned {} for {what}, not three numbers",
+                value.repr().map_or("a value".into(), |r| r.to_string())
+            )
+        })?;
+        match v[..] {
+            [x, y, z] => Ok(nalgebra::Vector3::new(x, y, z)),
+            _ => Err(format!(
+                "its call returned {} numbers for {what}, not three",
+                v.len()
+            )),
+        }
+    };
+    let Ok(dict) = out.cast::<PyDict>() else {
+        let rate = number(out, "the reel's rate, m/s; or a dict of commands: reel_rate, chaser_force, chaser_torque, commanded_tension")?;
+        return Ok(Command {
+            reel_rate: Some(rate),
+            ..Command::default()
+        });
+    };
+    let mut command = Command::default();
+    for (key, value) in dict.iter() {
+        let key: String = key
+            .extract()
+            .map_err(|_| format!("its call returned a dict with the key {}: keys are reel_rate, chaser_force, chaser_torque, commanded_tension", key.repr().map_or("?".into(), |r| r.to_string())))?;
+        match key.as_str() {
+            "reel_rate" => command.reel_rate = Some(number(&value, "reel_rate, m/s")?),
+            "commanded_tension" => {
+                let tension = number(&value, "commanded_tension, N")?;
+                if !tension.is_finite() {
+                    return Err(format!("its call returned commanded_tension = {tension}, not a finite number (N)"));
+                }
+                command.commanded_tension = Some(tension);
+            }
+            "chaser_force" => command.chaser_force = Some(vector(&value, "chaser_force (N, system frame)")?),
+            "chaser_torque" => command.chaser_torque = Some(vector(&value, "chaser_torque (N·m, the chaser's body frame)")?),
+            other => {
+                return Err(format!(
+                    "its call returned a dict with the key {other:?}: keys are reel_rate, chaser_force, chaser_torque, commanded_tension"
+                ))
+            }
+        }
+    }
+    Ok(command)
+}
 
 impl Controller for PyController {
     fn name(&self) -> String {
@@ -160,20 +271,7 @@ impl Controller for PyController {
 
     fn update(&mut self, m: &Measurement) -> Result<Command, String> {
         self.calls += 1;
-        let values = vec![
-            m.t,
-            m.tension,
-            m.deployed_length,
-            m.reel_rate,
-            m.distance,
-            m.distance_rate,
-            m.target_omega.x,
-            m.target_omega.y,
-            m.target_omega.z,
-            m.target_angular_momentum.x,
-            m.target_angular_momentum.y,
-            m.target_angular_momentum.z,
-        ];
+        let values = measurement_values(m);
         Python::attach(|py| {
             let array = PyArray1::from_vec(py, values);
             let out = self.callable.call1(py, (array,)).map_err(|e| {
@@ -183,31 +281,7 @@ impl Controller for PyController {
                 }
                 message
             })?;
-            let out = out.bind(py);
-            let rate: f64 = match out.extract::<f64>() {
-                Ok(x) => x,
-                Err(_) => {
-                    let v: Vec<f64> = out.extract().map_err(|_| {
-                        format!(
-                            "its call returned {}, not a float or a one-element array (the reel's rate, m/s)",
-                            out.repr().map_or("a value".into(), |r| r.to_string())
-                        )
-                    })?;
-                    match v.as_slice() {
-                        [x] => *x,
-                        _ => {
-                            return Err(format!(
-                                "its call returned {} numbers, not one (the reel's rate, m/s)",
-                                v.len()
-                            ))
-                        }
-                    }
-                }
-            };
-            Ok(Command {
-                reel_rate: Some(rate),
-                ..Command::default()
-            })
+            command_of(out.bind(py))
         })
     }
 }
@@ -236,15 +310,11 @@ fn simulate<'py>(
         (None, _) => None,
         (Some(callable), Some(period)) if period > 0.0 && period.is_finite() => {
             let origin_name = origin.to_string();
-            let reel_problem = match &system.reel {
-                None => Some("has no [reel] for the controller to drive"),
-                Some(r) if !r.payout.is_empty() => Some("has [[reel.payout]] schedules: the controller and a schedule would both drive the reel"),
-                Some(_) if system.control.is_some() => Some("has a [control] table of its own"),
-                Some(_) => None,
-            };
-            if let Some(problem) = reel_problem {
+            // A reel rate commanded without a [reel], or beside its schedules, fails the run at
+            // that update (the library's check): a controller may command the thrust alone.
+            if system.control.is_some() {
                 return Err(ScenarioError::new_err(format!(
-                    "{origin_name}: the scenario {problem}"
+                    "{origin_name}: the scenario has a [control] table of its own"
                 )));
             }
             Some(PyController {

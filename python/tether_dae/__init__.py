@@ -13,8 +13,12 @@ path (``"target.angular_velocity"``, ``"model.kind"``)::
 A controller can be a Python callable: ``td.simulate(sc, controller=f, control_period=0.02)``
 calls ``f(m)`` every period with the measurement ``m`` (a numpy array, entries named in
 ``td.MEASUREMENT_NAMES``: t, tension at the reel, deployed length and rate, chaser–target
-distance and rate, the target's ω and angular momentum about its centre of mass, body frame)
-and holds the reel rate it returns (m/s: a float or a one-element array) until the next call.
+distance and rate, the target's ω and angular momentum about its centre of mass, body frame,
+then the unit vector from chaser to target, the lever and direction of the tether's pull on
+the target, target body frame, and the tether's span and its rate) and holds what it returns
+until the next call: the reel's rate (m/s: a float or a one-element array), or a dict of any
+of ``reel_rate`` (m/s), ``chaser_force`` (N, system frame), ``chaser_torque`` (N·m, the
+chaser's body frame) and ``commanded_tension`` (N).
 
 Every value is validated exactly as the ``tether`` program validates it, and errors are the
 same one-line messages: :class:`ScenarioError` (a ``ValueError``) for the scenario,
@@ -197,8 +201,9 @@ def simulate(
     """Simulates ``scenario`` (a :class:`Scenario` or a file path) with ``overrides``; the
     keywords are shorthands for ``model.kind``, ``solver.integrator``, ``solver.t_end`` and
     ``solver.rtol``. With ``controller`` (a callable, see the module documentation) and
-    ``control_period`` (s) the callable drives the scenario's ``[reel]`` (which then has no
-    ``[[reel.payout]]`` and the scenario no ``[control]``); ``run.updates`` counts its calls.
+    ``control_period`` (s) the callable drives the scenario's ``[reel]`` (a rate needs one
+    without ``[[reel.payout]]``) and the chaser's thrust and torque, the scenario having no
+    ``[control]`` of its own; ``run.updates`` counts its calls.
     Raises :class:`SolveError` if the run fails, a controller that raises or returns no finite
     rate included (its ``run`` attribute holds the samples computed up to the failure); Ctrl-C
     (or a controller raising ``KeyboardInterrupt`` or ``SystemExit``) raises that exception,
@@ -209,7 +214,7 @@ def simulate(
             keys[key] = value
     sc = _scenario(scenario, keys)
     if controller is not None and not callable(controller):
-        raise TypeError(f"controller = {controller!r}: must be a callable (numpy array -> rate)")
+        raise TypeError(f"controller = {controller!r}: must be a callable (numpy array -> rate or dict of commands)")
     if control_period is not None:
         if controller is None:
             raise ValueError(f"control_period = {control_period!r} without a controller: give controller= too")

@@ -68,7 +68,7 @@ struct Cli {
     scenario: Option<PathBuf>,
     /// Simulated time, s (default: 5, 2 and 5 s for the built-in cases; the file's t_end for a
     /// given scenario).
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", value_parser = tether::number)]
     t_end: Option<f64>,
     /// Number of ANCF elements (default: 20 for the built-in cases, the file's for others).
     #[arg(long, value_name = "N")]
@@ -77,7 +77,7 @@ struct Cli {
     /// built-in cases, 1e-4,1e-5,1e-6,1e-7,1e-8 for a given scenario). At each, the absolute
     /// tolerances are the scenario's (or --atol-position / --atol-velocity) scaled by rtol / the
     /// scenario's rtol.
-    #[arg(long, alias = "tolerances", value_delimiter = ',')]
+    #[arg(long, alias = "tolerances", value_delimiter = ',', value_parser = tether::number)]
     rtol: Vec<f64>,
     #[command(flatten)]
     solver: SolverFlags,
@@ -87,7 +87,7 @@ struct Cli {
     rk4_runs: Option<usize>,
     /// Largest relative errors in target position, target ω and true peak tension for a run to
     /// count as within the criteria (the table marks those runs and names the fastest).
-    #[arg(long, value_delimiter = ',', num_args = 1, value_name = "POS,OMEGA,PEAK", default_values_t = vec![1e-4, 1e-4, 1e-2])]
+    #[arg(long, value_delimiter = ',', num_args = 1, value_name = "POS,OMEGA,PEAK", value_parser = tether::number, default_values_t = vec![1e-4, 1e-4, 1e-2])]
     criteria: Vec<f64>,
     /// Methods to compare at each --rtol: the implicit ones, dopri5 (the error-controlled
     /// explicit method) and auto (RK4 always runs: reference and baseline). Default:
@@ -161,15 +161,7 @@ fn run(cli: &Cli) -> Result<(), tether_dae::Error> {
         .iter()
         .find(|r| !(r.is_finite() && **r > 0.0 && **r < 1.0))
     {
-        let underflow = if *bad == 0.0 {
-            " (as parsed: a value below about 1e-308, such as 1e-400, underflows to 0)"
-        } else {
-            ""
-        };
-        return Err(usage(&format!(
-            "--rtol: {}{underflow} must be in (0, 1)",
-            short(*bad)
-        )));
+        return Err(usage(&format!("--rtol: {} must be in (0, 1)", short(*bad))));
     }
     if let Some(twice) = repeated(&rtol) {
         return Err(usage(&format!(

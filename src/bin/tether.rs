@@ -114,10 +114,10 @@ struct SimulateArgs {
     #[arg(long, value_name = "I")]
     integrator: Option<String>,
     /// End time, s (overrides solver.t_end).
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", value_parser = tether::number)]
     t_end: Option<f64>,
     /// RK4 step, s (overrides solver.step).
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", value_parser = tether::number)]
     step: Option<f64>,
     #[command(flatten)]
     tolerances: ToleranceArgs,
@@ -143,7 +143,7 @@ struct SimulateArgs {
 struct ToleranceArgs {
     /// Relative tolerance (overrides solver.rtol; the absolute tolerances follow it unless
     /// given).
-    #[arg(long, value_name = "R")]
+    #[arg(long, value_name = "R", value_parser = tether::number)]
     rtol: Option<f64>,
     #[command(flatten)]
     solver: SolverFlags,

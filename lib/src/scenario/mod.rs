@@ -261,7 +261,7 @@ mod validate;
 use std::path::{Path, PathBuf};
 
 use crate::config::Config;
-use crate::text::one_line;
+use crate::text::{one_line, unrepresentable_literals};
 
 pub use names::{lumping_name, UnknownName, LUMPING_NAMES};
 pub use table::{
@@ -358,7 +358,7 @@ impl Scenario {
     /// Parses TOML text into the mirror, without validating values. `origin` is used in
     /// messages only.
     pub fn from_toml(text: &str, origin: &Path) -> Result<Scenario, ScenarioError> {
-        toml::from_str(text).map_err(|e| {
+        let scenario = toml::from_str(text).map_err(|e| {
             let span = e.span().unwrap_or(0..0);
             let span_start = span.start;
             let (line, column) = line_column(text, span.start);
@@ -380,7 +380,21 @@ impl Scenario {
                 field: value_path(text, span_start),
                 message,
             }
-        })
+        })?;
+        // TOML reads a literal below the smallest double as 0 without a word (`rtol = 1e-400`
+        // would then be reported as "= 0"): name it as written. Overflow is already a parse
+        // error. Only literals that lie on a value count (not comments or strings).
+        let underflow = unrepresentable_literals(text)
+            .find_map(|(offset, literal, why)| Some((value_path(text, offset)?, literal, why)));
+        if let Some((field, literal, why)) = underflow {
+            return Err(ScenarioError::Invalid {
+                path: origin.to_path_buf(),
+                field,
+                value: literal.to_string(),
+                allowed: why.to_string(),
+            });
+        }
+        Ok(scenario)
     }
 
     /// Checks every value, fills every default, and returns the typed configuration. `origin`

@@ -118,14 +118,17 @@ impl<T: Copy> CommandLog<T> {
     }
 }
 
-/// A force on a body (system frame, through its centre of mass) that a controller holds from
-/// each of its updates to the next ([`crate::control`]): zero before the first.
+/// A force on a body (system frame, through its centre of mass) and a torque (body frame) that
+/// a controller holds from each of its updates to the next ([`crate::control`]): each zero
+/// before its first command.
 #[derive(Debug, Default)]
 pub struct HeldForce {
     /// The body it acts on.
     pub body: usize,
     /// The forces commanded, N.
     pub log: CommandLog<Vector3<f64>>,
+    /// The torques commanded, N·m.
+    pub torques: CommandLog<Vector3<f64>>,
 }
 
 impl Load for HeldForce {
@@ -136,7 +139,7 @@ impl Load for HeldForce {
     fn wrench(&self, t: f64, _frame: &BodyFrame) -> Wrench {
         Wrench {
             force: self.log.at(t).map_or(Vector3::zeros(), |(_, f)| f),
-            torque: Vector3::zeros(),
+            torque: self.torques.at(t).map_or(Vector3::zeros(), |(_, m)| m),
         }
     }
 }
