@@ -30,6 +30,7 @@ fn row(case: &str, method: &str, wall: f64, err: f64, peak: f64, status: &str) -
         rtol: Some(1e-6),
         step: None,
         wall_time: wall,
+        timed_runs: 1,
         steps: 1,
         residual_evaluations: 1,
         jacobian_evaluations: 1,
@@ -83,6 +84,15 @@ fn json_output_parses_and_reports_every_run() {
             assert!(r.get(key).is_some(), "missing {key} in {r}");
         }
         assert_eq!(r["status"], "ok");
+        // Runs of milliseconds are timed again and the median taken (compare::retime): until
+        // the runs add up to 1 s or 25 are made. Checked loosely (the median times the count
+        // is not the sum): a row timed by fewer than 25 runs has runs adding up to about 1 s.
+        let runs = r["timed_runs"].as_u64().expect("timed_runs");
+        let wall = r["wall_time"].as_f64().unwrap();
+        assert!(
+            runs == 25 || wall * runs as f64 > 0.5,
+            "{runs} runs of {wall} s: {r}"
+        );
         // The default criteria: 1e-4 in position and ω, 1 % in the true peak.
         let e = |k: &str| r[k].as_f64().unwrap();
         let within = e("position_error") <= 1e-4
@@ -191,6 +201,28 @@ fn fastest_within_picks_the_least_wall_time_among_the_rows_within() {
     assert_eq!(best[0].1.map(|r| r.wall_time), Some(2.0));
     assert_eq!(best[1].0, "b");
     assert!(best[1].1.is_none());
+}
+
+#[test]
+fn the_table_names_the_fastest_run_in_the_motion_alone_where_the_peak_decides() {
+    use tether_dae::compare::{table, Criteria};
+    // Case a: the faster run follows the bodies (1e-6) but misses the peak by 5 %: the table
+    // names the slower run within all three criteria and, on its own line, the faster one in
+    // position and ω alone. Case b: the fastest is the same run both ways: no second line.
+    let rows = vec![
+        row("a", "rk4", 5.0, 1e-6, 1e-3, "ok"),
+        row("a", "esdirk547", 2.0, 1e-6, 5e-2, "ok"),
+        row("b", "rk4", 5.0, 1e-6, 1e-3, "ok"),
+        row("b", "bdf", 1.0, 1e-6, 1e-3, "ok"),
+    ];
+    let text = table(&rows, &Criteria::default());
+    assert!(text.contains("a: fastest within them rk4"), "{text}");
+    assert!(
+        text.contains("a: in position and ω alone (the true peak not judged), fastest esdirk547"),
+        "{text}"
+    );
+    assert!(text.contains("b: fastest within them bdf"), "{text}");
+    assert!(!text.contains("b: in position"), "{text}");
 }
 
 #[test]

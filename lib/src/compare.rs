@@ -40,8 +40,11 @@ pub struct Row {
     pub rtol: Option<f64>,
     /// Step (RK4) — None for the adaptive methods.
     pub step: Option<f64>,
-    /// Wall time, s.
+    /// Wall time, s: the median over [`Row::timed_runs`] runs of the same settings (a finished
+    /// run under [`MIN_TIMED_WALL`] is repeated, [`retime`]).
     pub wall_time: f64,
+    /// How many runs the wall time is the median of.
+    pub timed_runs: usize,
     /// Accepted steps.
     pub steps: usize,
     /// Residual evaluations.
@@ -106,6 +109,11 @@ impl Criteria {
 /// Per case (in the rows' order), the fastest row within the criteria, or `None` if no row of
 /// that case is.
 pub fn fastest_within(rows: &[Row]) -> Vec<(&str, Option<&Row>)> {
+    fastest_where(rows, |r| r.within_criteria)
+}
+
+/// Per case (in the rows' order), the fastest row for which `keep` holds, or `None`.
+pub fn fastest_where(rows: &[Row], keep: impl Fn(&Row) -> bool) -> Vec<(&str, Option<&Row>)> {
     let mut cases: Vec<&str> = rows.iter().map(|r| r.case.as_str()).collect();
     cases.dedup();
     cases
@@ -113,7 +121,7 @@ pub fn fastest_within(rows: &[Row]) -> Vec<(&str, Option<&Row>)> {
         .map(|case| {
             let best = rows
                 .iter()
-                .filter(|r| r.case == case && r.within_criteria)
+                .filter(|r| r.case == case && keep(r))
                 .min_by(|a, b| a.wall_time.total_cmp(&b.wall_time));
             (case, best)
         })
@@ -220,6 +228,35 @@ fn run(config: &Config, o: &SolveOptions) -> (Solution, String) {
     }
 }
 
+/// A finished run shorter than this (s of wall time) is timed again until its runs add up to
+/// it: the clock's and the machine's jitter on a run of tens of milliseconds is tens of per
+/// cent, so a ratio against a run of seconds is formed with the median of the repetitions.
+pub const MIN_TIMED_WALL: f64 = 1.0;
+
+/// Most runs [`retime`] makes of one setting.
+pub const MAX_TIMED_RUNS: usize = 25;
+
+/// Times a finished run of `o` under [`MIN_TIMED_WALL`] again, until the runs add up to it or
+/// [`MAX_TIMED_RUNS`] are made, and sets its wall time to their median; returns the number of
+/// runs. The runs are deterministic (the same steps and results), so only the time is taken
+/// from the repetitions; a failed run is not repeated.
+pub fn retime(config: &Config, o: &SolveOptions, sol: &mut Solution, status: &str) -> usize {
+    let mut walls = vec![sol.statistics.wall_time];
+    if status == "ok" {
+        while walls.iter().sum::<f64>() < MIN_TIMED_WALL && walls.len() < MAX_TIMED_RUNS {
+            walls.push(run(config, o).0.statistics.wall_time);
+        }
+    }
+    walls.sort_by(f64::total_cmp);
+    let n = walls.len();
+    sol.statistics.wall_time = if n % 2 == 1 {
+        walls[n / 2]
+    } else {
+        0.5 * (walls[n / 2 - 1] + walls[n / 2])
+    };
+    n
+}
+
 /// Fewest steps a stability probe runs: a weak instability (growth factor per step slightly
 /// above one) needs hundreds of steps to show.
 pub const PROBE_STEPS: f64 = 1000.0;
@@ -295,7 +332,7 @@ pub fn compare_case(
     // either failing or gaining a visible share of the bodies' energy — seen on the taut Kevlar
     // case, a 73 kN peak against 4.2 kN), shrinking if needed; keep that run as the first RK4
     // row.
-    let (first_rk4, mut half) = loop {
+    let (mut first_rk4, mut half) = loop {
         progress(&format!("{}: rk4 h = {h:.3e} s", case.label));
         let mut o = options(&case.config, settings, IntegratorKind::Rk4);
         o.step = Some(h);
@@ -337,11 +374,17 @@ pub fn compare_case(
         }));
     }
     let mut rows = Vec::new();
+    let rk4_options = |step: f64| SolveOptions {
+        step: Some(step),
+        ..options(&case.config, settings, IntegratorKind::Rk4)
+    };
     let mut push = |method: IntegratorKind,
                     rtol: Option<f64>,
                     step: Option<f64>,
-                    sol: &Solution,
-                    status: String| {
+                    sol: &mut Solution,
+                    status: String,
+                    o: &SolveOptions| {
+        let timed_runs = retime(&case.config, o, sol, &status);
         let (ep, ew, et) = errors(sol, &reference);
         let st = &sol.statistics;
         rows.push(Row {
@@ -350,6 +393,7 @@ pub fn compare_case(
             rtol,
             step,
             wall_time: st.wall_time,
+            timed_runs,
             steps: st.counters.steps,
             residual_evaluations: st.counters.residual_evaluations,
             jacobian_evaluations: st.counters.jacobian_evaluations,
@@ -369,21 +413,27 @@ pub fn compare_case(
         IntegratorKind::Rk4,
         None,
         Some(h),
-        &first_rk4.0,
+        &mut first_rk4.0,
         first_rk4.1,
+        &rk4_options(h),
     );
     for k in 1..settings.rk4_runs {
         let step = h / f64::from(1u32 << k);
-        let (sol, status) = match half.take().filter(|_| k == 1) {
+        let (mut sol, status) = match half.take().filter(|_| k == 1) {
             Some(kept) => kept,
             None => {
                 progress(&format!("{}: rk4 h = {step:.3e} s", case.label));
-                let mut o = options(&case.config, settings, IntegratorKind::Rk4);
-                o.step = Some(step);
-                run(&case.config, &o)
+                run(&case.config, &rk4_options(step))
             }
         };
-        push(IntegratorKind::Rk4, None, Some(step), &sol, status);
+        push(
+            IntegratorKind::Rk4,
+            None,
+            Some(step),
+            &mut sol,
+            status,
+            &rk4_options(step),
+        );
     }
     for &method in settings
         .methods
@@ -394,8 +444,8 @@ pub fn compare_case(
             progress(&format!("{}: {} rtol {rtol:e}", case.label, method.name()));
             let mut o = options(&case.config, settings, method);
             with_rtol(&mut o, &case.config, rtol);
-            let (sol, status) = run(&case.config, &o);
-            push(method, Some(rtol), None, &sol, status);
+            let (mut sol, status) = run(&case.config, &o);
+            push(method, Some(rtol), None, &mut sol, status, &o);
         }
     }
     let rk4_time = rows.first().map(|r| r.wall_time).unwrap_or(f64::NAN);
@@ -416,8 +466,8 @@ pub fn table(rows: &[Row], criteria: &Criteria) -> String {
             case = &r.case;
             s += &format!("\n{case}\n");
             s += &format!(
-                "{:<9} {:>9} {:>10} {:>9} {:>8} {:>8} {:>7} {:>7} {:>9} {:>9} {:>9} {:>10} {:>9} {:>9} {:>6}  {}\n",
-                "method", "rtol", "step (s)", "wall (s)", "steps", "f evals", "J evals", "LU", "pos err", "ω err", "peak err", "peak T (N)", "max |Φ|", "vs RK4", "within", "status"
+                "{:<9} {:>9} {:>10} {:>9} {:>4} {:>8} {:>8} {:>7} {:>7} {:>9} {:>9} {:>9} {:>10} {:>9} {:>9} {:>6}  {}\n",
+                "method", "rtol", "step (s)", "wall (s)", "runs", "steps", "f evals", "J evals", "LU", "pos err", "ω err", "peak err", "peak T (N)", "max |Φ|", "vs RK4", "within", "status"
             );
         }
         let opt = |x: Option<f64>, w: usize| {
@@ -425,11 +475,12 @@ pub fn table(rows: &[Row], criteria: &Criteria) -> String {
                 .unwrap_or_else(|| format!("{:>w$}", "-"))
         };
         s += &format!(
-            "{:<9} {} {} {:>9.3} {:>8} {:>8} {:>7} {:>7} {:>9.2e} {:>9.2e} {:>9.2e} {:>10.4} {:>9.1e} {:>8.1}x {:>6}  {}\n",
+            "{:<9} {} {} {:>9.3} {:>4} {:>8} {:>8} {:>7} {:>7} {:>9.2e} {:>9.2e} {:>9.2e} {:>10.4} {:>9.1e} {:>8.1}x {:>6}  {}\n",
             r.method,
             opt(r.rtol, 9),
             opt(r.step, 10),
             r.wall_time,
+            r.timed_runs,
             r.steps,
             r.residual_evaluations,
             r.jacobian_evaluations,
@@ -448,21 +499,35 @@ pub fn table(rows: &[Row], criteria: &Criteria) -> String {
         "\nwithin the criteria: relative errors in position <= {:e}, in ω <= {:e}, in the true peak <= {:e}\n",
         criteria.position, criteria.omega, criteria.peak
     );
-    for (case, best) in fastest_within(rows) {
+    let describe = |r: &Row| {
+        let setting = match (r.rtol, r.step) {
+            (Some(t), _) => format!(" at rtol {t:e}"),
+            (None, Some(h)) => format!(" at h = {h:.3e} s"),
+            (None, None) => String::new(),
+        };
+        format!(
+            "{}{setting}, {:.3} s, {:.1}x RK4",
+            r.method, r.wall_time, r.speedup_vs_rk4
+        )
+    };
+    // The bodies' motion alone (the true peak not judged): where a snap's peak is not
+    // reproducible between runs, the comparison the motion still allows.
+    let motion = Criteria {
+        peak: f64::INFINITY,
+        ..*criteria
+    };
+    let by_motion = fastest_where(rows, |r| motion.holds(r));
+    for ((case, best), (_, moving)) in fastest_within(rows).into_iter().zip(by_motion) {
         s += &match best {
-            Some(r) => format!(
-                "{case}: fastest within them {}{}, {:.3} s, {:.1}x RK4\n",
-                r.method,
-                match (r.rtol, r.step) {
-                    (Some(t), _) => format!(" at rtol {t:e}"),
-                    (None, Some(h)) => format!(" at h = {h:.3e} s"),
-                    (None, None) => String::new(),
-                },
-                r.wall_time,
-                r.speedup_vs_rk4
-            ),
+            Some(r) => format!("{case}: fastest within them {}\n", describe(r)),
             None => format!("{case}: no run within them\n"),
         };
+        if let Some(m) = moving.filter(|m| best.is_none_or(|b| !std::ptr::eq(*m, b))) {
+            s += &format!(
+                "{case}: in position and ω alone (the true peak not judged), fastest {}\n",
+                describe(m)
+            );
+        }
     }
     s
 }
