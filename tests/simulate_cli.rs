@@ -604,10 +604,10 @@ fn the_streamed_csv_is_byte_identical_to_the_in_memory_trajectory_written_at_the
     assert!(row.starts_with(&format!("{:.12e},{:.12e},", r.t, r.target_position[0])));
     // The last columns: quaternion_norm_error, axial_force_chaser, orbit_potential_energy,
     // deployed_length, reel_rate, reel_power, commanded_tension (NaN: no controller),
-    // target_angular_momentum, control_force.
+    // target_angular_momentum, control_force, control_torque.
     assert_eq!(r.commanded_tension, None);
     assert!(row.ends_with(&format!(
-        ",{:.12e},{:.12e},{:.12e},{:.12e},{:.12e},{:.12e},NaN,{:.12e},{:.12e}",
+        ",{:.12e},{:.12e},{:.12e},{:.12e},{:.12e},{:.12e},NaN,{:.12e},{:.12e},{:.12e}",
         r.quaternion_norm_error,
         r.axial_force_chaser,
         r.orbit_potential_energy,
@@ -615,7 +615,8 @@ fn the_streamed_csv_is_byte_identical_to_the_in_memory_trajectory_written_at_the
         r.reel_rate,
         r.reel_power,
         r.target_angular_momentum,
-        r.control_force
+        r.control_force,
+        r.control_torque
     )));
 }
 

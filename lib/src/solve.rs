@@ -76,6 +76,8 @@ pub struct Record {
     pub target_angular_momentum: f64,
     /// The magnitude of the force a controller holds on the chaser, N (0 without one).
     pub control_force: f64,
+    /// The magnitude of the torque a controller holds on the chaser, N·m (0 without one).
+    pub control_torque: f64,
 }
 
 /// Output samples: the derived records and the full states (q, v) they came from.
@@ -236,6 +238,11 @@ pub fn record_with(
             .as_ref()
             .and_then(|h| h.log.at(t))
             .map_or(0.0, |(_, f)| f.norm()),
+        control_torque: system
+            .held_force
+            .as_ref()
+            .and_then(|h| h.torques.at(t))
+            .map_or(0.0, |(_, m)| m.norm()),
     }
 }
 

@@ -173,6 +173,7 @@ def test_a_held_chaser_torque_changes_the_angular_momentum_at_its_rate():
                       controller=twist, control_period=0.1, integrator="rk4")
     h = run["angular_momentum_z"]
     assert h - h[0] == pytest.approx(torque * run["t"], abs=1e-12)
+    assert np.all(run["control_torque"] == torque)  # the held torque's magnitude, every sample
     assert run["angular_momentum_x"] == pytest.approx(0.0, abs=1e-12)
 
 

@@ -44,7 +44,7 @@ pub const CSV_COLUMNS: [&str; 14] = [
 ];
 
 /// Extra columns after the sub-tether tensions.
-pub const CSV_EXTRA_COLUMNS: [&str; 17] = [
+pub const CSV_EXTRA_COLUMNS: [&str; 18] = [
     "kinetic_energy",
     "elastic_energy",
     "momentum_x",
@@ -62,6 +62,7 @@ pub const CSV_EXTRA_COLUMNS: [&str; 17] = [
     "commanded_tension",
     "target_angular_momentum",
     "control_force",
+    "control_torque",
 ];
 
 /// Rows are handed to the file at least this often (wall time) ...
@@ -146,6 +147,7 @@ pub fn row_values(r: &Record, row: &mut Vec<f64>) {
         r.commanded_tension.unwrap_or(f64::NAN),
         r.target_angular_momentum,
         r.control_force,
+        r.control_torque,
     ]);
 }
 
