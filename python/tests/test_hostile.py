@@ -142,7 +142,11 @@ def test_a_controller_raising_keyboard_interrupt_or_system_exit_stops_the_run_wi
 
 def ctrl_c_after(seconds):
     """Sends SIGINT to this process after `seconds`, as Ctrl-C in a terminal or a notebook's
-    interrupt button does; returns the thread."""
+    interrupt button does; returns the thread. A process started with SIGINT ignored (a
+    background job of a non-interactive shell: `cmd &` in a script) gets no KeyboardInterrupt
+    from Python, so Python's own handler is put in place first, as in a terminal."""
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     timer = threading.Timer(seconds, os.kill, (os.getpid(), signal.SIGINT))
     timer.start()
     return timer
