@@ -18,7 +18,7 @@ pub use crate::extrema::{
 use crate::integrate::auto::Switch;
 use crate::integrate::{integrate, Counters, SolveOptions, StepFailure};
 use crate::scenario::short;
-use crate::system::load::HeldForce;
+use crate::system::load::{CommandLog, HeldForce};
 use crate::system::{AssemblyError, System, ANCF_COLLAPSE_SLOPE};
 use std::sync::Arc;
 
@@ -201,6 +201,14 @@ pub fn record_with(
     let orbital = system.orbit_potential(q, v);
     let (p, h) = system.momentum(q, v);
     let arr = |x: Vector3<f64>| [x.x, x.y, x.z];
+    // The magnitude a controller holds in one of the chaser's command logs at t (0 without one).
+    let held_norm = |log: fn(&HeldForce) -> &CommandLog<Vector3<f64>>| {
+        system
+            .held_force
+            .as_deref()
+            .and_then(|h| log(h).at(t))
+            .map_or(0.0, |(_, x)| x.norm())
+    };
     let mut probes = vec![system.chaser_tension, system.chaser_axial_force];
     probes.extend_from_slice(&system.sub_tensions);
     let mut tensions = vec![0.0; probes.len()];
@@ -233,16 +241,8 @@ pub fn record_with(
         reel_power: system.reel_power(t, q, v),
         commanded_tension: system.commanded_tension.at(t).map(|(_, x)| x),
         target_angular_momentum: (system.bodies[1].inertia * target.omega).norm(),
-        control_force: system
-            .held_force
-            .as_ref()
-            .and_then(|h| h.log.at(t))
-            .map_or(0.0, |(_, f)| f.norm()),
-        control_torque: system
-            .held_force
-            .as_ref()
-            .and_then(|h| h.torques.at(t))
-            .map_or(0.0, |(_, m)| m.norm()),
+        control_force: held_norm(|h| &h.forces),
+        control_torque: held_norm(|h| &h.torques),
     }
 }
 
@@ -457,7 +457,7 @@ fn control_update(
     // The held force and torque on the chaser: (command, what, unit, its log).
     let held = system.held_force.as_deref();
     let vectors = [
-        (command.chaser_force, "force", "N", held.map(|h| &h.log)),
+        (command.chaser_force, "force", "N", held.map(|h| &h.forces)),
         (
             command.chaser_torque,
             "torque",
@@ -582,7 +582,7 @@ pub fn solve_system_controlled(
             reel.forget_commands_from(t_start);
         }
         if let Some(held) = &dae.system.held_force {
-            held.log.keep_until(t_start);
+            held.forces.keep_until(t_start);
             held.torques.keep_until(t_start);
         }
         dae.system.commanded_tension.keep_until(t_start);

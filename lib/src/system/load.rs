@@ -126,7 +126,7 @@ pub struct HeldForce {
     /// The body it acts on.
     pub body: usize,
     /// The forces commanded, N.
-    pub log: CommandLog<Vector3<f64>>,
+    pub forces: CommandLog<Vector3<f64>>,
     /// The torques commanded, N·m.
     pub torques: CommandLog<Vector3<f64>>,
 }
@@ -138,7 +138,7 @@ impl Load for HeldForce {
 
     fn wrench(&self, t: f64, _frame: &BodyFrame) -> Wrench {
         Wrench {
-            force: self.log.at(t).map_or(Vector3::zeros(), |(_, f)| f),
+            force: self.forces.at(t).map_or(Vector3::zeros(), |(_, f)| f),
             torque: self.torques.at(t).map_or(Vector3::zeros(), |(_, m)| m),
         }
     }
